@@ -1,0 +1,231 @@
+"""Physics of the two-stage gear train: parameters, validation, matrices and linear modes.
+
+Degrees of freedom θ = (θ_in, θ_mid, θ_out): pinion (J_1), intermediate shaft carrying gears 2 and 3
+(J_2 + J_3) and output gear (J_4), each positive in its own running direction. Mesh i couples the
+shafts through a fractional Kelvin–Voigt element F_i = c_i·δ_i + cα_i·D^{α_i} δ_i acting along the
+line of action, with δ_1 = r_1·θ_in − r_2·θ_mid and δ_2 = r_3·θ_mid − r_4·θ_out (positive when the
+driver leads) and r_k = m·z_k·cos(φ)/2 the base radii. Equations of motion:
+
+    M θ'' + Σ_i g_i F_i = τ,   M = diag(J_1, J_2 + J_3, J_4),  g_1 = (r_1, −r_2, 0),  g_2 = (0, r_3, −r_4).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import scipy.linalg
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """Metadata of one gear-train parameter (shared by the library, the CLI and the FMUs)."""
+
+    name: str
+    default: float
+    unit: str
+    description: str
+    minimum: float
+    maximum: float = math.inf
+    min_inclusive: bool = False
+    max_inclusive: bool = True
+    integer: bool = False
+
+    def range_text(self) -> str:
+        lo = "[" if self.min_inclusive else "("
+        hi = "]" if (self.max_inclusive and math.isfinite(self.maximum)) else ")"
+        kind = "integer in " if self.integer else ""
+        return f"{kind}{lo}{self.minimum:g}, {self.maximum:g}{hi}"
+
+    def check(self, value) -> float:
+        """Return the value as float (int for teeth) or raise ValueError naming parameter, value and range."""
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{self.name} = {value!r} is not a number; valid range {self.range_text()}") from None
+        ok = math.isfinite(v)
+        ok = ok and (v >= self.minimum if self.min_inclusive else v > self.minimum)
+        ok = ok and (v <= self.maximum if self.max_inclusive else v < self.maximum)
+        if self.integer:
+            ok = ok and v == int(v)
+        if not ok:
+            raise ValueError(f"{self.name} = {value!r} is out of range; valid range {self.range_text()} {self.unit}".rstrip())
+        return int(v) if self.integer else v
+
+
+_pos = dict(minimum=0.0, min_inclusive=False)
+PARAMETERS: tuple[Parameter, ...] = (
+    Parameter("J_1", 0.001837, "kg.m2", "mass moment of inertia of the pinion (gear 1)", **_pos),
+    Parameter("J_2", 0.003837, "kg.m2", "mass moment of inertia of gear 2 (intermediate shaft, stage 1 wheel)", **_pos),
+    Parameter("J_3", 0.000071, "kg.m2", "mass moment of inertia of gear 3 (intermediate shaft, stage 2 pinion)", **_pos),
+    Parameter("J_4", 0.01740, "kg.m2", "mass moment of inertia of the output gear (gear 4)", **_pos),
+    Parameter("z_1", 51, "1", "number of teeth of the pinion", minimum=1, min_inclusive=True, integer=True),
+    Parameter("z_2", 72, "1", "number of teeth of gear 2", minimum=1, min_inclusive=True, integer=True),
+    Parameter("z_3", 19, "1", "number of teeth of gear 3", minimum=1, min_inclusive=True, integer=True),
+    Parameter("z_4", 73, "1", "number of teeth of the output gear", minimum=1, min_inclusive=True, integer=True),
+    Parameter("m_12", 1.405e-3, "m", "normal module of stage 1 (gears 1-2)", **_pos),
+    Parameter("m_34", 2.2175e-3, "m", "normal module of stage 2 (gears 3-4)", **_pos),
+    Parameter("pressure_angle", math.radians(20.0), "rad", "pressure angle of both stages",
+              minimum=0.0, maximum=math.pi / 2, max_inclusive=False),
+    Parameter("c_1", 3.45e9, "N/m", "mean mesh stiffness of stage 1 along the line of action", **_pos),
+    Parameter("c_2", 3.45e9, "N/m", "mean mesh stiffness of stage 2 along the line of action", **_pos),
+    Parameter("alpha_1", 0.5, "1", "fractional order of the stage 1 tooth coupling (0 elastic, 1 viscous)",
+              minimum=0.0, maximum=1.0, min_inclusive=True),
+    Parameter("alpha_2", 0.5, "1", "fractional order of the stage 2 tooth coupling (0 elastic, 1 viscous)",
+              minimum=0.0, maximum=1.0, min_inclusive=True),
+    Parameter("c_alpha_1", 2.5e6, "N.s^alpha_1/m", "fractional (creep) coefficient of the stage 1 tooth coupling",
+              minimum=0.0, min_inclusive=True),
+    Parameter("c_alpha_2", 2.5e6, "N.s^alpha_2/m", "fractional (creep) coefficient of the stage 2 tooth coupling",
+              minimum=0.0, min_inclusive=True),
+)
+PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class GearTrain:
+    """Two-stage gear train with fractional Kelvin–Voigt meshes; Table 1 of the seed paper by default.
+
+    Every argument is validated against its range; invalid input raises ValueError naming the
+    parameter, the value and the valid range. Instances are immutable.
+    """
+
+    J_1: float = 0.001837
+    J_2: float = 0.003837
+    J_3: float = 0.000071
+    J_4: float = 0.01740
+    z_1: int = 51
+    z_2: int = 72
+    z_3: int = 19
+    z_4: int = 73
+    m_12: float = 1.405e-3
+    m_34: float = 2.2175e-3
+    pressure_angle: float = math.radians(20.0)
+    c_1: float = 3.45e9
+    c_2: float = 3.45e9
+    alpha_1: float = 0.5
+    alpha_2: float = 0.5
+    c_alpha_1: float = 2.5e6
+    c_alpha_2: float = 2.5e6
+    _modes: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.init:
+                object.__setattr__(self, f.name, PARAMETER_BY_NAME[f.name].check(getattr(self, f.name)))
+        w2, phi = scipy.linalg.eigh(self.stiffness_matrix, self.mass_matrix)
+        w2[0] = 0.0  # the rigid-body mode: K is singular by construction
+        phi = phi * np.sign(phi[0])  # pinion component positive
+        object.__setattr__(self, "_modes", (w2, phi))
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "GearTrain":
+        """Build from a mapping of parameter names (unknown names raise ValueError)."""
+        unknown = set(values) - set(PARAMETER_BY_NAME)
+        if unknown:
+            raise ValueError(f"unknown gear-train parameter(s): {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(PARAMETER_BY_NAME)}")
+        return cls(**values)
+
+    def as_dict(self) -> dict:
+        return {p.name: getattr(self, p.name) for p in PARAMETERS}
+
+    # --- geometry -------------------------------------------------------------------------
+    @property
+    def base_radii(self) -> np.ndarray:
+        """Base radii r_1..r_4 (m): m·z·cos(φ)/2."""
+        c = math.cos(self.pressure_angle)
+        return np.array([self.m_12 * self.z_1, self.m_12 * self.z_2,
+                         self.m_34 * self.z_3, self.m_34 * self.z_4]) * c / 2
+
+    @property
+    def ratios(self) -> tuple[float, float, float]:
+        """Stage ratios i_12 = r_2/r_1, i_34 = r_4/r_3 and total i = ω_in/ω_out."""
+        r = self.base_radii
+        return r[1] / r[0], r[3] / r[2], (r[1] / r[0]) * (r[3] / r[2])
+
+    @property
+    def mesh_vectors(self) -> np.ndarray:
+        """G = [g_1 g_2] (3×2, m): δ = Gᵀθ and the mesh forces act on the shafts as −G F."""
+        r = self.base_radii
+        return np.array([[r[0], 0.0], [-r[1], r[2]], [0.0, -r[3]]])
+
+    @property
+    def alphas(self) -> np.ndarray:
+        return np.array([self.alpha_1, self.alpha_2])
+
+    @property
+    def stiffnesses(self) -> np.ndarray:
+        return np.array([self.c_1, self.c_2])
+
+    @property
+    def c_alphas(self) -> np.ndarray:
+        return np.array([self.c_alpha_1, self.c_alpha_2])
+
+    # --- matrices -------------------------------------------------------------------------
+    @property
+    def mass_matrix(self) -> np.ndarray:
+        """M = diag(J_1, J_2 + J_3, J_4) (kg·m²)."""
+        return np.diag([self.J_1, self.J_2 + self.J_3, self.J_4])
+
+    def _coupling(self, coefficients) -> np.ndarray:
+        G = self.mesh_vectors
+        return G @ np.diag(coefficients) @ G.T
+
+    @property
+    def stiffness_matrix(self) -> np.ndarray:
+        """K = Σ c_i g_i g_iᵀ (N·m/rad), symmetric, singular (rigid-body mode)."""
+        return self._coupling(self.stiffnesses)
+
+    @property
+    def fractional_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Kα_i = cα_i g_i g_iᵀ (N·m·s^α_i/rad) multiplying D^{α_i} θ, one per mesh."""
+        G = self.mesh_vectors
+        return tuple(self.c_alphas[i] * np.outer(G[:, i], G[:, i]) for i in range(2))
+
+    # --- modes ----------------------------------------------------------------------------
+    @property
+    def rigid_mode(self) -> np.ndarray:
+        """Rigid-body mode shape normalised to the pinion: (1, r_1/r_2, r_1 r_3/(r_2 r_4))."""
+        i12, i34, _ = self.ratios
+        return np.array([1.0, 1.0 / i12, 1.0 / (i12 * i34)])
+
+    @property
+    def modal_omega2(self) -> np.ndarray:
+        """ω_s² (rad²/s²) of the undamped modes, ascending, rigid mode exactly 0."""
+        return self._modes[0].copy()
+
+    @property
+    def mode_shapes(self) -> np.ndarray:
+        """Mass-normalised mode shapes Φ (3×3, one column per mode): Φᵀ M Φ = I, pinion entries ≥ 0."""
+        return self._modes[1].copy()
+
+    def natural_frequencies(self) -> np.ndarray:
+        """Natural frequencies (Hz), ascending, rigid-body mode 0."""
+        return np.sqrt(self.modal_omega2) / (2 * math.pi)
+
+    @property
+    def is_proportional(self) -> bool:
+        """True when cα_1/c_1 = cα_2/c_2 and α_1 = α_2: the linear modes then decouple the fractional system."""
+        k = self.c_alphas / self.stiffnesses
+        return bool(math.isclose(self.alpha_1, self.alpha_2, rel_tol=0, abs_tol=1e-14)
+                    and math.isclose(k[0], k[1], rel_tol=1e-12, abs_tol=0.0))
+
+    @property
+    def modal_omega_alpha2(self) -> np.ndarray:
+        """ω_αs² = φ_sᵀ (Σ cα_i g_i g_iᵀ) φ_s (units rad²/s^(2−α)); with proportional coupling κ·ω_s²."""
+        Ka = sum(self.fractional_matrices)
+        phi = self.mode_shapes
+        return np.einsum("is,ij,js->s", phi, Ka, phi)
+
+    def static_deflection(self, tau) -> np.ndarray:
+        """Quasi-static mesh deflections δ (m) under torques τ (N·m), including rigid acceleration.
+
+        With the element relaxed the static force is F_i = c_i δ_i; the train accelerates rigidly at
+        a = φ0ᵀτ / φ0ᵀMφ0 and the meshes carry G F = τ − a M φ0.
+        """
+        tau = np.asarray(tau, dtype=float)
+        phi0 = self.rigid_mode
+        M = self.mass_matrix
+        acc = phi0 @ tau / (phi0 @ M @ phi0)
+        F = np.linalg.lstsq(self.mesh_vectors, tau - acc * (M @ phi0), rcond=None)[0]
+        return F / self.stiffnesses
