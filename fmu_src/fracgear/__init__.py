@@ -1,2 +1,12 @@
-"""fracgear: two-stage gear train with fractional Kelvin-Voigt tooth coupling."""
+"""fracgear: two-stage gear train with fractional Kelvin-Voigt tooth coupling.
+
+The physics is in `train` (GearTrain), the numerics in `series`, `kernels` and `steppers`,
+the driver in `simulate`; the FMI slave classes live next to this package in fmu_src/.
+"""
 __version__ = "0.1.0"
+
+from .simulate import Result, simulate
+from .steppers import SOLVERS, make_stepper
+from .train import PARAMETERS, GearTrain
+
+__all__ = ["GearTrain", "PARAMETERS", "simulate", "Result", "make_stepper", "SOLVERS", "__version__"]

@@ -1,0 +1,73 @@
+"""`simulate`: run a stepper over a uniform time grid and collect the outputs."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .steppers import make_stepper
+from .train import GearTrain
+
+
+@dataclass
+class Result:
+    """Outputs on the time grid, t = 0 included. Units: s, rad, rad/s, m, N."""
+
+    time: np.ndarray    # (N,)
+    theta: np.ndarray   # (N, 3): θ_in, θ_mid, θ_out
+    omega: np.ndarray   # (N, 3): ω_in, ω_mid, ω_out
+    delta: np.ndarray   # (N, 2): mesh deflections δ_1, δ_2 along the line of action
+    force: np.ndarray   # (N, 2): tooth forces F_i = c_i δ_i + cα_i D^α_i δ_i
+    torque: np.ndarray  # (N, 3): torques applied over [t_k, t_k+1) (last row repeats)
+    solver: str
+
+
+def _torque_samples(name, value, time):
+    """Torque values held over each step: constant, callable of t, or array on the output grid."""
+    n = len(time)
+    if callable(value):
+        out = np.array([float(value(t)) for t in time])
+    else:
+        out = np.asarray(value, dtype=float)
+        if out.ndim == 0:
+            out = np.full(n, float(out))
+        elif out.shape != (n,):
+            raise ValueError(f"{name}: an array of torques must have one value per output time ({n}), got shape {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{name}: torques must be finite")
+    return out
+
+
+def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.0, tau_out=0.0,
+             solver: str = "memory", *, tolerance: float = 1e-6, theta0=(0.0, 0.0, 0.0),
+             omega0=(0.0, 0.0, 0.0), quasi_static: bool = False, progress: bool = False) -> Result:
+    """Simulate the train from t = 0 to t_end with output and torque-hold step `step`.
+
+    Torques (N·m) may be constants, callables of t, or arrays on the output grid; the value at
+    t_k is held over [t_k, t_k + step). quasi_static starts in the quasi-static state of the
+    torques at t = 0. progress shows a tqdm progress bar.
+    """
+    t_end, step = float(t_end), float(step)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step = {step!r} is out of range; valid range (0, inf) s")
+    if not (math.isfinite(t_end) and t_end >= 0):
+        raise ValueError(f"t_end = {t_end!r} is out of range; valid range [0, inf) s")
+    n = int(round(t_end / step))
+    if not math.isclose(n * step, t_end, rel_tol=1e-9, abs_tol=1e-15):
+        raise ValueError(f"t_end = {t_end!r} must be a whole multiple of step = {step!r}")
+    time = np.arange(n + 1) * step
+    torque = np.column_stack([_torque_samples(k, v, time)
+                              for k, v in (("tau_in", tau_in), ("tau_mid", tau_mid), ("tau_out", tau_out))])
+    stepper = make_stepper(train, solver, tolerance=tolerance, theta0=theta0, omega0=omega0,
+                           quasi_static_tau=torque[0] if quasi_static else None)
+    out = np.empty((n + 1, 10))
+    out[0] = stepper.outputs
+    steps = range(1, n + 1)
+    if progress:
+        from tqdm import tqdm
+        steps = tqdm(steps, desc=f"fracgear {solver}", unit="step")
+    for k in steps:
+        stepper.step(step, torque[k - 1])
+        out[k] = stepper.outputs
+    return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver)

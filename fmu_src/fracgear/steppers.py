@@ -1,0 +1,380 @@
+"""Solvers for the gear train with step-held torques, behind one stepping interface.
+
+Every stepper advances the train by a step h with the torque vector τ held constant over the
+step and exposes the outputs (θ, ω, δ, F) at the current time. Three methods:
+
+- `MemoryStepper` ("memory"): the Caputo kernel as a positive sum of exponentials
+  (`kernels.soe_kernel`) turns the train into a linear time-invariant system x' = A x + B τ that
+  is advanced exactly with the matrix exponential (cached per step size). Cost and memory per
+  step are independent of the history length; any α_1, α_2 in [0, 1].
+- `ModalStepper` ("modal"): the paper's method. Proportional coupling decouples the linear modes;
+  each fractional modal oscillator is solved exactly with the modal responses of `series`,
+  superposed over the load changes. Cost per step grows with the number of load changes.
+- `ReferenceStepper` ("reference"): Newmark's average-acceleration rule with a product-trapezoid
+  fractional integral of δ' over the whole history: O(n) per step, second order; for cross-checks.
+
+All steppers share the conventions of `train.GearTrain` and start with the tooth elements relaxed.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import numpy as np
+import scipy.linalg
+import scipy.special
+
+from . import series
+from .kernels import soe_kernel
+from .train import GearTrain
+
+SOLVERS = ("memory", "modal", "reference")
+OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
+                "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+
+
+def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float = 1e-6,
+                 theta0=(0.0, 0.0, 0.0), omega0=(0.0, 0.0, 0.0), quasi_static_tau=None):
+    """Create the stepper named `solver` for `train` at rest (or at theta0/omega0).
+
+    quasi_static_tau: start in the quasi-static state of these torques (mesh deflections
+    balancing them, no start-up transient) on top of theta0.
+    """
+    classes = {"memory": MemoryStepper, "modal": ModalStepper, "reference": ReferenceStepper}
+    if solver not in classes:
+        raise ValueError(f"solver = {solver!r} is unknown; valid values: {', '.join(SOLVERS)}")
+    kwargs = {"tolerance": tolerance} if solver == "memory" else {}
+    return classes[solver](train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau, **kwargs)
+
+
+def _vector(name, value, n):
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} = {value!r} must be {n} finite numbers")
+    return v
+
+
+class Stepper:
+    """Common interface: step(h, tau), time, outputs (θ(3), ω(3), δ(2), F(2)), get/set_state."""
+
+    solver = ""
+
+    def __init__(self, train: GearTrain, *, theta0, omega0, quasi_static_tau):
+        if not isinstance(train, GearTrain):
+            raise TypeError("train must be a fracgear.GearTrain")
+        self.train = train
+        self.G = train.mesh_vectors
+        self.r = train.base_radii
+        theta0 = _vector("theta0", theta0, 3)
+        self.omega_initial = _vector("omega0", omega0, 3)
+        self.delta_initial = self.G.T @ theta0
+        if quasi_static_tau is not None:
+            self.delta_initial = self.delta_initial + train.static_deflection(_vector("quasi_static_tau", quasi_static_tau, 3))
+        self.theta_in_initial = float(theta0[0])
+        self.time = 0.0
+        self.outputs = np.zeros(10)
+        self.theta = self.outputs[0:3]
+        self.omega = self.outputs[3:6]
+        self.delta = self.outputs[6:8]
+        self.force = self.outputs[8:10]
+
+    def _angles(self, theta_in, delta):
+        """θ from the pinion angle and the mesh deflections (no cancellation for large rotations)."""
+        r = self.r
+        theta_mid = (r[0] * theta_in - delta[0]) / r[1]
+        return theta_in, theta_mid, (r[2] * theta_mid - delta[1]) / r[3]
+
+    def _set_outputs(self, theta_in, omega, delta, force):
+        self.theta[:] = self._angles(theta_in, delta)
+        self.omega[:] = omega
+        self.delta[:] = delta
+        self.force[:] = force
+
+    @staticmethod
+    def _check_step(h, tau):
+        h = float(h)
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
+        return h, tau
+
+    def step(self, h, tau):
+        """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
+        h, tau = self._check_step(h, tau)
+        self._advance(h, tau)
+        self.time += h
+
+    # --- state ----------------------------------------------------------------------------
+    def _signature(self):
+        return {"solver": self.solver, "parameters": self.train.as_dict()}
+
+    def get_state(self) -> dict:
+        """Deep copy of the complete solver state (plain floats and numpy arrays)."""
+        return {"signature": self._signature(), "time": self.time, "outputs": self.outputs.copy(),
+                **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._memory().items()}}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from get_state(); ValueError if it belongs to another solver or parameter set."""
+        if state.get("signature") != self._signature():
+            raise ValueError("the state was saved by a stepper with a different solver or different parameters")
+        self._restore({k: v for k, v in state.items() if k not in ("signature", "time", "outputs")})
+        self.time = float(state["time"])
+        self.outputs[:] = state["outputs"]
+
+
+class MemoryStepper(Stepper):
+    """Exact stepping of the sum-of-exponentials system; cost per step independent of history.
+
+    State x = (δ (2), ω (3), φ_1, φ_2): δ' = Gᵀω, M ω' = τ − G F,
+    F_i = c_i δ_i + cα_i (d_i (Gᵀω)_i + Σ_j w_ij φ_ij), φ_ij' = −z_ij φ_ij + (Gᵀω)_i.
+    θ_in (which grows without bound) is kept apart from x so that δ never comes from a
+    difference of large angles. With τ held, (x, θ_in) advances exactly:
+    s = (x, θ_in, τ) ↦ P(h) s, and the outputs are a fixed linear map of (x, θ_in).
+    """
+
+    solver = "memory"
+    _CACHE_SIZE = 16
+
+    def __init__(self, train, *, tolerance=1e-6, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
+        super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+        if not (isinstance(tolerance, (int, float)) and 1e-12 <= tolerance <= 1e-2):
+            raise ValueError(f"tolerance = {tolerance!r} is out of range; valid range [1e-12, 0.01]")
+        self.tolerance = float(tolerance)
+        fastest = math.sqrt(train.modal_omega2[-1])
+        self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in train.alphas]
+        self._build_system()
+        self._cache = OrderedDict()
+        n = self.A.shape[0]
+        self.n = n
+        self.s = np.zeros(n + 4)        # (x, θ_in, τ)
+        self.s[0:2] = self.delta_initial
+        self.s[2:5] = self.omega_initial
+        self.s[n] = self.theta_in_initial
+        self._snew = self.s.copy()
+        np.dot(self.L, self.s[:n + 1], out=self.outputs)
+
+    def _build_system(self):
+        """A, B of x' = A x + B τ and the output map L: outputs = L (x, θ_in)."""
+        tr, G, r = self.train, self.G, self.r
+        c, ca = tr.stiffnesses, tr.c_alphas
+        sizes = [len(k.rates) for k in self.kernels]
+        n = 5 + sum(sizes)
+        L = np.zeros((10, n + 1))
+        A = np.zeros((n, n))
+        A[0:2, 2:5] = G.T
+        start = 5
+        for i, (k, size) in enumerate(zip(self.kernels, sizes)):
+            sl = slice(start, start + size)
+            L[8 + i, i] = c[i]
+            L[8 + i, 2:5] = ca[i] * k.dashpot * G[:, i]
+            L[8 + i, sl] = ca[i] * k.weights
+            A[sl, sl] = -np.diag(k.rates)
+            A[sl, 2:5] = G[:, i]
+            start += size
+        Minv = np.diag(1.0 / np.diag(tr.mass_matrix))
+        A[2:5, :] = -Minv @ G @ L[8:10, :n]
+        B = np.zeros((n, 3))
+        B[2:5, :] = Minv
+        # θ_in, θ_mid = (r1 θ_in − δ1)/r2, θ_out = (r3 θ_mid − δ2)/r4; ω and δ are states
+        L[0, n] = 1.0
+        L[1, n], L[1, 0] = r[0] / r[1], -1.0 / r[1]
+        L[2, :] = r[2] / r[3] * L[1, :]
+        L[2, 1] = -1.0 / r[3]
+        L[3:6, 2:5] = np.eye(3)
+        L[6:8, 0:2] = np.eye(2)
+        self.A, self.B, self.L = A, B, L
+
+    def _propagator(self, h):
+        """P(h) mapping (x, θ_in, τ) to the new (x, θ_in): one expm of the augmented system, cached."""
+        key = float(h)
+        P = self._cache.get(key)
+        if P is not None:
+            self._cache.move_to_end(key)
+            return P
+        n = self.n
+        aug = np.zeros((n + 4, n + 4))  # d/dt (x, θ_in, τ) = (A x + B τ, ω_in, 0)
+        aug[:n, :n] = self.A
+        aug[:n, n + 1:] = self.B
+        aug[n, 2] = 1.0
+        P = np.ascontiguousarray(scipy.linalg.expm(aug * key)[:n + 1])
+        self._cache[key] = P
+        if len(self._cache) > self._CACHE_SIZE:
+            self._cache.popitem(last=False)
+        return P
+
+    def _advance(self, h, tau):
+        n = self.n
+        self.s[n + 1:] = tau
+        np.dot(self._propagator(h), self.s, out=self._snew[:n + 1])
+        self.s, self._snew = self._snew, self.s
+        np.dot(self.L, self.s[:n + 1], out=self.outputs)
+
+    def _memory(self):
+        return {"s": self.s[:self.n + 1]}
+
+    def _restore(self, m):
+        self.s[:self.n + 1] = m["s"]
+
+
+class ReferenceStepper(Stepper):
+    """Full-history reference: Newmark average acceleration + product-trapezoid fractional integral.
+
+    D^α δ = I^{1−α}[δ'] with δ' = Gᵀω known at every step; I^β of the piecewise-linear
+    interpolant of δ' is integrated exactly (product trapezoid rule). Each step solves the 3×3
+    implicit system for the new acceleration. The weights depend on the step count, so the step
+    size must stay constant. Cost O(n) per step, O(N²) in all; second order for smooth loads.
+    """
+
+    solver = "reference"
+
+    def __init__(self, train, *, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
+        super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+        tr = train
+        self.beta = 1.0 - tr.alphas
+        self.M = tr.mass_matrix
+        self.h = None
+        self.n = 0
+        self.theta_in = self.theta_in_initial
+        self.delta_now = self.delta_initial.copy()
+        self.omega_now = self.omega_initial.copy()
+        self.rates = [self.G.T @ self.omega_now]   # history of δ' at t_0..t_n
+        self.frac = np.zeros(2)                      # D^α δ at t_n
+        self.acc = None
+        self._set_outputs(self.theta_in, self.omega_now, self.delta_now, tr.stiffnesses * self.delta_now)
+
+    def _forces(self, delta, frac):
+        return self.train.stiffnesses * delta + self.train.c_alphas * frac
+
+    def _weights(self, n):
+        """Product-trapezoid weights a_{j,n}, j = 0..n, for I^β at t_n (per mesh), times h^β/Γ(β+2)."""
+        out = np.empty((2, n + 1))
+        j = np.arange(n + 1, dtype=float)
+        for i, b in enumerate(self.beta):
+            k = n - j
+            w = (k + 1) ** (b + 1) - 2 * k ** (b + 1) + np.abs(k - 1) ** (b + 1)
+            w[0] = (n - 1) ** (b + 1) - (n - 1 - b) * n ** b
+            w[n] = 1.0
+            out[i] = w * self.h ** b / scipy.special.gamma(b + 2)
+        return out
+
+    def _advance(self, h, tau):
+        if self.h is None:
+            self.h = h
+        elif not math.isclose(h, self.h, rel_tol=1e-12):
+            raise ValueError(f"step size h = {h!r}: the reference solver needs a constant step ({self.h!r})")
+        h = self.h
+        G, M = self.G, self.M
+        c, ca = self.train.stiffnesses, self.train.c_alphas
+        if self.acc is None:  # acceleration at t_0 from the equations of motion
+            self.acc = np.linalg.solve(M, tau - G @ self._forces(self.delta_now, self.frac))
+        n = self.n + 1
+        w = self._weights(n)
+        hist = np.array(self.rates)  # (n, 2): δ' at t_0..t_{n-1}
+        known = np.einsum("ij,ji->i", w[:, :n], hist)
+        # predictors (everything but the new acceleration a)
+        th_in_p = self.theta_in + h * self.omega_now[0] + h * h / 4 * self.acc[0]
+        delta_p = self.delta_now + G.T @ (h * self.omega_now + h * h / 4 * self.acc)
+        omega_p = self.omega_now + h / 2 * self.acc
+        wn = w[:, n]
+        # F = c(δ_p + h²/4 Gᵀa) + cα(known + wn (Gᵀω_p + h/2 Gᵀa))
+        F_p = c * delta_p + ca * (known + wn * (G.T @ omega_p))
+        S = M + G @ np.diag(c * h * h / 4 + ca * wn * h / 2) @ G.T
+        a = np.linalg.solve(S, tau - G @ F_p)
+        self.theta_in = th_in_p + h * h / 4 * a[0]
+        self.delta_now = delta_p + h * h / 4 * (G.T @ a)
+        self.omega_now = omega_p + h / 2 * a
+        rate = G.T @ self.omega_now
+        self.frac = known + wn * rate
+        self.rates.append(rate)
+        self.acc = a
+        self.n = n
+        self._set_outputs(self.theta_in, self.omega_now, self.delta_now, self._forces(self.delta_now, self.frac))
+
+    def _memory(self):
+        return {"h": self.h, "n": self.n, "theta_in": self.theta_in, "delta_now": self.delta_now,
+                "omega_now": self.omega_now, "rates": np.array(self.rates), "frac": self.frac,
+                "acc": None if self.acc is None else self.acc}
+
+    def _restore(self, m):
+        self.h, self.n, self.theta_in = m["h"], int(m["n"]), float(m["theta_in"])
+        self.delta_now = np.array(m["delta_now"], dtype=float)
+        self.omega_now = np.array(m["omega_now"], dtype=float)
+        self.rates = list(np.array(m["rates"], dtype=float))
+        self.frac = np.array(m["frac"], dtype=float)
+        self.acc = None if m["acc"] is None else np.array(m["acc"], dtype=float)
+
+
+class ModalStepper(Stepper):
+    """The paper's fractional modal solution, exact for step-held torques.
+
+    With proportional coupling the mass-normalised modes φ_s decouple the train:
+    ξ_s'' + a_s D^α ξ_s + b_s ξ_s = φ_sᵀτ, a_s = κ ω_s², b_s = ω_s². From ξ_s(0), ξ̇_s(0) (Caputo,
+    element relaxed) and load jumps Δf_k at t_k:
+        ξ = ξ0 (1 − b S(t)) + ξ̇0 ζ(t) + Σ_k Δf_k S(t − t_k),  S = ∫ζ (unit-step response),
+        ξ̇ = −b ξ0 ζ + ξ̇0 η + Σ_k Δf_k ζ(t − t_k),
+        ξ̈ = −b ξ0 η + ξ̇0 η' + Σ_k Δf_k η(t − t_k),
+    and the modal mesh load Q_s = f_s − ξ̈_s gives the tooth forces F = G⁺ M Φ Q.
+    The rigid mode (b = 0) is integrated in closed form.
+    """
+
+    solver = "modal"
+
+    def __init__(self, train, *, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
+        if not train.is_proportional:
+            raise ValueError("solver = 'modal' needs proportional coupling (alpha_1 == alpha_2 and "
+                             "c_alpha_1/c_1 == c_alpha_2/c_2); use solver = 'memory' for this parameter set")
+        super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+        self.Phi = train.mode_shapes
+        M = train.mass_matrix
+        self.b = train.modal_omega2
+        self.a = train.modal_omega_alpha2
+        self.alpha = train.alpha_1
+        theta0 = np.array(self._angles(self.theta_in_initial, self.delta_initial))
+        self.xi0 = self.Phi.T @ M @ theta0
+        self.xidot0 = self.Phi.T @ M @ self.omega_initial
+        self.force_map = np.linalg.pinv(self.G) @ M @ self.Phi  # F = force_map @ Q
+        self.delta_map = self.G.T @ self.Phi[:, 1:]             # δ from the elastic modes only
+        self.jump_times = np.zeros(0)
+        self.jumps = np.zeros((0, 3))   # modal load jumps Δf_k
+        self.load = np.zeros(3)         # current modal load
+        self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
+                          train.stiffnesses * self.delta_initial)
+
+    def _advance(self, h, tau):
+        f = self.Phi.T @ tau
+        if not np.array_equal(f, self.load):
+            self.jump_times = np.append(self.jump_times, self.time)
+            self.jumps = np.vstack([self.jumps, f - self.load])
+            self.load = f
+        self._evaluate(self.time + h)
+
+    def _evaluate(self, t):
+        lags = t - self.jump_times
+        xi, xid, xidd = np.empty(3), np.empty(3), np.empty(3)
+        # rigid mode: ξ'' = f
+        df = self.jumps[:, 0]
+        xi[0] = self.xi0[0] + self.xidot0[0] * t + df @ (lags ** 2) / 2
+        xid[0] = self.xidot0[0] + df @ lags
+        xidd[0] = self.load[0]
+        times = np.concatenate(([t], lags))
+        for s in (1, 2):
+            S, z, e, er = series.modal_responses(times, self.alpha, self.a[s], self.b[s])
+            x0, v0, b, df = self.xi0[s], self.xidot0[s], self.b[s], self.jumps[:, s]
+            xi[s] = x0 * (1 - b * S[0]) + v0 * z[0] + df @ S[1:]
+            xid[s] = -b * x0 * z[0] + v0 * e[0] + df @ z[1:]
+            xidd[s] = -b * x0 * e[0] + v0 * er[0] + df @ e[1:]
+        Q = self.load - xidd
+        Q[0] = 0.0
+        theta_in = self.Phi[0] @ xi
+        delta = self.delta_map @ xi[1:]
+        self._set_outputs(theta_in, self.Phi @ xid, delta, self.force_map @ Q)
+
+    def _memory(self):
+        return {"jump_times": self.jump_times, "jumps": self.jumps, "load": self.load}
+
+    def _restore(self, m):
+        self.jump_times = np.array(m["jump_times"], dtype=float)
+        self.jumps = np.array(m["jumps"], dtype=float).reshape(-1, 3)
+        self.load = np.array(m["load"], dtype=float)
