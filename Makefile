@@ -17,5 +17,20 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q --durations=15
 
+# FMUs (FMI 2.0 + FMI 3.0), rebuilt when the slaves, the library or the build script change;
+# build_fmu.py validates them (fmpy validate, fmutool -check, smoke run) and fails loudly.
+FMU_STAMP := dist/.fmus-built
+FMU_DEPS  := build_fmu.py pyproject.toml $(wildcard fmu_src/*.py fmu_src/fracgear/*.py)
+
+$(FMU_STAMP): $(STAMP) $(FMU_DEPS)
+	$(PY) build_fmu.py --dest dist
+	touch $(FMU_STAMP)
+
+fmus: $(FMU_STAMP)
+
+# The default experiment through `fmpy simulate` with examples/demo_input.csv: summary + out/demo.png
+demo: $(STAMP) $(FMU_STAMP)
+	$(PY) examples/demo.py --fmu dist/GearTransmission.fmu --input examples/demo_input.csv --out out
+
 clean:
 	rm -rf dist build .pytest_cache

@@ -41,7 +41,7 @@ def test_balanced_step_torque_settles_at_static_mesh_force(solver):
     F1, F2 = tau[0] / r[0], tau[0] / r[0] * r[1] / r[2]
     # slow fractional creep remains: D^α of the settled deflection still decays like t^{-α}
     np.testing.assert_allclose(res.force[-1], [F1, F2], rtol=2e-3)
-    np.testing.assert_allclose(res.omega[-1] / res.omega[-1, 0], train.rigid_mode, rtol=2e-3)
+    assert np.abs(res.omega[-1]).max() < 0.1 * np.abs(res.omega).max()  # no net torque: the vibration dies out
 
 
 @pytest.mark.parametrize("solver", ["memory", "modal"])

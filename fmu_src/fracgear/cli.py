@@ -77,7 +77,7 @@ def build_parser():
                                    "mesh, and whether the fractional coupling is proportional (modes decouple).")
     p.add_argument("--json", action="store_true", help="print a JSON object instead of a table")
     add_train_options(p)
-    p.set_defaults(func=_cmd_modes)
+    p.set_defaults(func=_cmd_modes, subparser=p)
 
     p = sub.add_parser("figures", help="write PNG figures reproducing Figures 2–7 of the seed paper",
                        description="Write PNG figures reproducing Figures 2–7 of the seed paper (eigen amplitudes, "
@@ -95,7 +95,7 @@ def build_parser():
                    help="write only these figures (e.g. 2 4 7 caputo)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_train_options(p)
-    p.set_defaults(func=_cmd_figures)
+    p.set_defaults(func=_cmd_figures, subparser=p)
     return parser
 
 
@@ -105,8 +105,13 @@ def main(argv=None):
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
-    sub = parser._subparsers._group_actions[0].choices[args.command]
-    return args.func(sub, args)
+    try:
+        return args.func(args.subparser, args)
+    except BrokenPipeError:   # output piped into `head` & co.: stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

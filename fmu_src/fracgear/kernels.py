@@ -10,12 +10,15 @@ integrand smooth and analytic in the strip |Im x| < π/2, so the trapezoidal rul
 like exp(−π²/h). All weights are positive: the discrete element is a passive generalized-Maxwell
 ladder and stays dissipative.
 
-What the band [z_lo, z_hi] leaves out is not dropped. The infinite trapezoid sum is continued
-beyond the band in closed form (geometric series of the node weights), which keeps the band's
-end corrections from spoiling the exponential convergence:
-- the slow nodes z < z_lo act as a spring on δ − δ(0) (a node at z = 0), exact while z_lo·t ≪ 1;
-- the fast nodes z > z_hi act as a dashpot on δ', exact for frequencies ≪ z_hi.
-α = 0 reduces to the spring node alone (weight 1), α = 1 to the dashpot alone (coefficient 1).
+What the band [z_lo, z_hi] leaves out is not dropped. The trapezoid sum continues beyond the
+band as geometric tails of nodes; each tail is condensed into a Gauss–Radau rule of a few nodes
+(positive weights, exact for the first 2m moments of the tail):
+- the slow tail (z < z_lo) into a spring on δ − δ(0) (a node at z = 0) plus m slow nodes, so its
+  symbol errs by O((z_lo/|p|)^{2m+1});
+- the fast tail (z > z_hi) into a dashpot on δ' (a node at 1/z = 0) plus m fast nodes, erring by
+  O((|p|/z_hi)^{2m+1}).
+Condensing the fast tail keeps the fastest rate near z_hi, so the exact step stays well
+conditioned; without it the band must reach z ~ 1e13 and the matrix exponential loses digits.
 """
 from __future__ import annotations
 
@@ -45,14 +48,40 @@ class SOEKernel:
         return np.sum(self.weights * np.exp(-self.rates * t), axis=-1)
 
 
+RADAU_NODES = 3
+
+
+def _radau_at_zero(x, v, m):
+    """m-node Gauss–Radau rule with a fixed node at 0 for the measure Σ v_k δ(x − x_k), x_k > 0.
+
+    Gauss rule (Lanczos on diag(x) with full reorthogonalisation) for the measure x·v, whose
+    weights divided by the nodes are the free Radau weights; the fixed node takes the rest of
+    the mass. Returns (weight at 0, nodes, weights), all weights positive.
+    """
+    u = x * v
+    q = np.sqrt(u / u.sum())
+    Q = [q]
+    diag, off = [], []
+    for j in range(m):
+        w = x * Q[-1]
+        diag.append(Q[-1] @ w)
+        for qq in Q:
+            w -= (qq @ w) * qq
+        if j < m - 1:
+            off.append(np.linalg.norm(w))
+            Q.append(w / off[-1])
+    nodes, vecs = np.linalg.eigh(np.diag(diag) + np.diag(off, 1) + np.diag(off, -1))
+    weights = u.sum() * vecs[0] ** 2 / nodes
+    return v.sum() - weights.sum(), nodes, weights
+
+
 def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon: float = 1e4) -> SOEKernel:
     """Positive-weight sum-of-exponentials for D^α with relative accuracy ~`tolerance`.
 
     fastest: the highest angular frequency (rad/s) that must be represented accurately (the
     highest natural frequency of the train); horizon: the longest time (s) for which the slow
     part must be exact. The node spacing follows the trapezoid error exp(−π²/h); the band is
-    wide enough that the spring and dashpot lumps err by less than `tolerance` inside
-    [1/horizon, fastest].
+    wide enough that the condensed tails err by less than `tolerance` inside [1/horizon, fastest].
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha = {alpha!r} is out of range; valid range [0, 1]")
@@ -65,14 +94,20 @@ def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon
     s = math.sin(math.pi * alpha) / math.pi
     tol = tolerance / 10.0
     h = math.pi ** 2 / math.log(1.0 / tol)
-    # slow lump: relative error ~ (z_lo/ω)^{1+α}; fast lump: ~ (ω/z_hi)^{2−α}
-    z_lo = tol ** (1.0 / (1.0 + alpha)) / horizon
-    z_hi = fastest * tol ** (-1.0 / (2.0 - alpha))
+    m = RADAU_NODES
+    z_lo = tol ** (1.0 / (2 * m + 1)) / horizon
+    z_hi = fastest * tol ** (-1.0 / (2 * m + 1))
     n = max(2, math.ceil(math.log(z_hi / z_lo) / h))
     x = math.log(z_lo) + h * (np.arange(n) + 0.5)
-    # Σ_{k≥1} s·h·e^{α(x_0 − kh)}·1  and  Σ_{k≥1} s·h·e^{(α−1)(x_{n−1} + kh)}·p: the sum's own tails
-    spring = s * h * math.exp(alpha * (x[0] - h)) / -math.expm1(-alpha * h)
-    dashpot = s * h * math.exp((alpha - 1.0) * (x[-1] + h)) / -math.expm1((alpha - 1.0) * h)
-    rates = np.concatenate(([0.0], np.exp(x)))
-    weights = np.concatenate(([spring], s * h * np.exp(alpha * x)))
-    return SOEKernel(alpha, rates, weights, dashpot)
+    # the trapezoid nodes beyond the band, k = 1..K, and the geometric remainder past K
+    k = np.arange(1, math.ceil(80.0 / h) + 1)
+    x_slow, x_fast = x[0] - h * k, x[-1] + h * k
+    w_slow = s * h * np.exp(alpha * x_slow)
+    v_fast = s * h * np.exp((alpha - 1.0) * x_fast)  # w/z of the fast nodes
+    rest_slow = w_slow[-1] * math.exp(-alpha * h) / -math.expm1(-alpha * h)
+    rest_fast = v_fast[-1] * math.exp((alpha - 1.0) * h) / -math.expm1((alpha - 1.0) * h)
+    spring, z_s, w_s = _radau_at_zero(np.exp(x_slow), w_slow, m)
+    dashpot, y_f, v_f = _radau_at_zero(np.exp(-x_fast), v_fast, m)
+    rates = np.concatenate(([0.0], z_s, np.exp(x), 1.0 / y_f))
+    weights = np.concatenate(([spring + rest_slow], w_s, s * h * np.exp(alpha * x), v_f / y_f))
+    return SOEKernel(alpha, rates, weights, dashpot + rest_fast)

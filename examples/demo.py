@@ -1,0 +1,157 @@
+#!/usr/bin/env python3
+"""Demo: run GearTransmission.fmu's default experiment with `fmpy simulate` and a torque input file.
+
+    python examples/demo.py [--fmu dist/GearTransmission.fmu] [--input examples/demo_input.csv]
+                            [--out out] [--start-values NAME VALUE ...]
+
+The input file (examples/demo_input.csv) steps the Table 1 pinion torque (100 N.m) on at
+t = 1 ms against the Table 1 output load (-258.4 N.m, resisting). The two torques do not balance
+(a balancing load would be about -542 N.m), so the train accelerates while the meshes ring out.
+The script calls the `fmpy simulate` command line, prints a short summary (speeds, mesh forces,
+final deflections against the quasi-static ones) and writes out/demo.png (angles, speeds, mesh
+forces) and out/demo_result.csv.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+RPM = 60.0 / (2.0 * math.pi)
+OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
+           "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+
+
+def run_fmpy(fmu: Path, input_file: Path, result: Path, start_values: list[str]) -> None:
+    cmd = [sys.executable, "-m", "fmpy", "simulate", str(fmu), "--input-file", str(input_file),
+           "--output-file", str(result), "--output-variables", *OUTPUTS]
+    if start_values:
+        cmd += ["--start-values", *start_values]
+    print("$ fmpy simulate " + " ".join(cmd[4:]))
+    subprocess.run(cmd, check=True, env=single_threaded_blas())
+
+
+def single_threaded_blas() -> dict:
+    """Environment for the simulation process: BLAS on one thread unless the user chose otherwise.
+
+    The solver works with ~150x150 matrices; multi-threaded BLAS only adds overhead there (a
+    matrix exponential per new step size takes ~15 ms on one thread and can take ~0.3 s with
+    threads competing on a busy machine).
+    """
+    env = dict(os.environ)
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    return env
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    names = [n.strip().strip('"') for n in rows[0]]
+    data = np.array([[float(x) for x in r] for r in rows[1:] if r])
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def quasi_static(input_file: Path, start_values: list[str]):
+    """Quasi-static mesh deflections and forces for the final torques (library, for comparison)."""
+    sys.path.insert(0, str(ROOT / "fmu_src"))
+    from fracgear import GearTrain
+    from fracgear.train import PARAMETER_BY_NAME
+
+    params = {}
+    for name, value in zip(start_values[::2], start_values[1::2]):
+        if name in PARAMETER_BY_NAME:
+            params[name] = int(value) if PARAMETER_BY_NAME[name].integer else float(value)
+    train = GearTrain(**params)
+    inp = read_csv(input_file)
+    tau = np.array([inp.get(k, np.zeros(1))[-1] for k in ("tau_in", "tau_mid", "tau_out")])
+    delta = train.static_deflection(tau)
+    return train, tau, delta, train.stiffnesses * delta
+
+
+def summary(res: dict[str, np.ndarray], train, tau, delta_qs, force_qs) -> str:
+    t = res["time"]
+    i12, i34, i = train.ratios
+    last = {k: v[-1] for k, v in res.items()}
+    lines = [
+        f"GearTransmission demo: t = 0 .. {t[-1]:g} s, {len(t) - 1} communication steps",
+        f"final torques: tau_in = {tau[0]:g} N.m, tau_mid = {tau[1]:g} N.m, tau_out = {tau[2]:g} N.m "
+        f"(balancing load: {-tau[0] * i:.1f} N.m)",
+        "final speeds: " + ", ".join(f"{k} = {last[k] * RPM:.1f} rpm" for k in ("omega_in", "omega_mid", "omega_out"))
+        + f"; omega_in/omega_out = {last['omega_in'] / last['omega_out']:.4f} (ratio {i:.4f})"
+        if last["omega_out"] != 0 else "final speeds: 0",
+    ]
+    for k in (1, 2):
+        f = res[f"F_mesh_{k}"]
+        lines.append(f"mesh {k}: F_mesh_{k} max {f.max() / 1e3:.3f} kN, min {f.min() / 1e3:.3f} kN, "
+                     f"final {f[-1] / 1e3:.3f} kN (quasi-static {force_qs[k - 1] / 1e3:.3f} kN)")
+    for k in (1, 2):
+        lines.append(f"final deflection delta_{k} = {last[f'delta_{k}'] * 1e6:.4f} um "
+                     f"(quasi-static {delta_qs[k - 1] * 1e6:.4f} um)")
+    return "\n".join(lines)
+
+
+def plot(res: dict[str, np.ndarray], png: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t_ms = res["time"] * 1e3
+    fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    for k, label in (("theta_in", "pinion"), ("theta_mid", "intermediate"), ("theta_out", "output")):
+        ax[0].plot(t_ms, res[k], label=label)
+    ax[0].set_ylabel("angle (rad)")
+    for k, label in (("omega_in", "pinion"), ("omega_mid", "intermediate"), ("omega_out", "output")):
+        ax[1].plot(t_ms, res[k] * RPM, label=label)
+    ax[1].set_ylabel("speed (rpm)")
+    for k, label in (("F_mesh_1", "stage 1"), ("F_mesh_2", "stage 2")):
+        ax[2].plot(t_ms, res[k] / 1e3, label=label)
+    ax[2].set_ylabel("tooth force (kN)")
+    ax[2].set_xlabel("time (ms)")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="upper left")
+    fig.suptitle("GearTransmission.fmu: Table 1 pinion torque stepped on against the output load")
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
+    ap.add_argument("--input", type=Path, default=HERE / "demo_input.csv")
+    ap.add_argument("--out", type=Path, default=ROOT / "out", help="folder for demo.png and demo_result.csv")
+    ap.add_argument("--start-values", nargs="*", default=[], metavar="NAME VALUE",
+                    help="start values passed to fmpy simulate (pairs)")
+    args = ap.parse_args(argv)
+    if len(args.start_values) % 2:
+        ap.error("--start-values takes NAME VALUE pairs")
+    if not args.fmu.exists():
+        ap.error(f"{args.fmu} not found: build it with `make fmus` (or python build_fmu.py)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    result = args.out / "demo_result.csv"
+    run_fmpy(args.fmu, args.input, result, args.start_values)
+    res = read_csv(result)
+    missing = [k for k in OUTPUTS if k not in res]
+    if missing:
+        raise SystemExit(f"result lacks {missing}")
+    train, tau, delta_qs, force_qs = quasi_static(args.input, args.start_values)
+    print(summary(res, train, tau, delta_qs, force_qs))
+    png = args.out / "demo.png"
+    plot(res, png)
+    print(f"wrote {result} and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

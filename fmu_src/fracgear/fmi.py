@@ -1,0 +1,829 @@
+"""FMI plumbing shared by the FMI 2.0 and FMI 3.0 slaves (no physics here).
+
+The slave classes in ``fmu_src/`` (pythonfmu for FMI 2.0, pythonfmu3 for FMI 3.0) are thin: they
+combine :class:`GearTransmissionMixin` with the pythonfmu base class and supply the few things
+that differ between the two FMI versions (status enum, variable classes, XML dialect). This
+module holds
+
+- the variable table (:data:`VARIABLES`): gear parameters taken from ``train.PARAMETERS``, the
+  solver settings, initial conditions, the torque inputs and the outputs, with units,
+  descriptions, start values and ranges;
+- the unit definitions and the XML post-processing that gives the modelDescription its units,
+  ranges, ``DefaultExperiment`` and ``ModelStructure`` (pythonfmu 0.7.0 writes none of these);
+- the callbacks: parameter checks, initialisation (``GearTrain`` + ``make_stepper``), ``do_step``,
+  fast getters/setters, logging with FMI status, FMU state get/set;
+- an exact, pickle-free serialisation of FMU states (numpy arrays bit for bit).
+
+No callback lets an exception escape into pythonfmu: there an exception becomes ``Fatal`` and
+the Python instance is released. Errors are logged (they reach the importer when logging is on)
+and reported through the only status channel pythonfmu offers, ``do_step``: an invalid
+parameter set makes every ``doStep`` fail, non-finite inputs make the step fail without
+touching the state (FMI 2.0: ``fmi2Discard``; FMI 3.0: ``fmi3Error`` resp. ``fmi3Discard``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any, Optional
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+
+from . import __version__
+from .steppers import OUTPUT_NAMES, SOLVERS, make_stepper
+from .train import PARAMETERS, GearTrain
+
+MODEL_NAME = "GearTransmission"
+MODEL_DESCRIPTION = ("Two-stage spur gear transmission with fractional Kelvin-Voigt tooth coupling "
+                     "(Hedrih & Nikolic-Stanojevic 2010, corrected): torque inputs, angle/speed/"
+                     "mesh deflection/tooth force outputs")
+AUTHOR = "fracgear"
+LICENSE = "MIT"
+
+DEFAULT_START_TIME = 0.0
+DEFAULT_STOP_TIME = 0.01     # s: a load step at 1 ms has rung out (modes at 5.6 and 10.5 kHz)
+DEFAULT_STEP_SIZE = 1e-5     # s: ~10 samples per period of the fastest mode
+
+# Range of the memory solver's `tolerance` as enforced by fracgear.steppers.MemoryStepper.
+TOLERANCE_RANGE = (1e-12, 1e-2)
+
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+DEG_PER_RAD = 180.0 / math.pi
+
+# Base-unit exponents (FMI UnitDefinitions). Units not listed get no BaseUnit: the fractional
+# coefficients' unit N.s^alpha/m has a non-integer exponent of s that FMI cannot express.
+BASE_UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "m": {"m": 1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+}
+DISPLAY_UNITS: dict[str, tuple[tuple[str, float], ...]] = {
+    "rad/s": (("rpm", RPM_PER_RAD_S),),
+    "rad": (("deg", DEG_PER_RAD),),
+}
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable.
+
+    kind: "real" | "integer" | "boolean" | "string"; role: "parameter" (gear parameter of
+    GearTrain), "setting" (solver settings, initial conditions), "input" or "output";
+    index: position in the torque vector (inputs) or in ``stepper.outputs`` (outputs).
+    """
+
+    name: str
+    kind: str
+    role: str
+    description: str
+    unit: Optional[str] = None
+    start: Any = None
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    display_unit: Optional[str] = None
+    index: int = -1
+
+    @property
+    def causality(self) -> str:
+        return {"parameter": "parameter", "setting": "parameter"}.get(self.role, self.role)
+
+    @property
+    def variability(self) -> str:
+        return "fixed" if self.causality == "parameter" else "continuous"
+
+
+def _gear_parameter(p) -> Var:
+    description = p.description
+    if p.unit.startswith("N.s^"):
+        description += (f" (unit {p.unit}: the exponent of s is fractional, so the unit has no FMI "
+                        "base-unit definition)")
+    return Var(
+        name=p.name, kind="integer" if p.integer else "real", role="parameter",
+        description=description, unit=p.unit, start=p.default,
+        minimum=p.minimum if math.isfinite(p.minimum) else None,
+        maximum=p.maximum if math.isfinite(p.maximum) else None,
+        display_unit="deg" if p.unit == "rad" else None,
+    )
+
+
+_SHAFTS = (("in", "pinion shaft (gear 1)"), ("mid", "intermediate shaft (gears 2 and 3)"),
+           ("out", "output shaft (gear 4)"))
+
+
+def _build_table() -> tuple[Var, ...]:
+    v: list[Var] = [_gear_parameter(p) for p in PARAMETERS]
+    v.append(Var("solver", "string", "setting",
+                 f"solver: {', '.join(repr(s) for s in SOLVERS)} ('memory': exact stepping of a "
+                 "sum-of-exponentials kernel, any step; 'modal': the paper's modal series, needs "
+                 "proportional coupling; 'reference': full-history Newmark scheme, constant step)",
+                 start="memory"))
+    v.append(Var("tolerance", "real", "setting",
+                 "target relative accuracy of the memory solver's fractional kernel",
+                 unit="1", start=1e-6, minimum=TOLERANCE_RANGE[0], maximum=TOLERANCE_RANGE[1]))
+    for key, shaft in _SHAFTS:
+        v.append(Var(f"theta_{key}_0", "real", "setting",
+                     f"initial angle of the {shaft}, positive in its running direction",
+                     unit="rad", start=0.0))
+    for key, shaft in _SHAFTS:
+        v.append(Var(f"omega_{key}_0", "real", "setting",
+                     f"initial angular speed of the {shaft}, positive in its running direction",
+                     unit="rad/s", start=0.0, display_unit="rpm"))
+    v.append(Var("start_quasi_static", "boolean", "setting",
+                 "start in the quasi-static state of the initial torques (mesh deflections balancing "
+                 "them, no start-up transient) on top of the initial angles",
+                 start=False))
+    v.append(Var("tau_in", "real", "input",
+                 "driving torque on the pinion shaft, positive in its running direction",
+                 unit="N.m", start=0.0, index=0))
+    v.append(Var("tau_mid", "real", "input",
+                 "external torque on the intermediate shaft (normally 0), positive in its running direction",
+                 unit="N.m", start=0.0, index=1))
+    v.append(Var("tau_out", "real", "input",
+                 "external torque on the output shaft, positive in its running direction "
+                 "(a resisting load is negative)",
+                 unit="N.m", start=0.0, index=2))
+    descriptions = {
+        "theta_in": ("angle of the pinion shaft, positive in its running direction", "rad", None),
+        "theta_mid": ("angle of the intermediate shaft, positive in its running direction", "rad", None),
+        "theta_out": ("angle of the output shaft, positive in its running direction", "rad", None),
+        "omega_in": ("angular speed of the pinion shaft", "rad/s", "rpm"),
+        "omega_mid": ("angular speed of the intermediate shaft", "rad/s", "rpm"),
+        "omega_out": ("angular speed of the output shaft", "rad/s", "rpm"),
+        "delta_1": ("stage 1 mesh deflection along the line of action, r_1*theta_in - r_2*theta_mid "
+                    "(positive when the pinion leads)", "m", None),
+        "delta_2": ("stage 2 mesh deflection along the line of action, r_3*theta_mid - r_4*theta_out "
+                    "(positive when the intermediate shaft leads)", "m", None),
+        "F_mesh_1": ("stage 1 tooth force c_1*delta_1 + c_alpha_1*D^alpha_1 delta_1 "
+                     "(positive when it resists the pinion and drives the intermediate shaft)", "N", None),
+        "F_mesh_2": ("stage 2 tooth force c_2*delta_2 + c_alpha_2*D^alpha_2 delta_2 "
+                     "(positive when it resists the intermediate shaft and drives the output shaft)", "N", None),
+    }
+    for i, name in enumerate(OUTPUT_NAMES):
+        d, unit, du = descriptions[name]
+        v.append(Var(name, "real", "output", d, unit=unit, display_unit=du, index=i))
+    names = [x.name for x in v]
+    assert len(set(names)) == len(names), "duplicate variable names"
+    return tuple(v)
+
+
+VARIABLES: tuple[Var, ...] = _build_table()
+VARIABLE_BY_NAME = {v.name: v for v in VARIABLES}
+GEAR_PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
+_PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS}
+INPUT_NAMES = tuple(v.name for v in VARIABLES if v.role == "input")
+_N_OUT = len(OUTPUT_NAMES)
+
+STATE_FORMAT = "fracgear-fmu-state"
+STATE_VERSION = 1
+
+
+# =================================================================================================
+# modelDescription
+# =================================================================================================
+def _fmt(x) -> str:
+    """Exact text for a start/min/max value (repr round-trips doubles; 16 digits do not always)."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        return repr(x)
+    return str(x)
+
+
+def units_used() -> list[str]:
+    seen: list[str] = []
+    for v in VARIABLES:
+        if v.unit and v.unit not in seen:
+            seen.append(v.unit)
+    if "s" not in seen:
+        seen.append("s")
+    return seen
+
+
+def unit_definitions() -> Element:
+    root = Element("UnitDefinitions")
+    for name in units_used():
+        u = SubElement(root, "Unit", name=name)
+        if name in BASE_UNITS:
+            SubElement(u, "BaseUnit", {k: str(e) for k, e in BASE_UNITS[name].items()})
+        for dname, factor in DISPLAY_UNITS.get(name, ()):
+            SubElement(u, "DisplayUnit", name=dname, factor=repr(factor))
+    return root
+
+
+def default_experiment() -> Element:
+    return Element("DefaultExperiment", startTime=_fmt(DEFAULT_START_TIME),
+                   stopTime=_fmt(DEFAULT_STOP_TIME), stepSize=_fmt(DEFAULT_STEP_SIZE))
+
+
+def _common_attributes(v: Var, vr: int) -> dict:
+    a = {"name": v.name, "valueReference": str(vr), "description": v.description,
+         "causality": v.causality, "variability": v.variability}
+    if v.causality == "parameter":
+        a["initial"] = "exact"
+    elif v.causality == "output":
+        a["initial"] = "calculated"
+    return a
+
+
+def _number_attributes(v: Var) -> dict:
+    a = {}
+    if v.kind == "real":
+        if v.unit:
+            a["unit"] = v.unit
+        if v.display_unit:
+            a["displayUnit"] = v.display_unit
+    if v.minimum is not None:
+        a["min"] = _fmt(int(v.minimum) if v.kind == "integer" else float(v.minimum))
+    if v.maximum is not None:
+        a["max"] = _fmt(int(v.maximum) if v.kind == "integer" else float(v.maximum))
+    if v.start is not None and v.kind != "string":
+        a["start"] = _fmt(v.start)
+    return a
+
+
+_FMI2_TYPES = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
+_FMI3_TYPES = {"real": "Float64", "integer": "Int32", "boolean": "Boolean", "string": "String"}
+
+
+def model_variables_fmi2() -> Element:
+    root = Element("ModelVariables")
+    for vr, v in enumerate(VARIABLES):
+        sv = SubElement(root, "ScalarVariable", _common_attributes(v, vr))
+        a = _number_attributes(v)
+        if v.kind == "string":
+            a["start"] = str(v.start)
+        SubElement(sv, _FMI2_TYPES[v.kind], a)
+    return root
+
+
+def model_structure_fmi2() -> Element:
+    root = Element("ModelStructure")
+    outputs = SubElement(root, "Outputs")
+    initial = SubElement(root, "InitialUnknowns")
+    for i, v in enumerate(VARIABLES):
+        if v.causality == "output":
+            # outputs are states of the train: no direct feed-through from the torque inputs
+            SubElement(outputs, "Unknown", index=str(i + 1), dependencies="")
+            # in initialisation they depend on the parameters and (quasi-static start) the inputs
+            SubElement(initial, "Unknown", index=str(i + 1))
+    return root
+
+
+FMI3_TIME_VR = 0
+FMI3_VR_OFFSET = 1   # value reference of VARIABLES[k] in the FMI 3.0 FMU is k + 1 (0 is time)
+
+
+def model_variables_fmi3() -> Element:
+    root = Element("ModelVariables")
+    SubElement(root, "Float64", name="time", valueReference=str(FMI3_TIME_VR),
+               description="simulation time", causality="independent", variability="continuous",
+               unit="s")
+    for k, v in enumerate(VARIABLES):
+        a = _common_attributes(v, k + FMI3_VR_OFFSET)
+        a.update(_number_attributes(v))
+        el = SubElement(root, _FMI3_TYPES[v.kind], a)
+        if v.kind == "string":
+            SubElement(el, "Start", value=str(v.start))
+    return root
+
+
+def model_structure_fmi3() -> Element:
+    root = Element("ModelStructure")
+    outs = [k + FMI3_VR_OFFSET for k, v in enumerate(VARIABLES) if v.causality == "output"]
+    for vr in outs:
+        SubElement(root, "Output", valueReference=str(vr), dependencies="")
+    for vr in outs:
+        SubElement(root, "InitialUnknown", valueReference=str(vr))
+    return root
+
+
+def _replace_or_insert(root: Element, new: Element, after: tuple[str, ...]) -> None:
+    """Put `new` in root, replacing an element of the same tag, else after the last of `after`."""
+    for i, child in enumerate(list(root)):
+        if child.tag == new.tag:
+            root.remove(child)
+            root.insert(i, new)
+            return
+    pos = 0
+    for i, child in enumerate(list(root)):
+        if child.tag in after:
+            pos = i + 1
+    root.insert(pos, new)
+
+
+def finish_model_description(root: Element, fmi_version: str) -> Element:
+    """Complete the modelDescription written by pythonfmu/pythonfmu3 (in place; returns root).
+
+    Sets model metadata and capability flags, and replaces UnitDefinitions, DefaultExperiment,
+    ModelVariables and ModelStructure by the ones generated from the variable table.
+    """
+    root.set("description", MODEL_DESCRIPTION)
+    root.set("author", AUTHOR)
+    root.set("license", LICENSE)
+    root.set("version", __version__)
+    root.set("variableNamingConvention", "structured")
+    cs = root.find("CoSimulation")
+    if cs is None:
+        raise RuntimeError("modelDescription has no CoSimulation element")
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+    if fmi_version == "2.0":
+        cs.set("canGetAndSetFMUstate", "true")
+        cs.set("canSerializeFMUstate", "true")
+        cs.set("canInterpolateInputs", "false")
+        cs.set("canNotUseMemoryManagementFunctions", "true")
+        head = ("CoSimulation", "ModelExchange")
+        _replace_or_insert(root, unit_definitions(), head)
+        _replace_or_insert(root, default_experiment(), head + ("UnitDefinitions", "TypeDefinitions", "LogCategories"))
+        _replace_or_insert(root, model_variables_fmi2(), head + ("UnitDefinitions", "TypeDefinitions",
+                                                                 "LogCategories", "DefaultExperiment",
+                                                                 "VendorAnnotations"))
+        _replace_or_insert(root, model_structure_fmi2(), ("ModelVariables",))
+    elif fmi_version == "3.0":
+        cs.set("canGetAndSetFMUState", "true")
+        cs.set("canSerializeFMUState", "true")
+        head = ("ModelExchange", "CoSimulation", "ScheduledExecution")
+        _replace_or_insert(root, unit_definitions(), head)
+        _replace_or_insert(root, default_experiment(), head + ("UnitDefinitions", "TypeDefinitions", "LogCategories"))
+        _replace_or_insert(root, model_variables_fmi3(), head + ("UnitDefinitions", "TypeDefinitions",
+                                                                 "LogCategories", "DefaultExperiment"))
+        _replace_or_insert(root, model_structure_fmi3(), ("ModelVariables",))
+    else:
+        raise ValueError(f"unsupported FMI version {fmi_version!r}")
+    return root
+
+
+# =================================================================================================
+# FMU state serialisation: JSON structure + raw array bytes, exact and without pickle
+# =================================================================================================
+_MAGIC = b"FRACGEAR-FMU-STATE\x00"
+
+
+def state_to_bytes(state: Any) -> bytes:
+    """Serialise a state made of dict/list/tuple/str/bool/int/float/None/complex/numpy arrays."""
+    blobs: list[bytes] = []
+    offset = [0]
+
+    def enc(x):
+        if x is None or isinstance(x, (bool, str)):
+            return x
+        if isinstance(x, float):        # includes np.float64; repr round-trips, NaN/inf allowed
+            return float(x)
+        if isinstance(x, int):
+            return int(x)
+        if isinstance(x, np.ndarray) or isinstance(x, np.generic):
+            a = np.asarray(x)
+            if a.dtype.hasobject:
+                raise TypeError("object arrays cannot be serialised")
+            raw = np.ascontiguousarray(a).tobytes()
+            blobs.append(raw)
+            d = {"__ndarray__": [offset[0], len(raw)], "dtype": a.dtype.str, "shape": list(a.shape),
+                 "scalar": isinstance(x, np.generic)}
+            offset[0] += len(raw)
+            return d
+        if isinstance(x, complex):
+            return {"__complex__": [x.real, x.imag]}
+        if isinstance(x, tuple):
+            return {"__tuple__": [enc(i) for i in x]}
+        if isinstance(x, list):
+            return [enc(i) for i in x]
+        if isinstance(x, dict):
+            if not all(isinstance(k, str) for k in x):
+                raise TypeError("state dict keys must be strings")
+            if any(k.startswith("__") and k.endswith("__") for k in x):
+                return {"__dict__": {k: enc(i) for k, i in x.items()}}
+            return {k: enc(i) for k, i in x.items()}
+        raise TypeError(f"cannot serialise a {type(x).__name__} in an FMU state")
+
+    header = json.dumps(enc(state), allow_nan=True, separators=(",", ":")).encode("utf-8")
+    return _MAGIC + struct.pack("<Q", len(header)) + header + b"".join(blobs)
+
+
+def state_from_bytes(data: bytes) -> Any:
+    """Inverse of state_to_bytes; raises ValueError on malformed input."""
+    data = bytes(data)
+    if not data.startswith(_MAGIC):
+        raise ValueError("not a serialised GearTransmission FMU state (bad magic)")
+    pos = len(_MAGIC)
+    if len(data) < pos + 8:
+        raise ValueError("truncated FMU state")
+    (n,) = struct.unpack_from("<Q", data, pos)
+    pos += 8
+    if len(data) < pos + n:
+        raise ValueError("truncated FMU state")
+    try:
+        tree = json.loads(data[pos:pos + n].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"corrupt FMU state header: {e}") from None
+    blob = memoryview(data)[pos + n:]
+
+    def dec(x):
+        if isinstance(x, list):
+            return [dec(i) for i in x]
+        if isinstance(x, dict):
+            if "__ndarray__" in x:
+                off, size = x["__ndarray__"]
+                if off < 0 or size < 0 or off + size > len(blob):
+                    raise ValueError("corrupt FMU state: array outside the data")
+                dt = np.dtype(x["dtype"])
+                if dt.hasobject:
+                    raise ValueError("corrupt FMU state: object array")
+                a = np.frombuffer(blob[off:off + size], dtype=dt).reshape(x["shape"]).copy()
+                return a[()] if x.get("scalar") else a
+            if "__complex__" in x:
+                return complex(*x["__complex__"])
+            if "__tuple__" in x:
+                return tuple(dec(i) for i in x["__tuple__"])
+            if "__dict__" in x:
+                return {k: dec(i) for k, i in x["__dict__"].items()}
+            return {k: dec(i) for k, i in x.items()}
+        return x
+
+    try:
+        return dec(tree)
+    except (TypeError, KeyError) as e:
+        raise ValueError(f"corrupt FMU state: {e}") from None
+
+
+# =================================================================================================
+# the slave behaviour
+# =================================================================================================
+_STATUS_OK, _STATUS_WARNING, _STATUS_DISCARD, _STATUS_ERROR = 0, 1, 2, 3
+
+
+class GearTransmissionMixin:
+    """Behaviour shared by both slaves; combine as ``class X(GearTransmissionMixin, FmiNSlave)``.
+
+    The concrete class sets:
+      ``_status``   the FMI status enum (Fmi2Status / Fmi3Status), used for logging;
+      ``_vr_offset`` value reference of VARIABLES[0] (0 in FMI 2.0, 1 in FMI 3.0 after `time`);
+      ``_time_vr``  value reference of the independent variable or None;
+      ``_fmi_version`` "2.0" or "3.0";
+      ``_printf_logger`` True when the importer's logger formats the message printf-style (FMI 2.0);
+    and implements ``_register(var, vr, getter, setter)`` (create the pythonfmu variable),
+    ``_register_time(vr, getter)`` (FMI 3.0 only),
+    ``_step_ok()``, ``_step_failed(status)`` (the do_step return values).
+    """
+
+    _status = None
+    _printf_logger = False
+    _vr_offset = 0
+    _time_vr: Optional[int] = None
+    _fmi_version = "2.0"
+
+    # --- construction ----------------------------------------------------------------------------
+    def _setup_gear(self):
+        """Call from __init__ after the pythonfmu base __init__."""
+        self.modelName = type(self).__name__
+        self.description = MODEL_DESCRIPTION
+        self.author = AUTHOR
+        self.license = LICENSE
+        self.version = __version__
+        n = self._vr_offset + len(VARIABLES)
+        # All values by value reference (Python objects), outputs refreshed lazily after a step.
+        self._vals: list = [None] * n
+        self._kind: list = [None] * n
+        self._tau = np.zeros(3)
+        self._start_time = DEFAULT_START_TIME   # from setupExperiment (FMI 2.0; pythonfmu3 does not pass it)
+        self._t_comm = DEFAULT_START_TIME       # current communication point (end of the last step)
+        self._stepper = None
+        self._stepper_key = None
+        self._error: Optional[str] = None     # reason why the instance cannot step
+        self._init_mode = False
+        self._initialized = False
+        self._stale = False
+        self._dirty = True
+        self._input_slot: dict[int, int] = {}
+        self._out_slice = slice(0, 0)
+        out_vrs = []
+        if self._time_vr is not None:
+            self._kind[self._time_vr] = "real"
+            self._vals[self._time_vr] = self._start_time
+            self._register_time(self._time_vr, self._make_getter(self._time_vr))
+        for k, v in enumerate(VARIABLES):
+            vr = k + self._vr_offset
+            self._kind[vr] = v.kind
+            self._vals[vr] = v.start if v.role != "output" else 0.0
+            if v.role == "input":
+                self._input_slot[vr] = v.index
+                self._tau[v.index] = float(v.start)
+            elif v.role == "output":
+                out_vrs.append(vr)
+            self._register(v, vr, self._make_getter(vr), self._make_setter(vr))
+        assert out_vrs == list(range(out_vrs[0], out_vrs[0] + _N_OUT)), "outputs must be contiguous"
+        self._out_slice = slice(out_vrs[0], out_vrs[0] + _N_OUT)
+        self._out_vrs = frozenset(out_vrs)
+        self._logged = False
+        self._real_vrs = frozenset(i for i, k in enumerate(self._kind) if k == "real")
+        self._int_vrs = frozenset(i for i, k in enumerate(self._kind) if k == "integer")
+        self._bool_vrs = frozenset(i for i, k in enumerate(self._kind) if k == "boolean")
+        self._str_vrs = frozenset(i for i, k in enumerate(self._kind) if k == "string")
+        self._index_of = {v.name: k + self._vr_offset for k, v in enumerate(VARIABLES)}
+
+    def _make_getter(self, vr):
+        def getter():
+            if self._stale:
+                self._refresh()
+            return self._vals[vr]
+        return getter
+
+    def _make_setter(self, vr):
+        if VARIABLES[vr - self._vr_offset].role == "output":
+            return None
+        return lambda value: self._set_values((vr,), (value,), self._kind[vr])
+
+    # --- logging ---------------------------------------------------------------------------------
+    def _log(self, msg: str, level: int):
+        try:
+            if self._printf_logger:
+                msg = msg.replace("%", "%%")   # the FMI 2.0 logger treats the message as a format string
+            self.log(msg, self._status(level))
+        except Exception:   # never let logging raise into pythonfmu
+            pass
+
+    # --- values ----------------------------------------------------------------------------------
+    def _refresh(self):
+        """Copy the stepper outputs (and time) into the value list after a step."""
+        st = self._stepper
+        if st is not None:
+            self._vals[self._out_slice] = st.outputs.tolist()
+            if self._time_vr is not None:
+                self._vals[self._time_vr] = self._t_comm
+        self._stale = False
+
+    def _get_values(self, vrs, allowed, kind, default):
+        if self._stale:
+            self._refresh()
+        if self._dirty and self._init_mode and not self._out_vrs.isdisjoint(vrs):
+            self._prepare()   # outputs read in initialisation mode
+        vals = self._vals
+        try:
+            if allowed.issuperset(vrs):
+                return [vals[vr] for vr in vrs]
+        except TypeError:
+            pass
+        bad = [vr for vr in vrs if vr not in allowed]
+        self._log(f"get {kind}: value reference(s) {bad} are not {kind} variables", _STATUS_ERROR)
+        return [vals[vr] if vr in allowed else default for vr in vrs]
+
+    def _set_values(self, vrs, values, kind):
+        slots = self._input_slot
+        for vr, x in zip(vrs, values):
+            slot = slots.get(vr)
+            if slot is not None:
+                # inputs: stored as is; non-finite values are rejected by do_step
+                try:
+                    x = float(x)
+                except (TypeError, ValueError):
+                    self._log(f"{VARIABLES[vr - self._vr_offset].name} = {x!r} is not a number; ignored", _STATUS_ERROR)
+                    continue
+                self._tau[slot] = x
+                self._vals[vr] = x
+                if not self._initialized:
+                    self._dirty = True    # a quasi-static start depends on the initial torques
+                continue
+            self._set_parameter(vr, x, kind)
+
+    def _set_parameter(self, vr, x, kind):
+        k = vr - self._vr_offset
+        if not (0 <= k < len(VARIABLES)) or self._kind[vr] != kind:
+            self._log(f"set {kind}: value reference {vr} is not a settable {kind} variable; ignored", _STATUS_ERROR)
+            return
+        v = VARIABLES[k]
+        if v.role == "output":
+            self._log(f"{v.name} is an output and cannot be set; ignored", _STATUS_ERROR)
+            return
+        if self._initialized:
+            self._log(f"{v.name} is a fixed parameter and cannot be changed after initialisation "
+                      f"(value {x!r} ignored)", _STATUS_ERROR)
+            return
+        try:
+            x = {"real": float, "integer": int, "boolean": bool, "string": str}[kind](x)
+        except (TypeError, ValueError):
+            self._log(f"{v.name} = {x!r} is not a {kind}; ignored", _STATUS_ERROR)
+            return
+        problem = self._check_value(v, x)
+        if problem:
+            self._log(problem + " (initialisation will fail unless it is corrected)", _STATUS_WARNING)
+        self._vals[vr] = x
+        self._dirty = True
+
+    @staticmethod
+    def _check_value(v: Var, x) -> Optional[str]:
+        """Range check of a single value; None when valid (cross-checks happen at initialisation)."""
+        if v.role == "parameter":
+            try:
+                _PARAMETER_BY_NAME[v.name].check(x)
+            except ValueError as e:
+                return str(e)
+            return None
+        if v.name == "solver":
+            if x not in SOLVERS:
+                return f"solver = {x!r} is unknown; valid values: {', '.join(SOLVERS)}"
+            return None
+        if v.name == "tolerance":
+            lo, hi = TOLERANCE_RANGE
+            if not (math.isfinite(x) and lo <= x <= hi):
+                return f"tolerance = {x!r} is out of range; valid range [{lo:g}, {hi:g}]"
+            return None
+        if v.kind == "real" and not math.isfinite(x):
+            return f"{v.name} = {x!r} is out of range; valid range: finite numbers ({v.unit})"
+        return None
+
+    def _value(self, name):
+        return self._vals[self._index_of[name]]
+
+    # --- initialisation ------------------------------------------------------------------------
+    def _settings(self):
+        gear = {n: self._value(n) for n in GEAR_PARAMETER_NAMES}
+        solver = self._value("solver")
+        tol = self._value("tolerance")
+        theta0 = tuple(self._value(f"theta_{k}_0") for k, _ in _SHAFTS)
+        omega0 = tuple(self._value(f"omega_{k}_0") for k, _ in _SHAFTS)
+        qs = bool(self._value("start_quasi_static"))
+        return gear, solver, tol, theta0, omega0, qs
+
+    def _prepare(self):
+        """Build GearTrain and stepper from the current values (errors are logged, not raised)."""
+        gear, solver, tol, theta0, omega0, qs = self._settings()
+        key = (tuple(gear.values()), solver, tol, theta0, omega0, qs, tuple(self._tau) if qs else None)
+        self._logged = False
+        if key == self._stepper_key:
+            self._dirty = False
+            return self._stepper is not None
+        self._stepper = None
+        self._stepper_key = key
+        self._dirty = False
+        problems = [p for p in (self._check_value(VARIABLE_BY_NAME[n], self._value(n))
+                                for n in VARIABLE_BY_NAME if VARIABLE_BY_NAME[n].role in ("parameter", "setting"))
+                    if p]
+        if problems:
+            return self._reject("; ".join(problems))
+        try:
+            train = GearTrain(**gear)
+            stepper = make_stepper(train, solver, tolerance=tol, theta0=theta0, omega0=omega0,
+                                   quasi_static_tau=self._tau.copy() if qs else None)
+        except ValueError as e:
+            return self._reject(str(e))
+        except Exception as e:  # noqa: BLE001 - nothing may escape into pythonfmu
+            return self._reject(f"{type(e).__name__}: {e}")
+        self._stepper = stepper
+        self._error = None
+        self._refresh()
+        return True
+
+    def _reject(self, reason):
+        self._error = f"invalid parameters: {reason}"
+        self._log(self._error, _STATUS_ERROR)
+        self._logged = True
+        return False
+
+    # --- FMI callbacks -------------------------------------------------------------------------
+    def setup_experiment(self, start_time=0.0, *args, **kwargs):
+        try:
+            t = float(start_time)
+            if math.isfinite(t):
+                self._start_time = t
+        except (TypeError, ValueError):
+            pass
+
+    def enter_initialization_mode(self, *args, **kwargs):
+        self._init_mode = True
+
+    def exit_initialization_mode(self):
+        self._init_mode = False
+        if not self._prepare() and not self._logged:
+            self._log(self._error, _STATUS_ERROR)
+        self._initialized = True
+        self._t_comm = self._start_time
+        if self._time_vr is not None:
+            self._vals[self._time_vr] = self._t_comm
+
+    def terminate(self):
+        pass
+
+    def do_step(self, current_time, step_size):
+        st = self._stepper
+        if st is None:
+            if not self._initialized:
+                self._log("doStep called before initialisation", _STATUS_ERROR)
+            else:
+                self._log(f"cannot step: {self._error}", _STATUS_ERROR)
+            return self._step_failed(_STATUS_ERROR)
+        try:
+            st.step(step_size, self._tau)
+        except ValueError as e:
+            self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) rejected, "
+                      f"state unchanged: {e}", _STATUS_DISCARD)
+            return self._step_failed(_STATUS_DISCARD)
+        except Exception as e:  # noqa: BLE001
+            self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: "
+                      f"{type(e).__name__}: {e}", _STATUS_ERROR)
+            return self._step_failed(_STATUS_ERROR)
+        self._t_comm = current_time + step_size
+        self._stale = True
+        return self._step_ok()
+
+    # --- FMU state -----------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        try:
+            if self._stale:
+                self._refresh()
+            st = self._stepper
+            return {
+                "format": STATE_FORMAT, "version": STATE_VERSION,
+                "values": {v.name: self._vals[k + self._vr_offset]
+                           for k, v in enumerate(VARIABLES) if v.role != "output"},
+                "start_time": self._start_time,
+                "time": self._t_comm,
+                "initialized": self._initialized,
+                "error": self._error,
+                "stepper": None if st is None else st.get_state(),
+            }
+        except Exception as e:  # noqa: BLE001
+            self._log(f"getFMUstate failed: {type(e).__name__}: {e}", _STATUS_ERROR)
+            return {"format": STATE_FORMAT, "invalid": f"getFMUstate failed: {e}"}
+
+    def _set_fmu_state(self, state):
+        try:
+            self._restore(state)
+        except Exception as e:  # noqa: BLE001
+            self._log(f"setFMUstate failed, state unchanged: {type(e).__name__}: {e}",
+                      _STATUS_ERROR)
+
+    def _restore(self, state):
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError("not a GearTransmission FMU state")
+        if "invalid" in state:
+            raise ValueError(state["invalid"])
+        if state.get("version") != STATE_VERSION:
+            raise ValueError(f"unsupported state version {state.get('version')!r}")
+        values = state["values"]
+        new_vals = list(self._vals)
+        new_tau = self._tau.copy()
+        for k, v in enumerate(VARIABLES):
+            if v.role == "output":
+                continue
+            x = values[v.name]
+            new_vals[k + self._vr_offset] = x
+            if v.role == "input":
+                new_tau[v.index] = float(x)
+        stepper, key = None, None
+        sst = state["stepper"]
+        if sst is not None:
+            old_vals = self._vals
+            self._vals = new_vals
+            try:
+                gear, solver, tol, theta0, omega0, qs = self._settings()
+            finally:
+                self._vals = old_vals
+            same = (self._stepper is not None and self._stepper_key is not None
+                    and self._stepper_key[:3] == (tuple(gear.values()), solver, tol))
+            if same:
+                stepper, key = self._stepper, self._stepper_key
+                backup = stepper.get_state()
+                try:
+                    stepper.set_state(sst)
+                except Exception:
+                    stepper.set_state(backup)
+                    raise
+            else:
+                stepper = make_stepper(GearTrain(**gear), solver, tolerance=tol)
+                stepper.set_state(sst)
+                key = (tuple(gear.values()), solver, tol, theta0, omega0, qs, tuple(new_tau) if qs else None)
+        # commit
+        self._vals = new_vals
+        self._tau[:] = new_tau
+        self._start_time = float(state["start_time"])
+        self._t_comm = float(state["time"])
+        self._initialized = bool(state["initialized"])
+        self._error = state["error"]
+        self._stepper = stepper
+        self._stepper_key = key
+        self._dirty = stepper is None and self._error is None
+        if stepper is None:
+            self._vals[self._out_slice] = [0.0] * _N_OUT
+        self._refresh()
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        try:
+            return state_to_bytes(state)
+        except Exception as e:  # noqa: BLE001
+            return state_to_bytes({"format": STATE_FORMAT, "invalid": f"serialisation failed: {e}"})
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        try:
+            return state_from_bytes(data)
+        except Exception as e:  # noqa: BLE001
+            return {"format": STATE_FORMAT, "invalid": f"deserialisation failed: {e}"}

@@ -1,0 +1,195 @@
+"""GearTransmission FMUs: build script, validators and the modelDescription contract."""
+import importlib.util
+import math
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fracgear import PARAMETERS
+from fracgear.fmi import BASE_UNITS, DEFAULT_STEP_SIZE, DEFAULT_STOP_TIME
+
+ROOT = Path(__file__).resolve().parents[1]
+INPUTS = ("tau_in", "tau_mid", "tau_out")
+OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
+           "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+OUTPUT_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("m", "m", "N", "N")
+SETTINGS = {"solver": "String", "tolerance": "Real", "start_quasi_static": "Boolean",
+            **{f"theta_{k}_0": "Real" for k in ("in", "mid", "out")},
+            **{f"omega_{k}_0": "Real" for k in ("in", "mid", "out")}}
+
+
+def load_build_module():
+    spec = importlib.util.spec_from_file_location("build_fmu", ROOT / "build_fmu.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def model_description(path):
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def variables(root):
+    """name -> (variable element, type element, type name) for FMI 2.0 and 3.0."""
+    out = {}
+    for el in root.find("ModelVariables"):
+        if el.tag == "ScalarVariable":
+            t = el[0]
+            out[el.get("name")] = (el, t, t.tag)
+        else:
+            out[el.get("name")] = (el, el, el.tag)
+    return out
+
+
+def test_fmpy_validate_reports_no_problems(fmu_path):
+    proc = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(fmu_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "No problems found" in proc.stdout
+
+
+def test_fmutool_check_is_compliant(fmu_path):
+    ok, text = load_build_module().validate_fmutool(fmu_path)
+    assert ok, text
+    version = "3.0" if "fmi3" in fmu_path.name else "2.0"
+    assert f"compliant with FMI-{version}" in text
+
+
+def test_capabilities_and_default_experiment(fmu_path):
+    root = model_description(fmu_path)
+    cs = root.find("CoSimulation")
+    fmi3 = root.get("fmiVersion") == "3.0"
+    state = "State" if fmi3 else "state"
+    for flag in ("canHandleVariableCommunicationStepSize", f"canGetAndSet{'FMU' + state}", f"canSerialize{'FMU' + state}"):
+        assert cs.get(flag) == "true", flag
+    assert cs.get("modelIdentifier") == ("GearTransmission_fmi3" if fmi3 else "GearTransmission")
+    de = root.find("DefaultExperiment")
+    assert float(de.get("startTime")) == 0.0
+    assert float(de.get("stopTime")) == DEFAULT_STOP_TIME
+    assert float(de.get("stepSize")) == DEFAULT_STEP_SIZE
+    assert root.get("description") and root.get("version")
+
+
+def test_variables_follow_the_contract(fmu_path):
+    root = model_description(fmu_path)
+    fmi3 = root.get("fmiVersion") == "3.0"
+    real, integer = ("Float64", "Int32") if fmi3 else ("Real", "Integer")
+    vs = variables(root)
+    units = {u.get("name"): u for u in root.find("UnitDefinitions")}
+    expected = {p.name for p in PARAMETERS} | set(SETTINGS) | set(INPUTS) | set(OUTPUTS) | ({"time"} if fmi3 else set())
+    assert set(vs) == expected
+    for name, (el, t, tag) in vs.items():
+        assert el.get("description"), name
+        if tag == real:
+            assert t.get("unit") in units, name        # every Real has a defined unit
+    for p in PARAMETERS:
+        el, t, tag = vs[p.name]
+        assert (el.get("causality"), el.get("variability"), el.get("initial")) == ("parameter", "fixed", "exact")
+        assert tag == (integer if p.integer else real), p.name
+        assert float(t.get("start")) == p.default, p.name
+        if tag == real:
+            assert t.get("unit") == p.unit
+        if math.isfinite(p.minimum):
+            assert float(t.get("min")) == p.minimum
+        if math.isfinite(p.maximum):
+            assert float(t.get("max")) == p.maximum
+    for name, kind in SETTINGS.items():
+        el, t, tag = vs[name]
+        assert el.get("causality") == "parameter" and tag == (real if kind == "Real" else kind)
+    assert (vs["solver"][1].get("start") if not fmi3 else vs["solver"][1].find("Start").get("value")) == "memory"
+    assert vs["start_quasi_static"][1].get("start") == "false"
+    for name in INPUTS:
+        el, t, tag = vs[name]
+        assert (el.get("causality"), el.get("variability"), t.get("unit"), float(t.get("start"))) == \
+            ("input", "continuous", "N.m", 0.0)
+    for name, unit in zip(OUTPUTS, OUTPUT_UNITS):
+        el, t, tag = vs[name]
+        assert (el.get("causality"), el.get("variability"), t.get("unit")) == ("output", "continuous", unit)
+    for name in ("omega_in", "omega_mid", "omega_out", "omega_in_0"):
+        assert vs[name][1].get("displayUnit") == "rpm"
+    # unit definitions: base units where FMI can express them, rpm display unit for speeds
+    for name, exps in BASE_UNITS.items():
+        if name in units:
+            base = units[name].find("BaseUnit")
+            assert {k: int(v) for k, v in base.attrib.items()} == exps, name
+    assert units["N.s^alpha_1/m"].find("BaseUnit") is None
+    rpm = units["rad/s"].find("DisplayUnit")
+    assert rpm.get("name") == "rpm" and float(rpm.get("factor")) == pytest.approx(60 / (2 * math.pi), rel=1e-15)
+
+
+def test_model_structure_lists_every_output(fmu_path):
+    root = model_description(fmu_path)
+    ms = root.find("ModelStructure")
+    if root.get("fmiVersion") == "3.0":
+        vr_of = {el.get("valueReference"): el.get("name") for el in root.find("ModelVariables")}
+        outs = [vr_of[e.get("valueReference")] for e in ms.findall("Output")]
+        init = [vr_of[e.get("valueReference")] for e in ms.findall("InitialUnknown")]
+        deps = [e.get("dependencies") for e in ms.findall("Output")]
+    else:
+        names = [el.get("name") for el in root.find("ModelVariables")]
+        outs = [names[int(e.get("index")) - 1] for e in ms.find("Outputs")]
+        init = [names[int(e.get("index")) - 1] for e in ms.find("InitialUnknowns")]
+        deps = [e.get("dependencies") for e in ms.find("Outputs")]
+    assert outs == list(OUTPUTS) and init == list(OUTPUTS)
+    assert deps == [""] * len(OUTPUTS)     # no direct feed-through from the torque inputs
+
+
+def test_resources_bundle_the_package_and_requirements(fmu_path):
+    with zipfile.ZipFile(fmu_path) as z:
+        names = set(z.namelist())
+        module = z.read("resources/slavemodule.txt").decode().strip()
+        req = z.read("resources/requirements.txt").decode()
+    expected_module = "GearTransmission_fmi3" if "fmi3" in fmu_path.name else "GearTransmission"
+    assert module == expected_module and f"resources/{module}.py" in names
+    for f in ("__init__.py", "fmi.py", "train.py", "steppers.py", "simulate.py", "kernels.py"):
+        assert f"resources/fracgear/{f}" in names
+    assert not any("__pycache__" in n for n in names)
+    pkgs = {line.split(">")[0].split("=")[0].strip() for line in req.splitlines() if line and not line.startswith("#")}
+    assert {"numpy", "scipy"} <= pkgs
+
+
+def test_build_only_one_fmu_into_a_folder(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(tmp_path), "--only", "fmi2",
+                           "--no-validate"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert sorted(p.name for p in tmp_path.glob("*.fmu")) == ["GearTransmission.fmu"]
+
+
+def test_validation_fails_loudly_on_a_broken_model_description(fmu2, tmp_path, capsys):
+    bad = tmp_path / "GearTransmission.fmu"
+    with zipfile.ZipFile(fmu2) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'<Unit name="N.m">', b'<Unit name="Nm">', 1)
+            zout.writestr(item, data)
+    build = load_build_module()
+    assert build.validate_fmpy(bad)                     # problems reported
+    assert build.validate([bad], smoke=False) is False
+    assert "FAIL fmpy validate" in capsys.readouterr().out
+
+
+def test_fmutool_failure_is_detected(fmu2, tmp_path):
+    bad = tmp_path / "GearTransmission.fmu"
+    with zipfile.ZipFile(fmu2) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'causality="input"', b'causality="inport"', 1)
+            zout.writestr(item, data)
+    ok, text = load_build_module().validate_fmutool(bad)
+    assert not ok and "ERROR" in text
+
+
+
+def test_docs_list_every_variable():
+    from fracgear.fmi import VARIABLES
+    text = (ROOT / "docs" / "fmu.md").read_text(encoding="utf-8")
+    missing = [v.name for v in VARIABLES if f"`{v.name}`" not in text]
+    assert not missing, f"docs/fmu.md does not mention {missing}"

@@ -1,0 +1,141 @@
+"""Bad parameters, bad inputs and bad calls: error status and log messages, never a dead instance.
+
+pythonfmu turns any exception in a callback into Fatal and releases the instance, and its only
+failure status is the one returned by doStep. So an invalid parameter set is reported (logged
+with status Error) when initialisation ends, and every doStep then fails: fmi2Discard (the only
+failure pythonfmu's FMI 2.0 doStep can return) or fmi3Error. The instance stays usable.
+"""
+import math
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+
+DISCARD, ERROR = 2, 3
+
+
+def failed_status(g, kind):
+    """Status of a failed doStep: FMI 2.0 always discards; FMI 3.0 reports errors as errors."""
+    return DISCARD if (not g.fmi3 or kind == "discard") else ERROR
+
+
+def errors(g):
+    return [m for s, m in g.messages if s >= 2]
+
+
+@pytest.mark.parametrize("name, value, words", [
+    ("J_1", -1.0, ["J_1", "-1.0", "valid range (0, inf)"]),
+    ("c_1", math.nan, ["c_1", "nan", "valid range"]),
+    ("alpha_2", 1.5, ["alpha_2", "1.5", "valid range [0, 1]"]),
+    ("z_3", 0, ["z_3", "0", "valid range integer in [1, inf)"]),
+    ("pressure_angle", 2.0, ["pressure_angle", "2.0", "valid range"]),
+    ("solver", "euler", ["solver", "'euler'", "memory, modal, reference"]),
+    ("tolerance", 0.5, ["tolerance", "0.5", "valid range [1e-12, 0.01]"]),
+    ("omega_out_0", math.inf, ["omega_out_0", "inf"]),
+])
+def test_invalid_parameter_is_reported_and_steps_fail(fmu_path, open_fmu, name, value, words):
+    g = open_fmu(fmu_path)
+    g.initialize(**{name: value})
+    msgs = errors(g)
+    assert msgs and all(w in msgs[-1] for w in words), g.messages
+    assert "invalid parameters" in msgs[-1]
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == failed_status(g, "error")
+    assert all(w in errors(g)[-1] for w in words)
+    assert g.get(name if name != "solver" else "tau_in") is not None     # the instance is alive
+
+
+def test_warning_when_an_invalid_value_is_set(fmu2, open_fmu):
+    g = open_fmu(fmu2)
+    g.set(J_2=0.0)
+    assert g.messages[-1][0] == 1 and "J_2 = 0.0 is out of range" in g.messages[-1][1]
+    g.set(J_2=0.004)                                  # corrected before initialisation: fine
+    g.initialize()
+    g.step(1e-5)
+    assert not errors(g)
+
+
+def test_modal_solver_needs_proportional_coupling(fmu_path, open_fmu):
+    g = open_fmu(fmu_path)
+    g.initialize(solver="modal", c_alpha_1=1e6)
+    assert "proportional" in errors(g)[-1] and "memory" in errors(g)[-1]
+    with pytest.raises(FMICallException):
+        g.step(1e-5)
+
+
+def test_logging_off(fmu_path, open_fmu):
+    """With logging off the failure is the same; FMI 2.0 (pythonfmu) then passes no messages,
+    FMI 3.0 (pythonfmu3) still passes warnings and errors to the logMessage callback."""
+    g = open_fmu(fmu_path, logging=False)
+    g.initialize(J_1=-1.0)
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == failed_status(g, "error")
+    if g.fmi3:
+        assert all(s >= 1 for s, _ in g.messages)
+    else:
+        assert g.messages == []
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_fails_the_step_and_keeps_the_state(fmu_path, open_fmu, bad):
+    g, twin = open_fmu(fmu_path, name="g"), open_fmu(fmu_path, name="twin")
+    for x in (g, twin):
+        x.initialize(tau_in=100.0, tau_out=-258.4)
+        x.run([1e-5] * 5)
+    before = g.outputs()
+    g.set(tau_mid=bad)
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    g.time -= 1e-5                     # the step did not happen
+    assert e.value.status == failed_status(g, "discard")
+    assert "tau_mid" in errors(g)[-1] or "finite" in errors(g)[-1]
+    assert np.array_equal(g.outputs(), before)
+    g.set(tau_mid=0.0)
+    assert np.array_equal(g.step(1e-5), twin.step(1e-5))      # nothing was corrupted
+
+
+@pytest.mark.parametrize("h", [0.0, -1e-5, math.nan])
+def test_bad_step_size_fails_the_step(fmu2, open_fmu, h):
+    g = open_fmu(fmu2)
+    g.initialize(tau_in=100.0)
+    before = g.step(1e-5)
+    with pytest.raises(FMICallException) as e:
+        g.fmu.doStep(g.time, h)
+    assert e.value.status == DISCARD and "step size" in errors(g)[-1]
+    assert np.array_equal(g.outputs(), before)
+
+
+def test_reference_solver_rejects_a_changed_step_size(fmu3, open_fmu):
+    g = open_fmu(fmu3)
+    g.initialize(solver="reference")
+    g.step(1e-5)
+    with pytest.raises(FMICallException) as e:
+        g.step(2e-5)
+    assert e.value.status == DISCARD and "constant step" in errors(g)[-1]
+    g.time -= 2e-5
+    g.step(1e-5)                     # the constant step still works
+
+
+def test_parameters_are_fixed_after_initialisation(fmu_path, open_fmu):
+    g = open_fmu(fmu_path)
+    g.initialize()
+    g.set(J_1=0.005, solver="modal")
+    assert g.get("J_1") == 0.001837 and g.get("solver") == "memory"
+    assert sum("fixed parameter" in m for m in errors(g)) == 2
+    g.step(1e-5)
+
+
+def test_type_mismatch_in_get_is_logged_not_fatal(fmu2, open_fmu):
+    g = open_fmu(fmu2)
+    g.initialize()
+    value = g.fmu.getReal([g.vr["z_1"]])[0]         # an Integer variable read as Real
+    assert math.isnan(value) and "not real variables" in errors(g)[-1]
+    g.step(1e-5)
+
+
+def test_percent_signs_in_messages_survive(fmu2, open_fmu):
+    g = open_fmu(fmu2)
+    g.initialize(solver="100%d")
+    assert "'100%d'" in errors(g)[-1]

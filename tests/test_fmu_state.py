@@ -1,0 +1,118 @@
+"""FMU state: rollback with get/set, serialisation into a fresh instance, all solvers, bit for bit."""
+import math
+
+import numpy as np
+import pytest
+
+from fracgear.fmi import state_from_bytes, state_to_bytes
+
+SOLVER_SETTINGS = {
+    "memory": {},
+    "modal": {"solver": "modal"},
+    "reference": {"solver": "reference", "alpha_1": 0.4},
+}
+
+
+def drive(g, n, h=1e-5, k0=0):
+    """n steps with torques that change every step (so the solver memory matters)."""
+    rows = []
+    for k in range(k0, k0 + n):
+        g.set(tau_in=100.0 + 10.0 * math.sin(k), tau_out=-258.4)
+        rows.append(g.step(h))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("solver", sorted(SOLVER_SETTINGS))
+def test_rollback_reproduces_outputs_bit_for_bit(fmu_path, open_fmu, solver):
+    g = open_fmu(fmu_path)
+    g.initialize(**SOLVER_SETTINGS[solver])
+    drive(g, 10)
+    t_saved = g.time
+    state = g.state()
+    first = drive(g, 15, k0=10)
+    for _ in range(2):                      # the same state can be restored repeatedly
+        g.restore(state, time=t_saved)
+        again = drive(g, 15, k0=10)
+        assert np.array_equal(first, again)
+    g.free_state(state)
+    assert not [m for m in g.messages if m[0] > 1], g.messages
+
+
+@pytest.mark.parametrize("solver", ["memory", "reference"])
+def test_serialised_state_continues_bit_for_bit_in_a_fresh_instance(fmu_path, open_fmu, solver):
+    params = dict(SOLVER_SETTINGS[solver], J_1=0.0021, z_4=70, start_quasi_static=True, tau_in=80.0)
+    a = open_fmu(fmu_path, name="a")
+    a.initialize(**params)
+    drive(a, 12)
+    t_saved = a.time
+    saved_outputs = a.outputs()
+    data = a.serialize(a.state())
+    assert isinstance(data, bytes) and data.startswith(b"FRACGEAR-FMU-STATE")
+    expected = drive(a, 20, k0=12)
+
+    b = open_fmu(fmu_path, name="b")            # default parameters, never initialised with `params`
+    b.initialize()
+    b.restore(b.deserialize(data), time=t_saved)
+    assert b.get("J_1") == 0.0021 and b.get("z_4") == 70 and b.get("solver") == params.get("solver", "memory")
+    assert np.array_equal(b.outputs(), saved_outputs)
+    got = drive(b, 20, k0=12)
+    assert np.array_equal(expected, got)
+    assert not [m for m in b.messages if m[0] > 1], b.messages
+
+
+def test_state_includes_inputs_and_start_time(fmu2, open_fmu):
+    g = open_fmu(fmu2)
+    g.initialize(tau_in=10.0)
+    state = g.state()
+    g.set(tau_in=99.0)
+    g.restore(state)
+    assert g.get("tau_in") == 10.0
+
+
+def test_state_saved_before_initialisation(fmu2, open_fmu):
+    """A state taken in the instantiated state restores the parameters; initialisation still works."""
+    a = open_fmu(fmu2, name="a")
+    a.set(J_1=0.003)
+    data = a.serialize(a.state())
+    b = open_fmu(fmu2, name="b")
+    b.restore(b.deserialize(data))
+    assert b.get("J_1") == 0.003
+    b.initialize(tau_in=100.0)
+    b.step(1e-5)
+    assert not [m for m in b.messages if m[0] > 1], b.messages
+
+
+def test_corrupt_serialised_state_is_rejected_without_harm(fmu_path, open_fmu):
+    g = open_fmu(fmu_path)
+    g.initialize(tau_in=100.0)
+    before = g.step(1e-5)
+    for junk in (b"garbage", b"FRACGEAR-FMU-STATE\x00\xff\xff"):
+        g.restore(g.deserialize(junk))           # logged as an error; the instance keeps its state
+        assert np.array_equal(g.outputs(), before)
+    assert sum("setFMUstate failed" in m for _, m in g.messages) == 2
+    g.step(1e-5)                                 # still alive
+
+
+def test_state_serialisation_is_exact():
+    state = {
+        "a": np.array([0.1, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7976931348623157e308]),
+        "m": np.arange(12, dtype=np.int32).reshape(3, 4), "c": np.array([1 + 2j]), "empty": np.zeros((0, 3)),
+        "f": 1 / 3, "nan": float("nan"), "neg0": -0.0, "i": 2 ** 62, "b": True, "n": None, "s": "memory",
+        "t": (1, (2.5, "x")), "l": [np.float64(0.7), np.int64(3)], "nested": {"__odd__": 1, "k": {"x": [1, 2]}},
+        "scalar": np.float32(1.5),
+    }
+    back = state_from_bytes(state_to_bytes(state))
+    assert set(back) == set(state)
+    for key in ("a", "m", "c", "empty"):
+        assert back[key].dtype == state[key].dtype and back[key].shape == state[key].shape
+        assert back[key].tobytes() == state[key].tobytes()
+        assert back[key].flags.writeable
+    assert back["f"] == 1 / 3 and math.isnan(back["nan"]) and math.copysign(1, back["neg0"]) < 0
+    assert back["i"] == 2 ** 62 and back["b"] is True and back["n"] is None and back["s"] == "memory"
+    assert back["t"] == (1, (2.5, "x")) and back["nested"] == {"__odd__": 1, "k": {"x": [1, 2]}}
+    assert back["l"][0] == 0.7 and back["l"][1] == 3
+    assert back["scalar"] == np.float32(1.5) and back["scalar"].dtype == np.float32
+    with pytest.raises(ValueError):
+        state_from_bytes(b"not a state")
+    with pytest.raises(TypeError):
+        state_to_bytes({"x": object()})
