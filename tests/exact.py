@@ -513,9 +513,11 @@ _TALBOT_SETTINGS = (  # (kappa, M0, window ratio, extra digits)
 
 
 class _MPTrain:
-    """The 3x3 transform in mpmath: outputs at one Laplace abscissa."""
+    """The 3x3 transform in mpmath: at one Laplace abscissa p, 10 outputs
+    (theta^ 3, omega^ 3, delta^ 2, force^ 2) for each torque jump tau_k (tau^ = tau_k / p)
+    and, last, for the free response from (th0, om0)."""
 
-    def __init__(self, S, th0, om0, cols):
+    def __init__(self, S, th0, om0, rhs):
         f = mp.mpf
         self.J = [f(x) for x in S.Jd]
         self.r = [f(x) for x in S.r]
@@ -527,7 +529,7 @@ class _MPTrain:
         r = self.r
         self.d0 = [r[0] * self.th0[0] - r[1] * self.th0[1], r[2] * self.th0[1] - r[3] * self.th0[2]]
         self.free = any(x != 0 for x in list(th0) + list(om0))
-        self.cols = cols
+        self.rhs = [[f(x) for x in v] for v in rhs]
 
     def _pa(self, p, a):
         if a == 0:
@@ -539,7 +541,7 @@ class _MPTrain:
         return mp.exp(mp.mpf(a) * mp.log(p))
 
     def nout(self):
-        return 10 * (len(self.cols) + (1 if self.free else 0))
+        return 10 * (len(self.rhs) + (1 if self.free else 0))
 
     def __call__(self, p):
         J, r, c, ca = self.J, self.r, self.c, self.ca
@@ -552,15 +554,16 @@ class _MPTrain:
         a11 = J[1] * p2 + D[0] * r[1] ** 2 + D[1] * r[2] ** 2
         a12 = -D[1] * (r[2] * r[3])
         a22 = J[2] * p2 + D[1] * r[3] ** 2
+        # symmetric tridiagonal: adjugate / det
         c00, c01, c02 = a11 * a22 - a12 * a12, -a01 * a22, a01 * a12
         c11, c12, c22 = a00 * a22, -a00 * a12, a00 * a11 - a01 * a01
         idet = 1 / (a00 * c00 + a01 * c01)
         ip = 1 / p
-        inv = [[c00 * idet, c01 * idet, c02 * idet], [None, c11 * idet, c12 * idet], [None, None, c22 * idet]]
-        inv[1][0], inv[2][0], inv[2][1] = inv[0][1], inv[0][2], inv[1][2]
+        i00, i01, i02, i11, i12, i22 = (x * idet for x in (c00, c01, c02, c11, c12, c22))
+        inv = ((i00, i01, i02), (i01, i11, i12), (i02, i12, i22))
         out = []
-        for j in self.cols:                       # unit torque step on DOF j: tau^ = e_j / p
-            om = [inv[0][j], inv[1][j], inv[2][j]]
+        for v in self.rhs:                          # torque jump v at t_k: tau^ = v / p
+            om = [inv[i][0] * v[0] + inv[i][1] * v[1] + inv[i][2] * v[2] for i in range(3)]
             th = [om[0] * ip, om[1] * ip, om[2] * ip]
             de = [r[0] * th[0] - r[1] * th[1], r[2] * th[1] - r[3] * th[2]]
             out += th + om + de + [D[0] * de[0], D[1] * de[1]]
@@ -593,105 +596,111 @@ def _fix(z, shift):
     return out[0], out[1]
 
 
-def _fixed_talbot(F, nout, times, Rb, setting, dps):
-    """Fixed-Talbot inversion (Abate-Valko) of the vector function F at the given times > 0.
+def _fixed_talbot(F, jobs, Rb, setting, dps):
+    """Fixed-Talbot inversion (Abate-Valko) of the vector function F(p).
 
-    One contour per window (T/ratio, T] scaled with its largest time T; degree
-    M = kappa*Rb*T + M0 so that every pole (|p| <= Rb) lies well inside the
+    jobs: list of (times > 0, column slice of F's output); returns one
+    (len(times), ncols) float array per job.  One contour per window
+    (T/ratio, T] of all times, scaled with its largest time T; degree
+    M = kappa*Rb*T + M0 so that every pole (|Im p| <= Rb) lies well inside the
     contour; working precision = 0.4 M log10(e) (the size of the cancellation)
-    + dps digits.  Returns (len(times), nout) float array."""
+    + dps digits.  The sums sum_k Re[w_k e^{t p_k} F(p_k)] are done in
+    fixed-point integer arithmetic; e^{t p_k} is propagated from the previous
+    time by the exact time difference (cached, so a uniform grid costs one
+    product per node and time)."""
     kappa, M0, ratio, extra = _TALBOT_SETTINGS[setting]
-    times = np.asarray(times, float)
-    res = np.zeros((times.size, nout))
-    order = np.argsort(times)[::-1]
+    jobs = [(np.asarray(tj, float), sl) for tj, sl in jobs]
+    out = [np.zeros((tj.size, sl.stop - sl.start)) for tj, sl in jobs]
+    U = np.unique(np.concatenate([tj for tj, _ in jobs] + [np.zeros(0)]))[::-1]
     i = 0
-    while i < order.size:
-        T = times[order[i]]
-        win = [order[i]]
-        i += 1
-        while i < order.size and times[order[i]] > T / ratio:
-            win.append(order[i])
-            i += 1
+    while i < U.size:
+        T = U[i]
+        j = i
+        while j < U.size and U[j] > T / ratio:
+            j += 1
+        win = U[i:j][::-1]                      # ascending times of this window
+        lo = U[j] if j < U.size else -1.0
+        i = j
         M = int(math.ceil(kappa * Rb * T)) + M0
         wdps = int(math.ceil(0.4 * M / math.log(10))) + dps + extra + 5
         with mp.workdps(wdps):
             prec = mp.mp.prec
             rd = mp.mpf(2 * M) / (5 * mp.mpf(T))
-            nodes, wts = [rd], [mp.mpf(1) / 2]
+            nodes, wts = [rd], [rd / (2 * M)]
             for k in range(1, M):
                 th = mp.pi * k / M
                 ct = mp.cot(th)
                 nodes.append(rd * th * (ct + 1j))
-                wts.append(mp.mpc(1, th + (th * ct - 1) * ct))
+                wts.append(mp.mpc(1, th + (th * ct - 1) * ct) * rd / M)
             xre = [mp.re(p) for p in nodes]
-            X = [F(p) for p in nodes]
-            # fixed-point integer matrices for the sums sum_k Re[w_k e^{t p_k} X_k]:
-            # each column of X and each row of E is scaled by a power of two
-            xs = [max(_mag(X[k][j]) for k in range(M)) for j in range(nout)]
-            XR = np.empty((M, nout), dtype=object)
-            XI = np.empty((M, nout), dtype=object)
-            for k in range(M):
-                for j in range(nout):
-                    XR[k, j], XI[k, j] = _fix(X[k][j], prec - xs[j])
-            ER = np.empty((len(win), M), dtype=object)
-            EI = np.empty((len(win), M), dtype=object)
-            es = []
-            for n, idx in enumerate(win):
-                tn = mp.mpf(times[idx])
-                zs = mp.expj(tn * rd * mp.pi / M)      # Im p_k = rd pi k / M: phases are powers of zs
-                e, zk = [], mp.mpf(1)
+            X = [[v * wts[k] for v in F(p)] for k, p in enumerate(nodes)]
+            step = rd * mp.pi / M                # Im p_k = rd pi k / M
+
+            def erow(tm):                        # e^{t p_k}, k = 0..M-1
+                zs, zk, e = mp.expj(tm * step), mp.mpf(1), []
                 for k in range(M):
-                    e.append(wts[k] * (mp.exp(tn * xre[k]) * zk))
+                    e.append(mp.exp(tm * xre[k]) * zk)
                     zk = zk * zs
+                return e
+
+            rows, prev, prev_t, cache = {}, None, None, {}
+            for tv in win:
+                tm = mp.mpf(tv)
+                if prev is None:
+                    e = erow(tm)
+                else:
+                    d = tm - prev_t                # exact at this precision
+                    if d not in cache:
+                        cache[d] = erow(d)
+                    e = [x * y for x, y in zip(prev, cache[d])]
+                prev, prev_t = e, tm
                 sc = max(_mag(z) for z in e)
-                es.append(sc)
+                ints = [_fix(z, prec - sc) for z in e]
+                rows[tv] = (sc, [x[0] for x in ints], [x[1] for x in ints])
+            for (tj, sl), res in zip(jobs, out):
+                sel = np.nonzero((tj > lo) & (tj <= T))[0]
+                if sel.size == 0:
+                    continue
+                cols = range(sl.start, sl.stop)
+                xs = [max(_mag(X[k][c]) for k in range(M)) for c in cols]
+                XR = np.empty((M, len(xs)), dtype=object)
+                XI = np.empty((M, len(xs)), dtype=object)
                 for k in range(M):
-                    ER[n, k], EI[n, k] = _fix(e[k], prec - sc)
-            acc = ER.dot(XR) - EI.dot(XI)
-            for n, idx in enumerate(win):
-                for j in range(nout):
-                    res[idx, j] = float(mp.ldexp(mp.mpf(int(acc[n, j])) * rd / M, es[n] + xs[j] - 2 * prec))
-    return res
+                    for n, c in enumerate(cols):
+                        XR[k, n], XI[k, n] = _fix(X[k][c], prec - xs[n])
+                ER = np.array([rows[tj[q]][1] for q in sel], dtype=object)
+                EI = np.array([rows[tj[q]][2] for q in sel], dtype=object)
+                acc = ER.dot(XR) - EI.dot(XI)
+                for m, q in enumerate(sel):
+                    sc = rows[tj[q]][0]
+                    for n in range(len(xs)):
+                        res[q, n] = float(mp.ldexp(mp.mpf(int(acc[m, n])), sc + xs[n] - 2 * prec))
+    return out
 
 
 def _train_talbot(S, t, steps, th0, om0, setting, dps):
-    cols = [j for j in range(3) if any(d[j] != 0 for _, d in steps)]
-    pos_t = t[t > 0]
-    shifted = [t - tk for tk, _ in steps]
-    U = np.unique(np.concatenate([pos_t] + [s[s > 0] for s in shifted]))
-    Fm = _MPTrain(S, th0, om0, cols)
-    nout = Fm.nout()
-    vals = _fixed_talbot(Fm, nout, U, S.RA, setting, dps) if (U.size and nout) else np.zeros((U.size, nout))
-    n = t.size
-    res = {k: np.zeros((n, _NOUT[k])) for k in _OUT}
-
-    # free response
-    d0 = S.G.T @ th0
-    res["theta"][:] = th0
-    res["omega"][:] = om0
-    res["delta"][:] = d0
-    res["force"][:] = S.c * d0
-    z = t == 0
-    res["force"][z] += np.where(S.al == 1, S.ca, 0.0) * (S.G.T @ om0)
+    steps = [(tk, d) for tk, d in steps if np.any(d != 0)]
+    Fm = _MPTrain(S, th0, om0, [d for _, d in steps])
+    jobs = [((t - tk)[t > tk], slice(10 * k, 10 * k + 10)) for k, (tk, _) in enumerate(steps)]
     if Fm.free:
-        m = t > 0
-        blk = vals[np.searchsorted(U, t[m]), 10 * len(cols):]
+        jobs.append((t[t > 0], slice(10 * len(steps), 10 * len(steps) + 10)))
+    vals = _fixed_talbot(Fm, jobs, S.RA, setting, dps)
+    # initial state (t = 0 exactly), kept for t > 0 only if there is no free response
+    d0 = S.G.T @ th0
+    res = {"theta": np.tile(th0, (t.size, 1)), "omega": np.tile(om0, (t.size, 1)),
+           "delta": np.tile(d0, (t.size, 1)), "force": np.tile(S.c * d0, (t.size, 1))}
+    res["force"][t == 0] += np.where(S.al == 1, S.ca, 0.0) * (S.G.T @ om0)
+    masks = [t > tk for tk, _ in steps] + ([t > 0] if Fm.free else [])
+    order = ([len(steps)] if Fm.free else []) + list(range(len(steps)))   # free response first
+    for n in order:
         o = 0
         for k in _OUT:
-            res[k][m] = blk[:, o:o + _NOUT[k]]
+            part = vals[n][:, o:o + _NOUT[k]]
+            if n == len(steps):
+                res[k][masks[n]] = part
+            else:
+                res[k][masks[n]] += part
             o += _NOUT[k]
-    for (tk, dtau), sk in zip(steps, shifted):
-        m = sk > 0
-        if not np.any(m):
-            continue
-        rows = vals[np.searchsorted(U, sk[m])]
-        for ci, j in enumerate(cols):
-            if dtau[j] == 0:
-                continue
-            o = 10 * ci
-            for k in _OUT:
-                res[k][m] += dtau[j] * rows[:, o:o + _NOUT[k]]
-                o += _NOUT[k]
     return res
 
 

@@ -154,6 +154,8 @@ class MemoryStepper(Stepper):
         self.s[n] = self.theta_in_initial
         self._snew = self.s.copy()
         np.dot(self.L, self.s[:n + 1], out=self.outputs)
+        # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
+        self.force[:] = train.stiffnesses * self.delta_initial
 
     def _build_system(self):
         """A, B of x' = A x + B τ and the output map L: outputs = L (x, θ_in)."""
