@@ -580,9 +580,9 @@ class _MPTrain:
 
 
 def _mag(z):
-    """Exponent e with |z| < 2^e (cheap; zero -> very small)."""
-    m = mp.mag(z)
-    return m if m is not None and z != 0 else -10 ** 6
+    """Exponent e with |Re z|, |Im z| < 2^e (cheap; zero -> very small)."""
+    parts = z._mpc_ if isinstance(z, mp.mpc) else (z._mpf_,)
+    return max([p[2] + p[3] for p in parts if p[1]] or [-10 ** 6])
 
 
 def _fix(z, shift):
