@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# One BLAS thread per process: the solvers' small matrix products gain nothing from threads, and
+# two pytest workers with two BLAS threads each oversubscribe a 2-core machine.
 test: $(STAMP)
-	$(PY) -m pytest -n 2 -q --durations=15
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q --durations=15
 
 # FMUs (FMI 2.0 + FMI 3.0), rebuilt when the slaves, the library or the build script change;
 # build_fmu.py validates them (fmpy validate, fmutool -check, smoke run) and fails loudly.

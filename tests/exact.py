@@ -25,10 +25,11 @@ ever inverted.
 Three independent evaluations of the train (``train_response(method=...)``):
 
 * ``'talbot'`` (A): fixed-Talbot inversion of the full 3x3 transform above in
-  mpmath at high precision.  The degree is tied to a bound on the pole modulus
-  times the time (the mpmath default silently drops the lightly damped modes
-  at large omega*t); every value is computed with two different contours,
-  degrees and precisions and accepted only if both agree.
+  mpmath at high precision (no modal or rigid-body split).  The degree is tied
+  to an a-priori bound on |Im p| of the poles times the time (the mpmath
+  default silently drops the lightly damped modes at large omega*t); every
+  value is computed on two different contours (degree, precision, time
+  windows) and accepted only if both agree.
 * ``'cut'`` (B): double precision.  The rigid mode phi0 (null vector of every
   g_i^T) decouples exactly, xi0'' = phi0^T tau / (phi0^T M phi0).  The elastic
   part is written in the mesh deflections, d'' + Q F = G^T M^-1 tau with
@@ -247,13 +248,18 @@ def _train_expm(S, t, steps, th0, om0):
     for j in range(1, len(bounds)):
         states.append(scipy.linalg.expm(aug(taus[j - 1]) * (bounds[j] - bounds[j - 1])) @ states[-1])
     X = np.empty((t.size, 5))
-    last = {}   # march from output to output inside a segment: small |A dt|, accurate expm
+    last, cache = {}, {}   # march from output to output inside a segment: small |A dt|
     for n in np.argsort(t, kind="stable"):
         tn = t[n]
         j = int(np.searchsorted(bounds, tn, side="right")) - 1
         t_prev, x_prev = last.get(j, (bounds[j], states[j]))
         dt = tn - t_prev
-        X[n] = x_prev if dt == 0 else scipy.linalg.expm(aug(taus[j]) * dt) @ x_prev
+        if dt == 0:
+            X[n] = x_prev
+        else:
+            if (j, dt) not in cache:     # a uniform grid has only a few distinct float steps
+                cache[j, dt] = scipy.linalg.expm(aug(taus[j]) * dt)
+            X[n] = cache[j, dt] @ x_prev
         last[j] = (tn, X[n])
     delta, ddot = X[:, 0:2], X[:, 2:4] * w
     # rigid mode
@@ -343,7 +349,7 @@ def _poles(S):
         up = _track_roots(lambda z, s: _det_ddet(S, z, s),
                           1j * np.sqrt(np.linalg.eigvals(S.Q * S.d0[None, :]).real))
         n = _count_upper(lambda z: _det_ddet(S, z)[0],
-                         lambda rr: _det_cut(S, rr), 4, S.wlo, S.Rbound)
+                         lambda rr: _det_cut(S, rr), S.wlo, S.Rbound)
         if n != up.size:
             raise RuntimeError(f"argument principle finds {n} poles in the upper half, tracked {up.size}")
         poles = np.concatenate([up, up.conj()])
@@ -385,8 +391,9 @@ def _track_roots(fs, start, nsteps=40):
     return roots
 
 
-def _count_upper(f, fcut, degree, wlo, whi):
-    """Zeros of f in 0 < arg p < pi by the argument principle (f real on p > 0, ~p^degree)."""
+def _count_upper(f, fcut, wlo, whi):
+    """Zeros of f in 0 < arg p < pi (principal sheet) by the argument principle;
+    fcut gives f on the upper side of the cut, p = r e^{i pi}."""
     eps, big = 1e-8 * wlo, 1e8 * whi
     rr = np.geomspace(eps, big, 40001)
     ph = np.linspace(0, math.pi, 20001)
@@ -431,7 +438,7 @@ def _elastic_kernels(S, s, poles, refine=False):
     # branch cut: f(t) += int_0^inf -(1/pi) Im Y(r e^{i pi}) e^{-r t} dr, r = e^u
     frac = (S.al > 0) & (S.al < 1) & (S.ca > 0)
     if np.any(frac):
-        amin, amax = S.al[frac].min(), S.al[frac].max()
+        amin = S.al[frac].min()
         up = poles[poles.imag > 0]
         dstrip = min(math.pi / 2, float(np.min(math.pi - np.angle(up)))) if up.size else math.pi / 2
         h = min(0.1, dstrip / 6.0)
@@ -539,9 +546,6 @@ class _MPTrain:
         if a == 0.5:
             return mp.sqrt(p)
         return mp.exp(mp.mpf(a) * mp.log(p))
-
-    def nout(self):
-        return 10 * (len(self.rhs) + (1 if self.free else 0))
 
     def __call__(self, p):
         J, r, c, ca = self.J, self.r, self.c, self.ca
@@ -870,12 +874,18 @@ def _sm_expm(t, alpha, a, b, xi0, xidot0, steps):
     for j in range(1, len(bounds)):
         states.append(scipy.linalg.expm(aug(fs[j - 1]) * (bounds[j] - bounds[j - 1])) @ states[-1])
     X = np.empty((t.size, 3))
-    last = {}   # march from output to output: small |A dt|, accurate expm
+    last, cache = {}, {}   # march from output to output: small |A dt|, accurate expm
     for n in np.argsort(t, kind="stable"):
         tn = t[n]
         j = int(np.searchsorted(bounds, tn, side="right")) - 1
         t_prev, x_prev = last.get(j, (bounds[j], states[j]))
-        X[n] = x_prev if tn == t_prev else scipy.linalg.expm(aug(fs[j]) * (tn - t_prev)) @ x_prev
+        dt = tn - t_prev
+        if dt == 0:
+            X[n] = x_prev
+        else:
+            if (j, dt) not in cache:
+                cache[j, dt] = scipy.linalg.expm(aug(fs[j]) * dt)
+            X[n] = cache[j, dt] @ x_prev
         last[j] = (tn, X[n])
     return dict(xi=X[:, 0], xidot=X[:, 1] * w)
 

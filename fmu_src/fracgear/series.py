@@ -68,7 +68,7 @@ _TARGET = 1e-20                   # mpmath series: stop when the remaining terms
 _TAIL = 1e-18                     # truncation error allowed at each end of the cut integral
 _CHECK = 2e-15                    # allowed difference between the cut rule and its refinement
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
-_CHUNK = 4096                     # time points per block of the quadrature matrix
+_CHUNK = 1024                     # time points per block of the quadrature matrix
 
 
 # ----------------------------------------------------------------------------- validation

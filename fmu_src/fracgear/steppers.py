@@ -189,8 +189,13 @@ class MemoryStepper(Stepper):
         self.A, self.B, self.L = A, B, L
 
     def _propagator(self, h):
-        """P(h) mapping (x, θ_in, τ) to the new (x, θ_in): one expm of the augmented system, cached."""
-        key = float(h)
+        """P(h) mapping (x, θ_in, τ) to the new (x, θ_in): one expm of the augmented system, cached.
+
+        The key is h rounded to 12 significant digits: importers compute communication steps as
+        differences of time points, which vary in the last bits; P is computed for the rounded
+        step (a relative change of 1e-12 in h), so repeated steps hit the cache deterministically.
+        """
+        key = float(f"{h:.12g}")
         P = self._cache.get(key)
         if P is not None:
             self._cache.move_to_end(key)

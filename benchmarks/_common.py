@@ -1,0 +1,103 @@
+"""Shared helpers of the benchmark scripts: machine/version info, timing, results files.
+
+Timing rules (the machine is shared, so absolute times drift with the load of other jobs):
+every figure is the median of repeated runs, and quantities that are compared (FMU vs trivial FMU,
+1e4 vs 1e5 steps) are measured interleaved in the same process, so that a change in load hits both.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+# small matrices (~100x100): a threaded BLAS only adds synchronisation cost; set before numpy loads
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+if str(ROOT / "fmu_src") not in sys.path:   # the library from the working tree (also without install)
+    sys.path.insert(0, str(ROOT / "fmu_src"))
+
+
+def load_exact():
+    """tests/exact.py (independent exact references, no fracgear import), imported by path."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("fracgear_bench_exact", ROOT / "tests" / "exact.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def machine_info() -> dict:
+    """CPU, cores, load, OS and package versions."""
+    info = {"python": platform.python_version(), "platform": platform.platform(),
+            "cores": os.cpu_count(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                info["cpu"] = line.split(":", 1)[1].strip()
+                break
+        info["memory_GB"] = round(int(Path("/proc/meminfo").read_text().split()[1]) / 2 ** 20, 1)
+        info["loadavg_start"] = os.getloadavg()
+    except OSError:
+        pass
+    from importlib import metadata
+    versions = {}
+    for pkg in ("numpy", "scipy", "mpmath", "fmpy", "pythonfmu", "pycaputo", "fracgear"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    info["versions"] = versions
+    try:
+        info["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                     text=True, timeout=10).stdout.strip()
+    except Exception:  # noqa: BLE001
+        pass
+    return info
+
+
+def timed(fn, *args, **kwargs):
+    """(seconds, result) of one call."""
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    return time.perf_counter() - t0, out
+
+
+def median_time(fn, repeats: int):
+    """Median wall time of `repeats` calls, all times and the last result."""
+    times, out = [], None
+    for _ in range(max(1, repeats)):
+        t, out = timed(fn)
+        times.append(t)
+    return statistics.median(times), times, out
+
+
+def repeats_for(seconds: float, budget: float, max_repeats: int = 5) -> int:
+    """How many repeats of a run of `seconds` fit in `budget` (at least 1, at most max_repeats)."""
+    if seconds <= 0:
+        return max_repeats
+    return int(max(1, min(max_repeats, budget // seconds)))
+
+
+def save(name: str, data: dict, out_dir: Path | None = None) -> Path:
+    out_dir = Path(out_dir) if out_dir else RESULTS
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{name}.json"
+    path.write_text(json.dumps(data, indent=1, default=float) + "\n", encoding="utf-8")
+    return path
+
+
+def load(name: str, out_dir: Path | None = None) -> dict | None:
+    path = (Path(out_dir) if out_dir else RESULTS) / f"{name}.json"
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
