@@ -442,11 +442,13 @@ def _elastic_kernels(S, s, poles, refine=False):
         up = poles[poles.imag > 0]
         dstrip = min(math.pi / 2, float(np.min(math.pi - np.angle(up)))) if up.size else math.pi / 2
         h = min(0.1, dstrip / 6.0)
-        umin = max(math.log(S.wlo) - 40.0 / amin, -700.0)
+        # the integrand ~ r^alpha_min near r = 0: start where (r/w)^alpha_min ~ e^-40
+        # (r >= e^-650 keeps 1/r finite; for alpha_min < ~0.05 that truncation shows)
+        umin = max(math.log(S.wlo) - 40.0 / amin, -600.0)
         umax = max(math.log(S.Rbound) + 10.0, math.log(46.0 / s.min()))
         if refine:
             h *= 0.7
-            umin = max(umin - 10.0 / amin, -740.0)
+            umin = max(umin - 10.0 / amin, -650.0)
             umax += 2.0
         u = np.arange(umin, umax + h, h)
         rr = np.exp(u)
@@ -812,7 +814,7 @@ def _sm_kernels(s, alpha, a, b, poles, hfac):
     pk = poles[0]
     dstrip = min(math.pi / 2, math.pi - abs(np.angle(pk)))
     h = min(0.1, dstrip / 6) * hfac
-    u0 = max(0.5 * math.log(b) - 40 / alpha - (10 / alpha if hfac < 1 else 0), -740.0)
+    u0 = max(0.5 * math.log(b) - 40 / alpha - (10 / alpha if hfac < 1 else 0), -600.0 if hfac == 1 else -650.0)
     u1 = max(math.log(_sm_bound(alpha, a, b)) + 10, math.log(46 / s.min())) + (2 if hfac < 1 else 0)
     rr = np.exp(np.arange(u0, u1 + h, h))
     Pc = rr * rr + a * rr ** alpha * complex(math.cos(math.pi * alpha), math.sin(math.pi * alpha)) + b
