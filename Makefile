@@ -36,3 +36,19 @@ demo: $(STAMP) $(FMU_STAMP)
 
 clean:
 	rm -rf dist build .pytest_cache
+
+# Benchmarks (docs/performance.md): `make bench` runs them all (~15 min on 2 shared cores) and
+# refreshes the tables and figures of docs/performance.md; `make bench-quick` is a ~3 min smoke run
+# whose report goes to benchmarks/results/report_quick.md. The `bench` extra adds pycaputo.
+BENCH_STAMP := $(VENV)/.installed-bench
+
+$(BENCH_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e ".[bench]"
+	touch $(BENCH_STAMP)
+
+.PHONY: bench bench-quick
+bench: $(BENCH_STAMP) $(FMU_STAMP)
+	$(PY) benchmarks/run_all.py
+
+bench-quick: $(BENCH_STAMP) $(FMU_STAMP)
+	$(PY) benchmarks/run_all.py --quick

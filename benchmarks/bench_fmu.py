@@ -270,4 +270,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Skip the interpreter teardown: with pythonfmu 0.7.0 FMUs loaded, the process sometimes aborts
+    # at exit ("corrupted double-linked list"; valgrind: use after free in the FMU library's
+    # finalizePythonInterpreter), after all results are written.
+    os._exit(rc)

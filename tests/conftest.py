@@ -1,9 +1,12 @@
 """Fixtures for the FMU tests (tests/test_fmu*.py).
 
 The FMUs are built once per test run with ``build_fmu.py --no-validate`` (the validators have
-their own tests). Under pytest-xdist all workers share one build (a file lock in the common
+their own tests): the gear FMUs, the companion machine FMUs and the drive-gear-load system files
+(tests/test_cosim*.py). Under pytest-xdist all workers share one build (a file lock in the common
 temporary directory, keyed by the run id). Set FRACGEAR_FMU_DIR to a folder holding
-GearTransmission.fmu and GearTransmission_fmi3.fmu to test prebuilt FMUs instead.
+GearTransmission.fmu and GearTransmission_fmi3.fmu (and, for the co-simulation tests,
+DriveMotor.fmu, LoadMachine.fmu, DriveGearLoad.ssp, OspSystemStructure.xml: `make fmus` puts all
+of them into dist/) to test prebuilt files instead.
 """
 from __future__ import annotations
 
@@ -18,6 +21,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_FILES = {"fmi2": "GearTransmission.fmu", "fmi3": "GearTransmission_fmi3.fmu"}
+MACHINE_FILES = {"drive": "DriveMotor.fmu", "load": "LoadMachine.fmu"}
+SYSTEM_FILES = {"ssp": "DriveGearLoad.ssp", "osp": "OspSystemStructure.xml"}
+BUILT_FILES = (*FMU_FILES.values(), *MACHINE_FILES.values(), *SYSTEM_FILES.values())
 
 
 @contextlib.contextmanager
@@ -38,7 +44,7 @@ def _exclusive(lock_path: Path):
 def _build(dest: Path) -> None:
     proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(dest), "--no-validate"],
                           capture_output=True, text=True, cwd=ROOT)
-    if proc.returncode != 0 or not all((dest / f).exists() for f in FMU_FILES.values()):
+    if proc.returncode != 0 or not all((dest / f).exists() for f in BUILT_FILES):
         pytest.fail(f"build_fmu.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}", pytrace=False)
     (dest / ".complete").touch()
 
@@ -70,6 +76,40 @@ def fmu2(fmu_dir) -> Path:
 @pytest.fixture(scope="session")
 def fmu3(fmu_dir) -> Path:
     return fmu_dir / FMU_FILES["fmi3"]
+
+
+def _built(fmu_dir: Path, name: str) -> Path:
+    path = fmu_dir / name
+    if not path.exists():
+        pytest.fail(f"{path} does not exist (FRACGEAR_FMU_DIR={os.environ.get('FRACGEAR_FMU_DIR')!r} must hold "
+                    f"all of {', '.join(BUILT_FILES)}; `make fmus` builds them into dist/)", pytrace=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def drive_fmu(fmu_dir) -> Path:
+    return _built(fmu_dir, MACHINE_FILES["drive"])
+
+
+@pytest.fixture(scope="session")
+def load_fmu(fmu_dir) -> Path:
+    return _built(fmu_dir, MACHINE_FILES["load"])
+
+
+@pytest.fixture(scope="session", params=sorted(MACHINE_FILES))
+def machine_fmu(request, fmu_dir) -> Path:
+    """Each companion FMU in turn."""
+    return _built(fmu_dir, MACHINE_FILES[request.param])
+
+
+@pytest.fixture(scope="session")
+def ssp_file(fmu_dir) -> Path:
+    return _built(fmu_dir, SYSTEM_FILES["ssp"])
+
+
+@pytest.fixture(scope="session")
+def osp_file(fmu_dir) -> Path:
+    return _built(fmu_dir, SYSTEM_FILES["osp"])
 
 
 @pytest.fixture(scope="session", params=["fmi2", "fmi3"])

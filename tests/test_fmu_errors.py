@@ -88,7 +88,7 @@ def test_non_finite_input_fails_the_step_and_keeps_the_state(fmu_path, open_fmu,
     g.set(tau_mid=bad)
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    g.time -= 1e-5                     # the step did not happen
+    # the step did not happen: g.time was not advanced (the FMU checks the communication point)
     assert e.value.status == failed_status(g, "discard")
     assert "tau_mid" in errors(g)[-1] or "finite" in errors(g)[-1]
     assert np.array_equal(g.outputs(), before)
@@ -114,17 +114,19 @@ def test_reference_solver_rejects_a_changed_step_size(fmu3, open_fmu):
     with pytest.raises(FMICallException) as e:
         g.step(2e-5)
     assert e.value.status == DISCARD and "constant step" in errors(g)[-1]
-    g.time -= 2e-5
-    g.step(1e-5)                     # the constant step still works
+    g.step(1e-5)                     # the constant step still works (g.time was not advanced)
 
 
 def test_parameters_are_fixed_after_initialisation(fmu_path, open_fmu):
     g = open_fmu(fmu_path)
     g.initialize()
+    g.set(J_1=0.001837)              # re-applying the same value is accepted
+    g.step(1e-5)
     g.set(J_1=0.005, solver="modal")
     assert g.get("J_1") == 0.001837 and g.get("solver") == "memory"
     assert sum("fixed parameter" in m for m in errors(g)) == 2
-    g.step(1e-5)
+    with pytest.raises(FMICallException):     # error state (the FMI status would be Error)
+        g.step(1e-5)                          # details: tests/test_reliability_fmu.py
 
 
 def test_type_mismatch_in_get_is_logged_not_fatal(fmu2, open_fmu):

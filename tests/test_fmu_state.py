@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from fracgear.fmi import state_from_bytes, state_to_bytes
 
@@ -86,11 +87,17 @@ def test_corrupt_serialised_state_is_rejected_without_harm(fmu_path, open_fmu):
     g = open_fmu(fmu_path)
     g.initialize(tau_in=100.0)
     before = g.step(1e-5)
+    good = g.state()
+    after = g.step(1e-5)
+    g.restore(good, time=g.time - 1e-5)
     for junk in (b"garbage", b"FRACGEAR-FMU-STATE\x00\xff\xff"):
         g.restore(g.deserialize(junk))           # logged as an error; the instance keeps its state
         assert np.array_equal(g.outputs(), before)
     assert sum("setFMUstate failed" in m for _, m in g.messages) == 2
-    g.step(1e-5)                                 # still alive
+    with pytest.raises(FMICallException):        # error state until a valid state is restored
+        g.step(1e-5)
+    g.restore(good)
+    assert np.array_equal(g.step(1e-5), after)   # alive, and continues from the restored state
 
 
 def test_state_serialisation_is_exact():

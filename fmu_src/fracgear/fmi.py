@@ -16,9 +16,18 @@ module holds
 
 No callback lets an exception escape into pythonfmu: there an exception becomes ``Fatal`` and
 the Python instance is released. Errors are logged (they reach the importer when logging is on)
-and reported through the only status channel pythonfmu offers, ``do_step``: an invalid
-parameter set makes every ``doStep`` fail, non-finite inputs make the step fail without
-touching the state (FMI 2.0: ``fmi2Discard``; FMI 3.0: ``fmi3Error`` resp. ``fmi3Discard``).
+and reported through the only status channel pythonfmu offers, ``do_step`` (pythonfmu and
+pythonfmu3 ignore the return values of every other callback):
+
+- a rejected step (non-finite or too large torques, a bad step size, a communication point that
+  does not continue the FMU's time) leaves the state unchanged and returns Discard;
+- an invalid parameter set, and every call the FMI standard would answer with Error (a failed
+  setFMUstate, changing a fixed parameter after initialisation, setting an output or an unknown
+  value reference) put the instance into an error state: it keeps its last consistent state and
+  values, and every ``doStep`` fails (FMI 2.0 ``fmi2Discard``, FMI 3.0 ``fmi3Error``) until a valid
+  FMU state is restored or the instance is reset.
+
+See docs/reliability.md.
 """
 from __future__ import annotations
 
@@ -182,7 +191,13 @@ INPUT_NAMES = tuple(v.name for v in VARIABLES if v.role == "input")
 _N_OUT = len(OUTPUT_NAMES)
 
 STATE_FORMAT = "fracgear-fmu-state"
-STATE_VERSION = 1
+STATE_VERSION = 2    # 2: records the model and FMI version and the error state ("fault")
+
+# Step checks: a sum of |torques| or |outputs| above this marks a step as "large": the FMU then
+# keeps a rollback copy of the solver state before stepping, so that a step that would overflow is
+# rejected with the state unchanged. Far above anything physical, far below overflow (1.8e308).
+_LARGE = 1e100
+_isfinite = math.isfinite
 
 
 # =================================================================================================
@@ -497,7 +512,10 @@ class GearTransmissionMixin:
         self._t_comm = DEFAULT_START_TIME       # current communication point (end of the last step)
         self._stepper = None
         self._stepper_key = None
-        self._error: Optional[str] = None     # reason why the instance cannot step
+        self._error: Optional[str] = None     # invalid parameter set: reason why the instance cannot step
+        self._fault: Optional[str] = None     # error state from a rejected call (sticky until restore/reset)
+        self._t_free = True                   # the next doStep may start at any communication point
+        self._large = False                   # the last outputs were huge: keep a rollback copy
         self._init_mode = False
         self._initialized = False
         self._stale = False
@@ -541,7 +559,14 @@ class GearTransmissionMixin:
             return None
         return lambda value: self._set_values((vr,), (value,), self._kind[vr])
 
-    # --- logging ---------------------------------------------------------------------------------
+    # --- logging, error state ----------------------------------------------------------------------
+    def _set_fault(self, reason: str):
+        """Enter the error state: doStep fails until a valid FMU state is restored or a reset."""
+        if self._fault is None:
+            self._fault = reason
+        self._log(f"{reason}; the instance is in the error state and will not step until a valid "
+                  "FMU state is restored (setFMUstate) or it is reset", _STATUS_ERROR)
+
     def _log(self, msg: str, level: int):
         try:
             if self._printf_logger:
@@ -596,20 +621,23 @@ class GearTransmissionMixin:
     def _set_parameter(self, vr, x, kind):
         k = vr - self._vr_offset
         if not (0 <= k < len(VARIABLES)) or self._kind[vr] != kind:
-            self._log(f"set {kind}: value reference {vr} is not a settable {kind} variable; ignored", _STATUS_ERROR)
+            self._set_fault(f"set {kind}: value reference {vr} is not a settable {kind} variable (value {x!r} not set)")
             return
         v = VARIABLES[k]
         if v.role == "output":
-            self._log(f"{v.name} is an output and cannot be set; ignored", _STATUS_ERROR)
-            return
-        if self._initialized:
-            self._log(f"{v.name} is a fixed parameter and cannot be changed after initialisation "
-                      f"(value {x!r} ignored)", _STATUS_ERROR)
+            self._set_fault(f"{v.name} is an output and cannot be set (value {x!r} not set)")
             return
         try:
             x = {"real": float, "integer": int, "boolean": bool, "string": str}[kind](x)
         except (TypeError, ValueError):
-            self._log(f"{v.name} = {x!r} is not a {kind}; ignored", _STATUS_ERROR)
+            self._set_fault(f"{v.name} = {x!r} is not a {kind} (value not set)")
+            return
+        if self._initialized:
+            old = self._vals[vr]
+            if x == old and type(x) is type(old):
+                return     # re-applying the same value (some importers do) changes nothing
+            self._set_fault(f"{v.name} is a fixed parameter and cannot be changed after initialisation "
+                            f"(value {x!r} rejected, {old!r} kept)")
             return
         problem = self._check_value(v, x)
         if problem:
@@ -668,10 +696,26 @@ class GearTransmissionMixin:
                     if p]
         if problems:
             return self._reject("; ".join(problems))
+        if qs and not np.all(np.isfinite(self._tau)):
+            return self._reject("start_quasi_static = true needs finite initial torques; got "
+                                + ", ".join(f"{n} = {float(t)!r}" for n, t in zip(INPUT_NAMES, self._tau)))
         try:
             train = GearTrain(**gear)
+            if not (np.all(np.isfinite(train.modal_omega2)) and np.all(np.isfinite(train.mode_shapes))):
+                return self._reject("the parameter set is numerically degenerate (natural frequencies "
+                                    f"{train.natural_frequencies().tolist()!r} Hz)")
+            if solver == "modal" and not train.is_proportional:
+                k = train.c_alphas / train.stiffnesses
+                return self._reject(
+                    "solver = 'modal' needs proportional coupling (alpha_1 == alpha_2 and "
+                    f"c_alpha_1/c_1 == c_alpha_2/c_2), got alpha_1 = {train.alpha_1!r}, alpha_2 = "
+                    f"{train.alpha_2!r}, c_alpha_1/c_1 = {k[0]:.6g}, c_alpha_2/c_2 = {k[1]:.6g}; "
+                    "use solver = 'memory' for this parameter set")
             stepper = make_stepper(train, solver, tolerance=tol, theta0=theta0, omega0=omega0,
                                    quasi_static_tau=self._tau.copy() if qs else None)
+            if not np.all(np.isfinite(stepper.outputs)):
+                return self._reject("the initial state is not finite (initial conditions too large "
+                                    "for this parameter set)")
         except ValueError as e:
             return self._reject(str(e))
         except Exception as e:  # noqa: BLE001 - nothing may escape into pythonfmu
@@ -704,6 +748,7 @@ class GearTransmissionMixin:
         if not self._prepare() and not self._logged:
             self._log(self._error, _STATUS_ERROR)
         self._initialized = True
+        self._t_free = True      # pythonfmu3 does not pass the start time: the first doStep sets it
         self._t_comm = self._start_time
         if self._time_vr is not None:
             self._vals[self._time_vr] = self._t_comm
@@ -712,24 +757,69 @@ class GearTransmissionMixin:
         pass
 
     def do_step(self, current_time, step_size):
+        try:
+            return self._do_step(current_time, step_size)
+        except Exception as e:  # noqa: BLE001 - last line of defence: nothing may escape into pythonfmu
+            try:
+                self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
+            except Exception:  # noqa: BLE001
+                pass
+            return self._step_failed(_STATUS_ERROR)
+
+    def _do_step(self, current_time, step_size):
         st = self._stepper
-        if st is None:
-            if not self._initialized:
+        if st is None or self._fault is not None:
+            if self._fault is not None:
+                self._log(f"cannot step: {self._fault} (error state; restore a valid FMU state or reset)",
+                          _STATUS_ERROR)
+            elif not self._initialized:
                 self._log("doStep called before initialisation", _STATUS_ERROR)
             else:
                 self._log(f"cannot step: {self._error}", _STATUS_ERROR)
             return self._step_failed(_STATUS_ERROR)
+        if not self._t_free and 0.0 < step_size < math.inf:     # a bad step size is rejected below
+            if not abs(current_time - self._t_comm) <= 1e-6 * step_size + 16.0 * math.ulp(self._t_comm):
+                self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) rejected, state unchanged: "
+                          f"the FMU is at t = {self._t_comm!r} (a step must start where the previous one "
+                          "ended, or at the time of a restored FMU state)", _STATUS_DISCARD)
+                return self._step_failed(_STATUS_DISCARD)
+        tau = self._tau
+        backup = None
         try:
-            st.step(step_size, self._tau)
+            t0, t1, t2 = tau.tolist()
+            if self._large or not abs(t0) + abs(t1) + abs(t2) < _LARGE:     # (NaN compares False)
+                if not (_isfinite(t0) and _isfinite(t1) and _isfinite(t2)):
+                    raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 "
+                                     "finite numbers (N.m)")
+                backup = st.get_state()
+            st.step(step_size, tau)
         except ValueError as e:
             self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) rejected, "
                       f"state unchanged: {e}", _STATUS_DISCARD)
             return self._step_failed(_STATUS_DISCARD)
         except Exception as e:  # noqa: BLE001
-            self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: "
-                      f"{type(e).__name__}: {e}", _STATUS_ERROR)
+            if backup is not None:
+                st.set_state(backup)
+            self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
             return self._step_failed(_STATUS_ERROR)
+        out = st.outputs
+        if not sum(map(abs, out.tolist())) < _LARGE:
+            if not np.all(np.isfinite(out)):
+                if backup is not None:
+                    st.set_state(backup)
+                    self._log(f"doStep(t = {current_time!r}, h = {step_size!r}) rejected, state unchanged: "
+                              f"the outputs would not be finite (torques {tau.tolist()!r} N.m, step size "
+                              "or state too large for this parameter set)", _STATUS_DISCARD)
+                    return self._step_failed(_STATUS_DISCARD)
+                self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) produced non-finite "
+                                "outputs (torques or step too large for this parameter set); the outputs "
+                                "keep the values of the last good communication point")
+                return self._step_failed(_STATUS_ERROR)
+            self._large = True
+        else:
+            self._large = False
         self._t_comm = current_time + step_size
+        self._t_free = False
         self._stale = True
         return self._step_ok()
 
@@ -741,12 +831,15 @@ class GearTransmissionMixin:
             st = self._stepper
             return {
                 "format": STATE_FORMAT, "version": STATE_VERSION,
+                "model": MODEL_NAME, "fmi": self._fmi_version,
                 "values": {v.name: self._vals[k + self._vr_offset]
                            for k, v in enumerate(VARIABLES) if v.role != "output"},
                 "start_time": self._start_time,
                 "time": self._t_comm,
                 "initialized": self._initialized,
                 "error": self._error,
+                "fault": self._fault,
+                "t_free": self._t_free,
                 "stepper": None if st is None else st.get_state(),
             }
         except Exception as e:  # noqa: BLE001
@@ -757,8 +850,10 @@ class GearTransmissionMixin:
         try:
             self._restore(state)
         except Exception as e:  # noqa: BLE001
-            self._log(f"setFMUstate failed, state unchanged: {type(e).__name__}: {e}",
-                      _STATUS_ERROR)
+            # pythonfmu cannot return fmi2Error/fmi3Error here: the instance keeps its previous state
+            # but refuses to step, so an importer that goes on after a failed rollback cannot get
+            # results that silently continue from the wrong state.
+            self._set_fault(f"setFMUstate failed ({type(e).__name__}: {e}), the previous state was kept")
 
     def _restore(self, state):
         if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
@@ -766,8 +861,17 @@ class GearTransmissionMixin:
         if "invalid" in state:
             raise ValueError(state["invalid"])
         if state.get("version") != STATE_VERSION:
-            raise ValueError(f"unsupported state version {state.get('version')!r}")
+            raise ValueError(f"unsupported state version {state.get('version')!r} (this FMU reads version "
+                             f"{STATE_VERSION})")
+        if state.get("model") != MODEL_NAME or state.get("fmi") != self._fmi_version:
+            raise ValueError(f"the state belongs to {state.get('model')!r} (FMI {state.get('fmi')}), not to "
+                             f"{MODEL_NAME!r} (FMI {self._fmi_version})")
         values = state["values"]
+        if set(values) != {v.name for v in VARIABLES if v.role != "output"}:
+            raise ValueError("the state does not hold the variables of this FMU")
+        start_time, time = float(state["start_time"]), float(state["time"])
+        if not (math.isfinite(start_time) and math.isfinite(time)):
+            raise ValueError(f"the state's time {time!r} is not finite")
         new_vals = list(self._vals)
         new_tau = self._tau.copy()
         for k, v in enumerate(VARIABLES):
@@ -803,10 +907,13 @@ class GearTransmissionMixin:
         # commit
         self._vals = new_vals
         self._tau[:] = new_tau
-        self._start_time = float(state["start_time"])
-        self._t_comm = float(state["time"])
+        self._start_time = start_time
+        self._t_comm = time
         self._initialized = bool(state["initialized"])
         self._error = state["error"]
+        self._fault = state["fault"]
+        self._t_free = bool(state["t_free"])
+        self._large = True       # recomputed by the next step
         self._stepper = stepper
         self._stepper_key = key
         self._dirty = stepper is None and self._error is None

@@ -64,11 +64,12 @@ METHODS = ("auto", "series", "stable")
 _ORDERS = (-1, 0, 1, 2)          # m of p^m/D for (step_response, zeta, eta, eta_rate)
 _EPS_SERIES = 1e-15               # relative rounding of the float64 series per unit of S(τ)
 _TOL_SERIES = 1e-13               # accepted absolute error of the float64 series
-_TARGET = 1e-20                   # mpmath series: stop when the remaining terms are below this
+_TARGET = 1e-20                   # extended-precision series: stop when the terms are below this
+_SERIES_MAX = 1500.0              # largest λ√b·t for the extended-precision series (~1 min per value)
 _TAIL = 1e-18                     # truncation error allowed at each end of the cut integral
 _CHECK = 2e-15                    # allowed difference between the cut rule and its refinement
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
-_CHUNK = 1024                     # time points per block of the quadrature matrix
+_CHUNK = 256                     # time points per block of the quadrature matrix
 
 
 # ----------------------------------------------------------------------------- validation
@@ -219,7 +220,7 @@ def _series_table(q, alpha, at, tau_max):
         j = np.arange(k + 1)
         z = 2 * k + q + 1 - alpha * j
         coef = (-1.0) ** k * np.array([math.comb(k, int(i)) for i in j], float) \
-            * at ** j * scipy.special.rgamma(z)
+            * float(at) ** j * scipy.special.rgamma(z)
         if q == -1 and k == 0:
             coef[:] = 0.0
         rows.append(coef)
@@ -259,8 +260,11 @@ def _series_f64(tau, q, alpha, at):
 
 def _series_mp(q, alpha, a, b, t):
     """b^{−q/2}·f_q(√b·t) with mantissas long enough for its largest term (see _series_sum)."""
-    log2_size = _growth_rate(alpha, _scaled_damping(alpha, a, b)) * math.sqrt(b) * t / math.log(2)
-    bits = int(100 + max(0.0, log2_size))
+    growth = _growth_rate(alpha, _scaled_damping(alpha, a, b)) * math.sqrt(b) * t
+    if growth > _SERIES_MAX:
+        raise ValueError(f"method='series' at t = {t!r} needs terms of size e^{growth:.0f} (cost grows like its "
+                         f"cube; limit e^{_SERIES_MAX:.0f}); use method='stable' or 'auto'")
+    bits = int(100 + growth / math.log(2))
     while True:
         total, biggest = _series_sum(q, alpha, a, b, t, bits)
         if biggest <= bits - 95:
@@ -457,25 +461,6 @@ class _CutRule:
     w_step_sum: float          # Σ_j W[j, 0]: the "1" of (1 − e^{−rt})/r in the step response
 
 
-def _abs2_dplus(rho, alpha, at):
-    """|ρ² + ã ρ^α e^{iπα} + 1|², in mpmath where the real part cancels in float64."""
-    cpa, spa = _cos_sin_pi(alpha)
-    ra = rho ** alpha
-    re = rho * rho + at * cpa * ra + 1.0
-    im = at * spa * ra
-    val = re * re + im * im
-    size = rho * rho + at * ra + 1.0
-    bad = np.flatnonzero(np.sqrt(val) < 0.1 * size)
-    for i in bad:
-        dps = int(25 + math.log10(size[i] / math.sqrt(val[i]) + 1))
-        with mpmath.workdps(dps):
-            r = mpmath.mpf(float(rho[i]))
-            ra_mp = r ** alpha
-            d = r * r + at * ra_mp * mpmath.expjpi(alpha) + 1
-            val[i] = float(abs(d) ** 2)
-    return val
-
-
 def _panel_edges(singular, x_lo, x_hi, x_e, frac):
     """Panel edges on [x_lo, x_hi]: width ≤ frac × distance to the singular set, at most 2.
 
@@ -495,14 +480,38 @@ def _panel_edges(singular, x_lo, x_hi, x_e, frac):
 
 
 def _rule_from_edges(edges, alpha, at, b):
-    """Gauss–Legendre nodes and order-m weights (including b^{(m−1)/2}) on the panels."""
-    h = np.diff(edges) / 2
-    mid = (edges[:-1] + edges[1:]) / 2
-    x = (mid[:, None] + h[:, None] * _GL_X[None, :]).ravel()
+    """Gauss–Legendre nodes and order-m weights (including b^{(m−1)/2}) on the panels.
+
+    The weight of order m at node x is w·(ã sin πα/π)·(−ρ)^m ρ^{α+1}/|d_+(ρ)|², ρ = e^x,
+    d_+(ρ) = ρ² + ã ρ^α e^{iπα} + 1. Near a zero of d_+ close to the real axis (distance v) this
+    factor varies on the scale v, so the float64 rounding of the node (ε·|x|) and the cancellation in
+    Re d_+ both cost a relative ε·|x|·|ρ² + ãρ^α + 1|/|d_+|; there the nodes x = lo + h(1 + X_k) are
+    formed and the weights evaluated in mpmath, which also makes adjacent panels tile exactly.
+    """
+    lo, hi = edges[:-1], edges[1:]
+    h = (hi - lo) / 2
+    x = (lo[:, None] + h[:, None] * (1 + _GL_X[None, :])).ravel()
     wx = (h[:, None] * _GL_W[None, :]).ravel()
+    cpa, spa = _cos_sin_pi(alpha)
     rho = np.exp(x)
-    g = wx * (at * _cos_sin_pi(alpha)[1] / math.pi) * rho ** (alpha + 1) / _abs2_dplus(rho, alpha, at)
-    W = np.stack([g * (-rho) ** m * b ** ((m - 1) / 2) for m in _ORDERS], axis=1)
+    ra = rho ** alpha
+    d2 = (rho * rho + at * cpa * ra + 1.0) ** 2 + (at * spa * ra) ** 2
+    size = rho * rho + at * ra + 1.0
+    g = wx * (at * spa / math.pi) * rho * ra / d2
+    G = np.stack([g * (-rho) ** m for m in _ORDERS], axis=1)
+    near = np.flatnonzero(np.sqrt(d2) < 0.25 * size)
+    if near.size:
+        with mpmath.workdps(int(25 + math.log10(np.max(size[near] / np.sqrt(d2[near]))))):
+            pref, phase = at * mpmath.sinpi(alpha) / mpmath.pi, mpmath.expjpi(alpha)
+            for i in near:
+                panel, k = divmod(int(i), _GL_X.size)
+                half = (mpmath.mpf(hi[panel]) - lo[panel]) / 2
+                r = mpmath.exp(lo[panel] + half * (1 + mpmath.mpf(_GL_X[k])))
+                ra = r ** alpha
+                gm = half * _GL_W[k] * pref * r * ra / abs(r * r + at * ra * phase + 1) ** 2
+                G[i] = [float(gm * (-r) ** m) for m in _ORDERS]
+                rho[i] = float(r)
+    W = G * np.array([b ** ((m - 1) / 2) for m in _ORDERS])
     return _CutRule(r=math.sqrt(b) * rho, W=W, w_step_sum=float(W[:, 0].sum()))
 
 
@@ -548,7 +557,7 @@ def _cut_sums(rule, t):
 
 @functools.lru_cache(maxsize=256)
 def _cut_rule(alpha, a, b, lt_min, lt_max):
-    """Verified cut rule for τ in [e^{lt_min}, e^{lt_max}] (integer buckets of ln τ)."""
+    """Verified cut rule for τ in [e^{lt_min}, e^{lt_max}] (lt_min, lt_max integers)."""
     plan = _plan(alpha, a, b)
     tau_min, tau_max = math.exp(lt_min), math.exp(lt_max)
     x_lo, x_hi = _range(plan, alpha, tau_min, tau_max)
@@ -561,7 +570,8 @@ def _cut_rule(alpha, a, b, lt_min, lt_max):
         rule = _rule_from_edges(edges, alpha, plan.at, b)
         fine = _rule_from_edges(np.sort(np.concatenate([edges, (edges[:-1] + edges[1:]) / 2])),
                                 alpha, plan.at, b)
-        diff = np.abs(_cut_sums(rule, probes) - _cut_sums(fine, probes)) / scale
+        ref = _cut_sums(fine, probes)
+        diff = np.abs(_cut_sums(rule, probes) - ref) / np.maximum(scale, np.abs(ref))
         if diff.max() <= _CHECK:
             return rule
         frac /= 2
@@ -598,9 +608,9 @@ def _stable(t, alpha, a, b):
         out[i] = decay * (r.real * c - r.imag * s)
     out[0] -= 2 * plan.res[0].real                      # (e^{p*t} − 1)/p* in the step response
     if plan.has_cut:
-        tau = math.sqrt(b) * t
-        lt_min = math.floor(math.log(tau.min()))
-        lt_max = max(math.ceil(math.log(tau.max())), lt_min + 1)
+        tau = math.sqrt(b) * t                          # rules for ln τ in buckets of width 4
+        lt_min = 4 * math.floor(math.log(tau.min()) / 4)
+        lt_max = max(4 * math.ceil(math.log(tau.max()) / 4), lt_min + 4)
         out += _cut_sums(_cut_rule(alpha, a, b, lt_min, lt_max), t)
     return out
 

@@ -29,6 +29,8 @@ from .kernels import soe_kernel
 from .train import GearTrain
 
 SOLVERS = ("memory", "modal", "reference")
+_FLOAT64 = np.dtype(np.float64)
+_isfinite = math.isfinite
 OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
@@ -93,8 +95,14 @@ class Stepper:
     @staticmethod
     def _check_step(h, tau):
         h = float(h)
-        if not (math.isfinite(h) and h > 0.0):
+        if not 0.0 < h < math.inf:   # also rejects NaN
             raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
+        if type(tau) is np.ndarray and tau.dtype is _FLOAT64 and tau.shape == (3,):
+            # hot path (simulate, the FMUs): a float64 vector is used as is, as np.asarray would;
+            # three scalar checks cost a fraction of np.all(np.isfinite(...))
+            t0, t1, t2 = tau.tolist()
+            if _isfinite(t0) and _isfinite(t1) and _isfinite(t2):
+                return h, tau
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
@@ -153,6 +161,7 @@ class MemoryStepper(Stepper):
         self.s[2:5] = self.omega_initial
         self.s[n] = self.theta_in_initial
         self._snew = self.s.copy()
+        self._h = None                  # step size of the maps in use (hot path of _advance)
         np.dot(self.L, self.s[:n + 1], out=self.outputs)
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
         self.force[:] = train.stiffnesses * self.delta_initial
@@ -195,28 +204,45 @@ class MemoryStepper(Stepper):
         differences of time points, which vary in the last bits; P is computed for the rounded
         step (a relative change of 1e-12 in h), so repeated steps hit the cache deterministically.
         """
+        return self._maps(h)[0]
+
+    def _maps(self, h):
+        """(P(h), L·P(h)) for the rounded step (see _propagator), least recently used out beyond
+        _CACHE_SIZE. L·P maps the *old* (x, θ_in, τ) straight to the new outputs, so a step's two
+        matrix-vector products (new state, new outputs) both read the old state.
+        """
         key = float(f"{h:.12g}")
-        P = self._cache.get(key)
-        if P is not None:
+        maps = self._cache.get(key)
+        if maps is not None:
             self._cache.move_to_end(key)
-            return P
+            return maps
         n = self.n
         aug = np.zeros((n + 4, n + 4))  # d/dt (x, θ_in, τ) = (A x + B τ, ω_in, 0)
         aug[:n, :n] = self.A
         aug[:n, n + 1:] = self.B
         aug[n, 2] = 1.0
         P = np.ascontiguousarray(scipy.linalg.expm(aug * key)[:n + 1])
-        self._cache[key] = P
+        maps = (P, np.ascontiguousarray(self.L @ P))
+        self._cache[key] = maps
         if len(self._cache) > self._CACHE_SIZE:
             self._cache.popitem(last=False)
-        return P
+        return maps
 
     def _advance(self, h, tau):
-        n = self.n
-        self.s[n + 1:] = tau
-        np.dot(self._propagator(h), self.s, out=self._snew[:n + 1])
-        self.s, self._snew = self._snew, self.s
-        np.dot(self.L, self.s[:n + 1], out=self.outputs)
+        # hot path: two matrix-vector products into preallocated buffers; the maps of the
+        # last step size are kept at hand (no cache lookup while h stays the same)
+        if h != self._h:
+            self._P, self._LP = self._maps(h)
+            self._h = h
+        s, snew, n1 = self.s, self._snew, self.n + 1
+        s[n1:] = tau
+        np.dot(self._P, s, out=snew[:n1])
+        np.dot(self._LP, s, out=self.outputs)
+        self.s, self._snew = snew, s
+
+    def _signature(self):
+        # the kernel nodes depend on the tolerance: a state of another tolerance is incompatible
+        return {**super()._signature(), "tolerance": self.tolerance}
 
     def _memory(self):
         return {"s": self.s[:self.n + 1]}

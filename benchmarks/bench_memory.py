@@ -1,0 +1,146 @@
+#!/usr/bin/env python3
+"""Peak resident memory over 1e6 steps: the memory solver and the FMU stay flat.
+
+    python benchmarks/bench_memory.py [--quick | --smoke] [--fmu dist/GearTransmission.fmu]
+
+Each case runs in a fresh Python process and steps the Table 1 train (balanced load, h = 1 µs,
+so 1e6 steps are 1 s of operation) without keeping the outputs; it samples the resident set size
+(VmRSS) ten times along the run and reports the RSS after set-up, the largest sample and the peak
+(ru_maxrss). Cases: `library` (fracgear MemoryStepper.step) and `fmu` (GearTransmission.fmu through
+fmpy's FMU2Slave: setReal + doStep + getReal). For contrast, `simulate` keeps its result arrays
+(11 floats of output and 3 of torque per step: ~112 MB at 1e6 steps, by design).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+MODES = {"full": 1_000_000, "quick": 200_000, "smoke": 20_000}
+H = 1e-6
+
+CHILD = r'''
+import json, os, resource, sys, time
+for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(v, "1")
+case, n, h, root, fmu_path = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5]
+
+def rss_mb():
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+TAU = (100.0, 0.0, -100.0 * (72 / 51) * (73 / 19))
+samples = []
+every = max(1, n // 10)
+if case in ("library", "simulate"):
+    sys.path.insert(0, os.path.join(root, "fmu_src"))
+    import numpy as np
+    from fracgear import GearTrain, make_stepper, simulate
+    train = GearTrain()
+    if case == "simulate":
+        simulate(train, 100 * h, h, *TAU)          # warm-up (imports, kernels)
+        base = rss_mb()
+        t0 = time.perf_counter()
+        res = simulate(train, n * h, h, *TAU)
+        wall = time.perf_counter() - t0
+        samples.append((n, rss_mb()))
+    else:
+        st = make_stepper(train, "memory")
+        tau = np.array(TAU)
+        st.step(h, tau)
+        base = rss_mb()
+        t0 = time.perf_counter()
+        for k in range(1, n + 1):
+            st.step(h, tau)
+            if k % every == 0:
+                samples.append((k, rss_mb()))
+        wall = time.perf_counter() - t0
+else:
+    import shutil
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(fmu_path)
+    d = extract(fmu_path)
+    vrs = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="mem")
+    fmu.instantiate(); fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode(); fmu.exitInitializationMode()
+    ins = [vrs[k] for k in ("tau_in", "tau_mid", "tau_out")]
+    outs = [vrs[k] for k in ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
+                             "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")]
+    tau = list(TAU)
+    fmu.setReal(ins, tau); fmu.doStep(0.0, h); fmu.getReal(outs)
+    base = rss_mb()
+    t0 = time.perf_counter()
+    t = h
+    for k in range(1, n + 1):
+        fmu.setReal(ins, tau)
+        fmu.doStep(t, h)
+        fmu.getReal(outs)
+        t += h
+        if k % every == 0:
+            samples.append((k, rss_mb()))
+    wall = time.perf_counter() - t0
+    fmu.terminate(); fmu.freeInstance()
+    shutil.rmtree(d, ignore_errors=True)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print(json.dumps({"case": case, "steps": n, "h": h, "rss_after_setup_MB": base, "samples": samples,
+                  "rss_max_sample_MB": max(s for _, s in samples), "peak_rss_MB": peak, "wall_s": wall}),
+      flush=True)
+os._exit(0)   # skip interpreter teardown (pythonfmu 0.7.0 can crash at exit after FMU use)
+'''
+
+
+def run_case(case: str, n: int, fmu: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run([sys.executable, "-c", CHILD, case, str(n), repr(H), str(ROOT), str(fmu)],
+                          capture_output=True, text=True, env=env, cwd=str(ROOT), timeout=3600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"memory case {case} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true")
+    g.add_argument("--smoke", action="store_true")
+    ap.add_argument("--cases", default="library,fmu,simulate")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
+    n = MODES[mode]
+    sys.path.insert(0, str(HERE))
+    from _common import log, machine_info, save
+    t_start = time.perf_counter()
+    results = {"mode": mode, "machine": machine_info(), "steps": n, "h": H, "cases": {}}
+    for case in args.cases.split(","):
+        if case == "fmu" and not args.fmu.exists():
+            log(f"  fmu: {args.fmu} does not exist, skipped (make fmus)")
+            continue
+        r = run_case(case, n, args.fmu.resolve())
+        r["growth_MB"] = r["rss_max_sample_MB"] - r["rss_after_setup_MB"]
+        results["cases"][case] = r
+        log(f"  {case:9s} {n} steps: RSS after set-up {r['rss_after_setup_MB']:.1f} MB, largest sample "
+            f"{r['rss_max_sample_MB']:.1f} MB (growth {r['growth_MB']:+.2f} MB), peak {r['peak_rss_MB']:.1f} MB, "
+            f"{r['wall_s']:.1f} s")
+    results["loadavg_end"] = list(os.getloadavg())
+    results["wall_time"] = time.perf_counter() - t_start
+    path = save("memory" if mode == "full" else f"memory_{mode}", results, args.out)
+    log(f"bench_memory: {results['wall_time']:.0f} s, results in {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Smoke test of the benchmark scripts (benchmarks/*.py) in their smallest setting (--smoke).
+
+Not a performance test: it only checks that the scripts run, write their results and that the
+report renders, so they cannot rot. Timings of a smoke run mean nothing (tiny blocks, shared
+machine). pycaputo is optional here (the `bench` extra): without it its rows are skipped.
+"""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+ENV = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+       **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
+
+
+def run(script, *args, timeout=120):
+    proc = subprocess.run([sys.executable, str(BENCH / script), *map(str, args)], capture_output=True, text=True,
+                          env=ENV, cwd=ROOT, timeout=timeout)
+    assert proc.returncode == 0, f"{script} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return proc.stdout
+
+
+def test_bench_solvers_and_report_smoke(tmp_path):
+    results = tmp_path
+    out = run("bench_solvers.py", "--smoke", "--out", results)
+    data = json.loads((results / "solvers_smoke.json").read_text())
+    for problem in ("oscillator", "train"):
+        methods = data["problems"][problem]["methods"]
+        assert {"memory", "memory_tol1e-9", "modal", "reference"} <= set(methods)
+        mem = methods["memory"]["rows"][0]
+        assert mem["n"] == 1000 and mem["error"] <= 1e-6, mem
+        assert methods["memory_tol1e-9"]["rows"][0]["error"] <= 1e-9
+        assert methods["reference"]["rows"][0]["error"] < 1e-1
+        for m in methods:
+            if m.startswith("pycaputo"):
+                assert methods[m]["rows"][0]["error"] < 1e-1
+    assert data["scaling"]["ratio"] > 0
+    assert "scaling:" in out
+    # the report renders from these results (tables + figures), into the temporary folder
+    run("report.py", "--mode", "smoke", "--results", results)
+    doc = (results / "report_smoke.md").read_text()
+    assert "| target | measured | met |" in doc and "oscillator" in doc
+    assert (results / "performance_error_vs_time.png").stat().st_size > 1000
+
+
+def test_bench_fmu_and_memory_smoke(tmp_path, fmu2):
+    results = tmp_path
+    out = run("bench_fmu.py", "--smoke", "--fmu", fmu2, "--out", results)
+    data = json.loads((results / "fmu_smoke.json").read_text())
+    cost = data["step_cost"]["median_us"]
+    assert cost["gear/set+doStep+get"] > 0 and cost["trivial/set+doStep+get"] > 0
+    assert "resources" in data["bundled_fracgear"]      # the FMU ran its bundled library
+    assert "ratio GearTransmission / trivial" in out
+    run("bench_memory.py", "--smoke", "--fmu", fmu2, "--out", results)
+    mem = json.loads((results / "memory_smoke.json").read_text())
+    assert set(mem["cases"]) == {"library", "fmu", "simulate"}
+    assert mem["cases"]["library"]["steps"] == 20000
