@@ -12,8 +12,9 @@
    calls (doStep alone, setReal alone, getReal alone) and for the library stepper's step() alone,
    which shows where the time goes.
 2. 1 s of the Table 1 gearbox at a 1e-5 s communication step (1e5 steps): (a) the FMU2Slave loop
-   a master would run (instantiate, initialise, 1e5 × set/doStep/get, outputs kept in a list),
-   (b) fmpy.simulate_fmu with the same step and output interval.
+   a master would run (instantiate, initialise, 1e5 × set/doStep/get, outputs kept in an array),
+   interleaved with the same loop over the trivial FMU (the floor of the bridge under the same
+   machine load), (b) fmpy.simulate_fmu with the same step and output interval.
 
 This script must not import fracgear before the FMU is loaded: the FMU runs its bundled copy of
 the library (pythonfmu puts its resources/ first on sys.path and all FMUs share sys.modules).
@@ -188,23 +189,33 @@ def step_costs(gear: Slave, trivial: Slave, stepper, mode: dict) -> dict:
     return out
 
 
-def one_second(fmu_path: Path, repeats: int, use_simulate_fmu: bool) -> dict:
-    """1 s of Table 1 at h = 1e-5 through fmpy: the FMU2Slave loop and simulate_fmu."""
+def _loop(path: Path, n: int):
+    """Instantiate, initialise and run n × (setReal, doStep, getReal), keeping the outputs in a
+    preallocated array as a master would (a growing list of lists costs the host GC time): seconds, last row."""
+    import numpy as np
+    rec = np.empty((n, len(OUTPUTS)))
+    t0 = time.perf_counter()
+    s = Slave(path, "one_second")
+    fmu, ins, outs = s.fmu, s.inputs, s.outputs
+    tau = list(TAU)
+    for i in range(n):
+        fmu.setReal(ins, tau)
+        fmu.doStep(i * H, H)
+        rec[i] = fmu.getReal(outs)
+    dt = time.perf_counter() - t0
+    s.close()
+    return dt, rec[-1].tolist()
+
+
+def one_second(fmu_path: Path, trivial_path: Path, repeats: int, use_simulate_fmu: bool) -> dict:
+    """1 s of Table 1 at h = 1e-5 through fmpy: the FMU2Slave loop (and, interleaved, the same loop over
+    the trivial FMU: the bridge's floor under the same load) and fmpy.simulate_fmu."""
     n = int(round(1.0 / H))
-    loop_times, sim_times, last = [], [], None
+    loop_times, trivial_times, sim_times, last = [], [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        s = Slave(fmu_path, "one_second")
-        fmu, ins, outs = s.fmu, s.inputs, s.outputs
-        tau = list(TAU)
-        rec = []
-        for i in range(n):
-            fmu.setReal(ins, tau)
-            fmu.doStep(i * H, H)
-            rec.append(fmu.getReal(outs))
-        loop_times.append(time.perf_counter() - t0)
-        last = rec[-1]
-        s.close()
+        dt, last = _loop(fmu_path, n)
+        loop_times.append(dt)
+        trivial_times.append(_loop(trivial_path, n)[0])
         if use_simulate_fmu:
             from fmpy import simulate_fmu
             t0 = time.perf_counter()
@@ -214,7 +225,10 @@ def one_second(fmu_path: Path, repeats: int, use_simulate_fmu: bool) -> dict:
             assert len(res) >= n, len(res)
     out = {"steps": n, "fmu2slave_loop_s": loop_times,
            "fmu2slave_loop_median_s": statistics.median(loop_times) if loop_times else None,
-           "final_outputs": dict(zip(OUTPUTS, last)) if last else None}
+           "trivial_loop_s": trivial_times,
+           "trivial_loop_median_s": statistics.median(trivial_times) if trivial_times else None,
+           "final_outputs": dict(zip(OUTPUTS, last)) if last else None,
+           "loadavg": list(os.getloadavg())}
     if sim_times:
         out["simulate_fmu_s"] = sim_times
         out["simulate_fmu_median_s"] = statistics.median(sim_times)
@@ -247,21 +261,21 @@ def main(argv=None) -> int:
         costs = step_costs(gear, trivial, stepper, mode)
         gear.close()
         trivial.close()
-    m = costs["median_us"]
-    for key in sorted(m):
-        log(f"  {key:32s} {m[key]:8.2f} us")
-    log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
-        f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
-    sys.path.insert(0, str(HERE))
-    from _common import machine_info, save
-    results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
-               "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
-    if mode["one_second_repeats"]:
-        one = one_second(args.fmu.resolve(), mode["one_second_repeats"], mode["simulate_fmu"])
-        results["one_second"] = one
-        log(f"  1 s of Table 1 at h = 1e-5 (1e5 steps): FMU2Slave loop {one['fmu2slave_loop_median_s']:.2f} s"
-            + (f", fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else "")
-            + " (target <= 5 s)")
+        m = costs["median_us"]
+        for key in sorted(m):
+            log(f"  {key:32s} {m[key]:8.2f} us")
+        log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
+            f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
+        sys.path.insert(0, str(HERE))
+        from _common import machine_info, save
+        results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
+                   "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
+        if mode["one_second_repeats"]:
+            one = one_second(args.fmu.resolve(), trivial_path, mode["one_second_repeats"], mode["simulate_fmu"])
+            results["one_second"] = one
+            log(f"  1 s of Table 1 at h = 1e-5 (1e5 steps): FMU2Slave loop {one['fmu2slave_loop_median_s']:.2f} s"
+                + (f", fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else "")
+                + f" (target <= 5 s); the same loop over the trivial FMU {one['trivial_loop_median_s']:.2f} s")
     results["loadavg_end"] = list(os.getloadavg())
     results["wall_time"] = time.perf_counter() - t_start
     path = save("fmu" if mode_name == "full" else f"fmu_{mode_name}", results, args.out)

@@ -167,7 +167,7 @@ def solver_tables(sol: dict) -> str:
 
 
 def at_error_table(sol: dict) -> str:
-    lines = ["| problem | method | cheapest run with error ≤ 1e-6 | N | memory is faster by |", "|---|---|---:|---:|---:|"]
+    lines = ["| problem | method | cheapest run with error ≤ 1e-6 | N | memory (tol 1e-6) is faster by |", "|---|---|---:|---:|---:|"]
     for pname, entry in sol["problems"].items():
         mem = entry["methods"].get("memory", {}).get("at_1e-6")
         for m, d in entry["methods"].items():
@@ -177,7 +177,7 @@ def at_error_table(sol: dict) -> str:
                 continue
             how = "" if a["measured"] else " (extrapolated)"
             how = how or (" (interpolated)" if a["interpolated"] else "")
-            speed = f"{a['time'] / mem['time']:.0f}×" if mem and m != "memory" else "–"
+            speed = f"{a['time'] / mem['time']:.0f}×" if mem and not m.startswith("memory") else "–"
             lines.append(f"| {pname} | {LABELS.get(m, m)} | {fmt_t(a['time'])}{how} | {a['n']:.3g} | {speed} |")
     return "\n".join(lines)
 
@@ -222,6 +222,8 @@ def targets_table(sol, fmu, mem) -> str:
             t = one["fmu2slave_loop_median_s"]
             extra = f"; fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else ""
             worst = max([t] + ([one["simulate_fmu_median_s"]] if "simulate_fmu_median_s" in one else []))
+            if one.get("trivial_loop_median_s"):
+                extra += f" (trivial FMU, same loop: {one['trivial_loop_median_s']:.2f} s)"
             rows.append(f"| 1 s of Table 1 through fmpy at h = 1e-5 in ≤ 5 s | FMU2Slave loop {t:.2f} s{extra} | "
                         f"{'yes' if worst <= 5 else 'NO'} |")
     if mem:
@@ -268,9 +270,14 @@ def fmu_tables(fmu) -> str:
         lines += ["", "| 1 s of Table 1 at h = 1e-5 s (1e5 communication steps) | wall time | runs |", "|---|---:|---:|",
                   f"| FMU2Slave loop (instantiate, init, 1e5 × setReal/doStep/getReal, outputs kept) | "
                   f"{one['fmu2slave_loop_median_s']:.2f} s | {len(one['fmu2slave_loop_s'])} |"]
+        if one.get("trivial_loop_median_s"):
+            lines.append(f"| the same loop over the trivial FMU (bridge floor, interleaved) | "
+                         f"{one['trivial_loop_median_s']:.2f} s | {len(one['trivial_loop_s'])} |")
         if "simulate_fmu_median_s" in one:
             lines.append(f"| `fmpy.simulate_fmu(stop_time=1, step_size=1e-5, output_interval=1e-5)` | "
                          f"{one['simulate_fmu_median_s']:.2f} s | {len(one['simulate_fmu_s'])} |")
+        if one.get("loadavg"):
+            lines.append(f"\n1-min load average when the 1 s runs ended: {one['loadavg'][0]:.1f} (2 cores).")
     return "\n".join(lines)
 
 

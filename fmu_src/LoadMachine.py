@@ -2,8 +2,8 @@
 
 A thin adapter: the variable table, checks, stepping, logging and FMU state handling live in
 ``fracgear.fmi_machines`` (shared with ``DriveMotor``); the physics in ``fracgear.machines``.
-Input the shaft speed ``omega`` (rad/s), output the load torque ``tau`` (N.m, negative when it resists). Built by
-``python build_fmu.py``.
+Input the shaft speed ``omega`` (rad/s), output the load torque ``tau`` (N.m, negative when it
+resists). Built by ``python build_fmu.py``.
 """
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status

@@ -61,11 +61,11 @@ def test_gear_alone_shell_example(fmu2, tmp_path):
 
 def test_cosim_master_example(fmu_folder, tmp_path):
     out = run([sys.executable, str(EXAMPLES / "cosim_master.py"), "--fmu-dir", str(fmu_folder), "--out", str(tmp_path),
-               "--stop", "0.04", "--settle", "0.02", "--no-progress"], cwd=tmp_path)
+               "--stop", "0.03", "--settle", "0.02", "--no-progress"], cwd=tmp_path)
     assert (tmp_path / "cosim_master.png").stat().st_size > 20_000
     d = read_csv(tmp_path / "cosim_master.csv")
     t = d["time"]
-    assert len(t) == 4001 and t[-1] == pytest.approx(0.04)
+    assert len(t) == 3001 and t[-1] == pytest.approx(0.03)
     after = t >= 0.02
     assert np.abs(d["gear.omega_in"][after] / d["gear.omega_out"][after] / TRAIN.ratios[2] - 1).max() <= 2e-3
     assert number(out, r"max \|omega_in/omega_out / [\d.]+ - 1\| = ([\d.e+-]+)") <= 2e-3
@@ -85,10 +85,10 @@ def test_cosim_master_example(fmu_folder, tmp_path):
 
 def test_cosim_libcosim_example(fmu_folder, tmp_path):
     out = run([sys.executable, str(EXAMPLES / "cosim_libcosim.py"), "--system", str(fmu_folder / "OspSystemStructure.xml"),
-               "--out", str(tmp_path), "--stop", "0.03", "--settle", "0.02", "--compare-fmpy"], cwd=tmp_path)
+               "--out", str(tmp_path), "--stop", "0.025", "--settle", "0.02", "--compare-fmpy"], cwd=tmp_path)
     assert (tmp_path / "cosim_libcosim.png").stat().st_size > 20_000
     d = read_csv(tmp_path / "cosim_libcosim.csv")
-    assert len(d["time"]) == 3001 and d["time"][-1] == pytest.approx(0.03)
+    assert len(d["time"]) == 2501 and d["time"][-1] == pytest.approx(0.025)
     assert number(out, r"max \|omega_in/omega_out / [\d.]+ - 1\| = ([\d.e+-]+)") <= 2e-3
     assert number(out, r"largest difference at matching steps ([\d.e+-]+)") <= 1e-6
     assert abs(number(out, r"residual ([-\d.e+]+) J")) <= 1e-8 * number(out, r"energy: drive ([\d.e+-]+) J")

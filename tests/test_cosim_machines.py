@@ -303,3 +303,10 @@ def test_bad_input_and_late_parameter(load_fmu, open_fmu):
     assert again[0] == pytest.approx(LoadMachine(fluctuation=1).torque(2e-4, 20.0), rel=1e-13)
     g.set(T_mean=10.0)                         # fixed parameter after initialisation: ignored
     assert "cannot be changed after initialisation" in g.messages[-1][1] and g.get("T_mean") == 300.0
+
+
+def test_docs_list_every_machine_variable():
+    from fracgear.fmi_machines import DRIVE_SPEC, LOAD_SPEC
+    text = (ROOT / "docs" / "cosimulation.md").read_text(encoding="utf-8")
+    missing = [v.name for spec in (DRIVE_SPEC, LOAD_SPEC) for v in spec.variables if f"`{v.name}`" not in text]
+    assert not missing, f"docs/cosimulation.md does not mention {missing}"

@@ -1,6 +1,10 @@
 """Reliability battery: bad parameters, bad inputs, bad calls and bad states against the built
-FMUs, every case in a fresh Python process (so that a Fatal or a crash in one case cannot hide the
+FMUs, every case in a separate process (so that a Fatal or a crash in one case cannot hide the
 others), through fmpy's FMU2Slave/FMU3Slave and libcosim.
+
+The processes are forked from a "zygote" that has imported numpy, scipy, fmpy and libcosimpy
+once (a fresh interpreter per case costs ~2 s): each case's process loads the FMUs itself (and so
+the fracgear copy bundled in them), runs the case and exits; the zygote reports its exit status.
 
 Each child process runs one case against both FMUs (FMI 2.0 and 3.0; libcosim: FMI 2.0 only),
 prints one JSON line with the FMI statuses it saw, the log messages and the outputs, and must exit
@@ -9,8 +13,8 @@ only fail doStep: FMI 2.0 Discard, FMI 3.0 Error resp. Discard), one log line na
 parameter, the value and the valid range, nothing is Fatal, the outputs stay finite, and the
 instance is still alive (its values can be read, it terminates and frees cleanly).
 
-Run a single case by hand: python tests/test_reliability_battery.py '<json spec>'
-(see _spawn for the spec).
+Run a single case by hand in a fresh interpreter: python tests/test_reliability_battery.py '<json spec>'
+(see the spawn fixture for the spec).
 """
 from __future__ import annotations
 
@@ -247,6 +251,58 @@ def child_main(spec):
     print(MARK + json.dumps(out), flush=True)
 
 
+def _end_child():
+    # Skip the interpreter teardown: after an FMI 2.0 instance was freed, pythonfmu 0.7.0 processes
+    # that imported numpy/scipy abort at exit now and then ("corrupted double-linked list", also
+    # with a trivial pythonfmu FMU; see docs/reliability.md). The result is already printed and
+    # terminate/freeInstance have been checked.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def zygote():
+    """Read one JSON spec per line from stdin; run each in a forked process with stdout/stderr
+    going to spec["log"]; answer one JSON line {"exit": code} per spec."""
+    import select  # noqa: F401
+    import time
+
+    import fmpy.fmi2  # noqa: F401 - the expensive imports, shared by all cases
+    import fmpy.fmi3  # noqa: F401
+    import libcosimpy.CosimExecution  # noqa: F401
+    import mpmath  # noqa: F401
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    import scipy.special  # noqa: F401
+    sys.path.insert(0, str(HERE))
+    import conftest  # noqa: F401
+    for line in sys.stdin:
+        spec = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            fd = os.open(spec["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+            os.dup2(fd, 1)
+            os.dup2(fd, 2)
+            try:
+                child_main(spec)
+            except BaseException:  # noqa: BLE001
+                traceback.print_exc()
+            _end_child()
+        deadline = time.monotonic() + spec.get("timeout", 240)
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                break
+            if time.monotonic() > deadline:
+                os.kill(pid, 9)
+                os.waitpid(pid, 0)
+                code = "timeout"
+                break
+            time.sleep(0.005)
+        print(json.dumps({"exit": code}), flush=True)
+
+
 # =================================================================================================
 # the parent side
 # =================================================================================================
@@ -257,20 +313,41 @@ def unzipped(fmu2, fmu3, tmp_path_factory):
     return {"fmi2": str(extract(str(fmu2), str(d / "fmi2"))), "fmi3": str(extract(str(fmu3), str(d / "fmi3")))}
 
 
-def _spawn(spec, fmu2, fmu3, unzipped, timeout=240):
-    spec = dict(spec, fmus={"fmi2": str(fmu2), "fmi3": str(fmu3)}, unzip=unzipped,
-                kinds=spec.get("kinds", ["fmi2", "fmi3"]))
-    if spec["case"] == "libcosim":
-        spec["path"] = str(fmu2)
-    proc = subprocess.run([sys.executable, str(Path(__file__)), json.dumps(spec)], capture_output=True,
-                          text=True, timeout=timeout, env=ENV, cwd=str(ROOT))
-    lines = [x for x in proc.stdout.splitlines() if x.startswith(MARK)]
-    assert proc.returncode == 0 and lines, (
-        f"child process failed (exit {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    result = json.loads(lines[-1][len(MARK):])
-    for kind, r in result.items():
-        assert "exception" not in r, f"{kind}: {r['exception']}"
-    return result, proc.stdout + proc.stderr     # libcosim logs to stdout
+@pytest.fixture(scope="module")
+def forker():
+    proc = subprocess.Popen([sys.executable, str(Path(__file__)), "--zygote"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env=ENV, cwd=str(ROOT))
+    yield proc
+    proc.stdin.close()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture
+def spawn(forker, fmu2, fmu3, unzipped, tmp_path):
+    """spawn(spec) -> (result dict per FMI version, log text of the case's process)."""
+    counter = iter(range(1000))
+
+    def run(spec, timeout=240):
+        log = tmp_path / f"case{next(counter)}.log"
+        spec = dict(spec, fmus={"fmi2": str(fmu2), "fmi3": str(fmu3)}, unzip=unzipped,
+                    kinds=spec.get("kinds", ["fmi2", "fmi3"]), log=str(log), timeout=timeout)
+        if spec["case"] == "libcosim":
+            spec["path"] = str(fmu2)
+        assert forker.poll() is None, "the zygote process died"
+        forker.stdin.write(json.dumps(spec) + "\n")
+        forker.stdin.flush()
+        answer = json.loads(forker.stdout.readline())
+        text = log.read_text(errors="replace") if log.exists() else ""
+        lines = [x for x in text.splitlines() if x.startswith(MARK)]
+        assert answer["exit"] == 0 and lines, f"case process failed (exit {answer['exit']}):\n{text[-4000:]}"
+        result = json.loads(lines[-1][len(MARK):])
+        for kind, r in result.items():
+            assert "exception" not in r, f"{kind}: {r['exception']}"
+        return result, text          # libcosim logs to stdout
+    return run
 
 
 def _fmt(value):
@@ -328,9 +405,9 @@ PARAMETER_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(PARAMETER_CASES))
-def test_bad_parameter_is_rejected_cleanly(case, fmu2, fmu3, unzipped):
+def test_bad_parameter_is_rejected_cleanly(case, spawn):
     values = PARAMETER_CASES[case]
-    result, _ = _spawn({"case": "parameters", "values": values}, fmu2, fmu3, unzipped)
+    result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
         assert r["init"] == OK                      # pythonfmu cannot fail exitInitializationMode ...
         expected = DISCARD if kind == "fmi2" else ERROR
@@ -357,9 +434,9 @@ MODAL_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(MODAL_CASES))
-def test_modal_solver_with_non_proportional_coupling(case, fmu2, fmu3, unzipped):
+def test_modal_solver_with_non_proportional_coupling(case, spawn):
     values = MODAL_CASES[case]
-    result, _ = _spawn({"case": "parameters", "values": values}, fmu2, fmu3, unzipped)
+    result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
         expected = DISCARD if kind == "fmi2" else ERROR
         assert r["steps"] == [expected, expected]
@@ -372,9 +449,9 @@ def test_modal_solver_with_non_proportional_coupling(case, fmu2, fmu3, unzipped)
         _no_fatal(r)
 
 
-def test_quasi_static_start_with_non_finite_initial_torque(fmu2, fmu3, unzipped):
+def test_quasi_static_start_with_non_finite_initial_torque(spawn):
     values = {"start_quasi_static": True, "tau_in": NAN}
-    result, _ = _spawn({"case": "parameters", "values": values}, fmu2, fmu3, unzipped)
+    result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
         assert r["steps"] == [DISCARD if kind == "fmi2" else ERROR] * 2
         line = next(m for s, m in r["messages"] if s >= ERROR and m.startswith("invalid parameters:"))
@@ -394,9 +471,9 @@ INPUT_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(INPUT_CASES))
-def test_bad_input_is_rejected_and_the_state_kept(case, fmu2, fmu3, unzipped):
+def test_bad_input_is_rejected_and_the_state_kept(case, spawn):
     name, bad = INPUT_CASES[case]
-    result, _ = _spawn({"case": "input", "input": name, "bad": bad}, fmu2, fmu3, unzipped)
+    result, _ = spawn({"case": "input", "input": name, "bad": bad})
     for kind, r in result.items():
         assert r["outputs_finite"], (kind, r)
         assert set(r["steps"]) <= {OK, DISCARD}, (kind, r["steps"])   # rejected steps: Discard, state kept
@@ -429,8 +506,8 @@ CALL_WORDS = {
 
 
 @pytest.mark.parametrize("call", CALL_CASES)
-def test_call_answered_with_error_puts_the_instance_in_the_error_state(call, fmu2, fmu3, unzipped):
-    result, _ = _spawn({"case": "call", "call": call}, fmu2, fmu3, unzipped)
+def test_call_answered_with_error_puts_the_instance_in_the_error_state(call, spawn):
+    result, _ = spawn({"case": "call", "call": call})
     for kind, r in result.items():
         assert r["call"] == OK          # pythonfmu has no error status for these calls ...
         expected = DISCARD if kind == "fmi2" else ERROR
@@ -443,8 +520,8 @@ def test_call_answered_with_error_puts_the_instance_in_the_error_state(call, fmu
         _no_fatal(r)
 
 
-def test_step_from_the_wrong_communication_point_is_discarded(fmu2, fmu3, unzipped):
-    result, _ = _spawn({"case": "call", "call": "time"}, fmu2, fmu3, unzipped)
+def test_step_from_the_wrong_communication_point_is_discarded(spawn):
+    result, _ = spawn({"case": "call", "call": "time"})
     for kind, r in result.items():
         assert r["time_step"] == DISCARD
         assert r["steps"] == [OK, OK]       # the next step from the right point runs
@@ -465,9 +542,9 @@ LIBCOSIM_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(LIBCOSIM_CASES))
-def test_libcosim_bad_parameter_or_input(case, fmu2, fmu3, unzipped):
+def test_libcosim_bad_parameter_or_input(case, spawn):
     spec = dict(LIBCOSIM_CASES[case], case="libcosim")
-    result, log = _spawn(spec, fmu2, fmu3, unzipped)
+    result, log = spawn(spec)
     r = result["fmi2"]
     assert r["outputs_finite"]
     assert r["healthy_step"] and r["healthy_finite"]    # the process and other executions go on
@@ -485,4 +562,8 @@ def test_libcosim_bad_parameter_or_input(case, fmu2, fmu3, unzipped):
 
 
 if __name__ == "__main__":
-    child_main(json.loads(sys.argv[1]))
+    if sys.argv[1:] == ["--zygote"]:
+        zygote()
+    else:
+        child_main(json.loads(sys.argv[1]))
+        _end_child()

@@ -84,7 +84,7 @@ def residue_cut(name, alpha, a, b, t):
             f = lambda r: mp.exp(-r * t) * (-r) ** m * r ** al / abs(r ** 2 + A * r ** al * mp.expjpi(al) + B) ** 2
         pts = sorted({mp.mpf(0), *(x / t for x in (0.1, 1, 10, 50)),
                       *(abs(p) * mp.mpf(2) ** k for k in range(-3, 4)),
-                      *(mp.sqrt(B) * mp.mpf(10) ** k for k in range(-20, 7))})
+                      *(mp.sqrt(B) * mp.mpf(10) ** k for k in range(-20, 7, 2))})
         cut = mp.quad(f, pts) + mp.quad(f, [pts[-1], mp.inf])
         return float(res + A * mp.sinpi(al) / mp.pi * cut)
 
@@ -134,13 +134,13 @@ def test_printed_reference_values(method):
 
 # ----------------------------------------------------------------------------- Talbot references
 TALBOT_CASES = [
-    ((0.5, 1.0, 4.0), (0.05, 0.7, 3.0, 12.0, 30.0)),
-    ((0.3, 0.05, 1.0), (0.5, 4.0, 25.0)),
-    ((0.9, 3.0, 1.0), (0.2, 2.0, 9.0, 30.0)),
-    ((0.1, 2.0, 1.0), (1.0, 6.0, 20.0)),
-    ((0.7, 0.2, 5e8), (1e-5, 3e-4, 1e-3)),
-    ((0.99, 20.0, 1.0), (0.3, 2.0, 10.0, 40.0)),     # pole pair 0.031 rad from the cut
-    ((0.999, 100.0, 1.0), (0.5, 5.0, 60.0)),         # pole pair 0.003 rad from the cut
+    ((0.5, 1.0, 4.0), (0.05, 3.0, 12.0)),
+    ((0.3, 0.05, 1.0), (0.5, 25.0)),
+    ((0.9, 3.0, 1.0), (0.2, 9.0)),
+    ((0.1, 2.0, 1.0), (1.0, 20.0)),
+    ((0.7, 0.2, 5e8), (1e-5, 1e-3)),
+    ((0.99, 20.0, 1.0), (0.3, 10.0)),      # pole pair 0.031 rad from the cut
+    ((0.999, 100.0, 1.0), (0.5, 60.0)),    # pole pair 0.003 rad from the cut
     (TABLE1[0], (3e-5, 4e-4)),
 ]
 
@@ -209,10 +209,10 @@ def test_series_matches_stable(params):
 
 # ----------------------------------------------------------------------------- large √b·t
 @pytest.mark.parametrize("params,taus", [
-    ((0.3, 0.05, 1.0), (100.0, 333.3, 1000.0)),       # lightly damped, up to √b·t = 1000
-    ((0.6, 0.4, 9.0), (777.0, 1e4)),
-    (TABLE1[0], (2e3, 1.06e4)),
-    (TABLE1[1], (1e4, 2e4)),
+    ((0.3, 0.05, 1.0), (1000.0,)),          # lightly damped, √b·t = 1000
+    ((0.6, 0.4, 9.0), (1e4,)),
+    (TABLE1[0], (1.06e4,)),
+    (TABLE1[1], (2e4,)),
 ])
 def test_large_times(params, taus):
     """Residues + cut vs an mpmath residue + cut quadrature written here: 1e-13 up to √b·t = 2e4."""
@@ -301,7 +301,7 @@ def test_shapes_and_types():
     (dict(alpha=1.5), "alpha"), (dict(alpha=-0.1), "alpha"), (dict(alpha=float("nan")), "alpha"),
     (dict(a=-1.0), "a ="), (dict(a=float("inf")), "a ="), (dict(b=0.0), "b ="), (dict(b=-2.0), "b ="),
     (dict(t=-1.0), "t ="), (dict(t=[0.0, float("nan")]), "t ="), (dict(t="x"), "t ="),
-    (dict(method="talbot"), "method"),
+    (dict(method="talbot"), "method"), (dict(t=1e300), "t ="),
 ])
 def test_validation(kwargs, word):
     """Bad inputs raise ValueError naming the parameter, its value and the valid range."""

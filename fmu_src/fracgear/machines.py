@@ -223,8 +223,8 @@ class DriveMotor:
         s = self.s_breakdown * (q - math.sqrt(q * q - 1.0))
         return self.omega_0 * (1.0 - s)
 
-    def stepper(self, omega: float = 0.0) -> "DriveStepper":
-        """Time-stepping state at t = 0 (the initial speed only matters for a T_e = 0 output)."""
+    def stepper(self) -> "DriveStepper":
+        """Time-stepping state at t = 0: torque tau_0, controller integral tau_i_0."""
         return DriveStepper(self)
 
 

@@ -1,52 +1,70 @@
 """Responses of the fractional modal oscillator ξ'' + a·D^α ξ + b·ξ = f (Caputo, 0 ≤ α ≤ 1).
 
-With D(p) = p² + a·p^α + b (a ≥ 0, b > 0) the four public responses are the inverse Laplace
-transforms of p^m/D(p):
+With D(p) = p² + a·p^α + b (a ≥ 0, b > 0) the public responses are inverse Laplace transforms
+of p^m/D(p), vectorised over t ≥ 0:
 
-    step_response = L⁻¹[1/(p·D)]  (m = −1, unit step load from rest, → 1/b)
-    zeta          = L⁻¹[1/D]      (m = 0,  ζ(0) = 0)
-    eta           = L⁻¹[p/D]      (m = 1,  η(0) = 1)
-    eta_rate      = L⁻¹[p²/D − 1] (m = 2,  dη/dt; 0 at t = 0 for α < 1, −a for α = 1)
+    step_response = L⁻¹[1/(p·D)]  (m = −1; unit step load from rest; → 1/b)
+    zeta          = L⁻¹[1/D]      (m = 0;  ζ(0) = 0)
+    eta           = L⁻¹[p/D]      (m = 1;  η(0) = 1)
+    eta_rate      = L⁻¹[p²/D − 1] (m = 2;  dη/dt; 0 at t = 0 for α < 1, −a for α = 1)
 
-Everything is computed in the dimensionless time τ = √b·t with ã = a·b^{α/2−1}, so that
-d(s) = s² + ã s^α + 1 and the response of order m is b^{(m−1)/2} times its dimensionless form.
+and modal_responses returns all four at once. Internally τ = √b·t and ã = a·b^{α/2−1}, so that
+d(s) = s² + ã s^α + 1 and the response of order m is b^{(m−1)/2} times its dimensionless form
+(the "natural unit" in which accuracies are quoted below).
 
 Series (method="series"). Expanding 1/D in powers of 1/p gives, with q = 1 − m,
 
-    f_q(τ) = Σ_k (−1)^k Σ_{j=0..k} C(k,j) ã^j τ^{2k+q−αj} / Γ(2k+q+1−αj),
+    f_q(τ) = Σ_k (−1)^k Σ_{j=0..k} C(k,j) ã^j τ^{2k+q−αj} / Γ(2k+q+1−αj)
 
-(ζ: q = 1, η: q = 0, step: q = 2, η': q = −1 where the k = 0 term vanishes). It is exact but
-alternating: its terms reach the size of the non-alternating sum S(τ) (same series with all signs
-positive, which grows like e^{λτ}, λ² = ãλ^α + 1), so float64 keeps about 16 − log10 S(τ) digits.
-It is summed in float64 where ε_f·S(τ) ≤ 1e-13 (ε_f = 1e-15, measured bound on the relative
-rounding of the summation), elsewhere in mpmath with dps = 22 + log10(largest term), adding terms
-until they are below 1e-20. The mpmath path costs a fraction of a second per point at √b·t ≈ 100.
+(ζ: q = 1, η: q = 0, step: q = 2, η': q = −1, whose k = 0 term vanishes). It converges for all τ
+but alternates: the terms reach the size of S(τ), the same sum with all signs positive, which grows
+like e^{λτ} with λ² = ãλ^α + 1 (λ = 1 undamped). In float64 the rounding error stays below
+ε_f·S(τ) with ε_f = 1e-15 (measured: ≤ 5e-16·S over α, ã, q), so float64 is used where
+ε_f·S(τ) ≤ 1e-13, i.e. up to τ ≈ ln(1000)/λ. Elsewhere the terms are summed exactly with integer
+mantissas of log2(S) + 100 bits (a software float ~40× faster than mpmath's mpf), group by group
+in j with the recurrence in k, until the terms are below 1e-20. Its cost grows like (λτ)³: ~0.1 s
+at λτ = 100, ~2 s at 300, ~30 s at 1000; beyond λτ = 1500 it refuses with ValueError.
 
-Residues plus branch cut (method="stable"). On the principal sheet (|arg p| < π) D has exactly
-one pair of zeros p*, p̄* for 0 < α < 1 (D has no zero on the cut, where Im D = a r^α sin πα ≠ 0,
-and the pair continues from ±i√(a+b) at α = 0). Deforming the Bromwich contour around the
-negative real axis, with the branches written explicitly, p^α = r^α e^{±iπα} on the two banks:
+Residues plus branch cut (method="stable"). For 0 < α < 1 and a > 0, D has exactly one pair of
+zeros p*, p̄* on the principal sheet |arg p| < π: there is none on the cut (Im D = a r^α sin πα ≠ 0
+there, on both banks) nor at 0, so their number cannot change with (α, a) and equals two as at
+α = 0. Closing the Bromwich contour around the negative real axis, with p^α = r^α e^{±iπα} on the
+two banks (written explicitly, never through a rounded e^{iπ}),
 
     L⁻¹[p^m/D](t) = 2 Re[p*^m e^{p* t} / D'(p*)]
                     + (a sin πα / π) ∫_0^∞ e^{−rt} (−r)^m r^α / |r² + a r^α e^{iπα} + b|² dr,
 
-D'(p) = 2p + aα p^{α−1}. For the step response the time factor is integrated analytically,
-(e^{p*t} − 1)/p* and (1 − e^{−rt})/r, so nothing is singular at r → 0. No term cancels for any
-t. The cut integral is computed in x = ln(r/√b) with composite 12-point Gauss–Legendre panels
-whose width is at most half the distance to the nearest singularity of the integrand (zeros of
-d(e^x e^{±iπ}) within |Im x| < π/2, found by Newton, and the lines Im x = ±π/2 beyond which
-e^{−rt} grows): every panel's Bernstein ellipse of parameter ≥ 5.8 is then free of singularities,
-so each panel is accurate to ~5.8^{−24} ≈ 1e-18 of the integrand's size, also when the pole pair
-approaches the cut (heavy damping near α = 1: the panels grade geometrically towards it and the
-integrand is evaluated in mpmath where float64 would cancel). The rule is checked against the rule
-with every panel halved at probe times; if they disagree a finer rule is tried and finally a
-RuntimeError is raised. The pole is found by Newton in ln s and refined in mpmath (40 digits); the
-phase ω·t is formed in double-double, so the result stays accurate to ~1e-14 up to √b·t ~ 1e5.
-Special cases are closed forms: a = 0 or α = 0 (D = p² + a + b, a cosine), α = 1 (viscous
-damping: under-, critically and over-damped).
+D'(p) = 2p + aα p^{α−1} (the cut term is −(1/π)∫ Im G(r e^{iπ}) e^{−rt} dr for G = p^m/D). For
+the step response the time factor is integrated analytically, (e^{p*t} − 1)/p* and (1 − e^{−rt})/r,
+so nothing is singular at r → 0 and no term cancels for large t. The pole is found by Newton in
+ln s (light- and heavy-damping starting points, continuation in ã as fallback), refined to 40
+digits in mpmath and checked to lie on the principal sheet; the phase Im p*·t is formed in
+double-double (Dekker product), so it stays exact to ~1e-32·Im p*·t.
 
-method="auto" uses the float64 series where its error estimate ε_f·S(τ) ≤ 1e-13 (small √b·t,
-typically ≤ 2…5) and the stable representation elsewhere (and always for the closed forms).
+The cut integral is computed in x = ln(r/√b) with composite 12-point Gauss–Legendre panels whose
+width is at most half the distance to the nearest singularity: the zeros of d on the two banks,
+e^{2x} + ã e^{±iπα} e^{αx} + 1 = 0 with |Im x| < π/2 (the pole seen from the cut, and zeros on
+the neighbouring sheets; found by Newton from a grid), and the half-lines Im x = ±π/2 beyond which
+e^{−rt} grows. Each panel's Bernstein ellipse of parameter ≥ 5.8 is then free of singularities,
+so a panel errs by ~5.8^{−24} ≈ 1e-18 of the integrand's size; when the pole pair approaches the
+cut (heavy damping near α = 1) the panels grade geometrically towards it, and where the integrand
+is sensitive (|d| < (ρ² + ãρ^α + 1)/4) nodes and weights are evaluated in mpmath, because there
+both the rounding of the node and the cancellation in Re d cost a relative ε·|x|/v (v = distance
+of the zero from the axis). The range is truncated where rigorous tail bounds fall below 1e-18.
+Rules are cached per (α, a, b) and per bucket of ln τ of width 4, and each is checked against the
+rule with every panel halved at 9 probe times (2e-15 relative); otherwise a finer rule is tried
+and finally RuntimeError is raised, as it is when a zero lies too close to the axis for float64
+nodes (α within ~1e-14 of 1; the response then equals the α = 1 one to O(1 − α)).
+
+Closed forms: a = 0 or α = 0 give D = p² + (a + b), a cosine; α = 1 is viscous damping (Caputo is
+continuous there): under-damped through the residues of p* = −a/2 + iω_d, critically and
+over-damped through the real roots with expm1 so that nothing cancels near critical damping.
+
+method="auto": closed forms where they apply, otherwise the float64 series where its error bound
+ε_f·S(τ) ≤ 1e-13 (typically √b·t ≲ 2…6, less for heavy damping) and residues plus cut elsewhere.
+Accuracy (against Talbot inversion, closed forms and an mpmath residue + cut quadrature): ≤ 1e-15
+typical, ≤ 1e-13 worst in natural units, for √b·t from 0 to 1e4 and beyond (tested to 2e4,
+step limit to 1e12). Times are limited to √b·t ≤ e^600.
 """
 from __future__ import annotations
 
@@ -68,6 +86,7 @@ _TARGET = 1e-20                   # extended-precision series: stop when the ter
 _SERIES_MAX = 1500.0              # largest λ√b·t for the extended-precision series (~1 min per value)
 _TAIL = 1e-18                     # truncation error allowed at each end of the cut integral
 _CHECK = 2e-15                    # allowed difference between the cut rule and its refinement
+_LN_TAU_MAX = 600.0               # largest ln(√b·t) accepted (keeps ω·t and the quadrature finite)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
 _CHUNK = 256                     # time points per block of the quadrature matrix
 
@@ -99,7 +118,7 @@ def _check_t(t):
         raise ValueError(f"t = {t!r} is not a number or array of numbers; valid range [0, inf)") from None
     bad = ~(np.isfinite(arr) & (arr >= 0.0))
     if bad.any():
-        raise ValueError(f"t = {arr[bad].flat[0]!r} is out of range; valid range [0, inf)")
+        raise ValueError(f"t = {float(arr[bad].flat[0])!r} is out of range; valid range [0, inf)")
     return arr
 
 
@@ -142,14 +161,18 @@ def _public(t, alpha, a, b, method, orders):
 
 def _evaluate(t, alpha, a, b, method, orders):
     """Responses of the given orders m at the 1-D times t (≥ 0): list of arrays."""
+    if t.size and t.max() > 0 and math.log(b) / 2 + math.log(t.max()) > _LN_TAU_MAX:
+        raise ValueError(f"t = {float(t.max())!r} is out of range for b = {b!r}; valid range "
+                         f"0 ≤ √b·t ≤ e^{_LN_TAU_MAX:.0f}")
     out = {m: np.empty_like(t) for m in orders}
     zero = t == 0.0
     for m in orders:
         out[m][zero] = _value_at_zero(m, alpha, a)
     todo = ~zero
-    closed = alpha in (0.0, 1.0) or _scaled_damping(alpha, a, b) == 0.0
+    closed = alpha == 1.0 or _cosine(alpha, a, b)
     if (method == "series" or (method == "auto" and not closed)) and todo.any():
-        tau = math.sqrt(b) * t
+        with np.errstate(over="ignore"):
+            tau = math.sqrt(b) * t
         cand = todo & (tau <= _f64_tau_limit(alpha, _scaled_damping(alpha, a, b)))
         if cand.any():
             idx = np.flatnonzero(cand)
@@ -181,6 +204,11 @@ def _value_at_zero(m, alpha, a):
     if m == 2 and alpha == 1.0:
         return -a
     return 0.0
+
+
+def _cosine(alpha, a, b):
+    """True where D = p² + (a + b) to working precision: α = 0, a = 0 (or ã·sin πα underflows)."""
+    return alpha == 0.0 or _scaled_damping(alpha, a, b) * math.sin(math.pi * alpha) == 0.0
 
 
 def _scaled_damping(alpha, a, b):
@@ -364,7 +392,7 @@ def _plan(alpha, a, b):
     """Poles (and for 0 < α < 1, a > 0, the cut data) of D(p) = p² + a p^α + b."""
     with mpmath.workdps(40):
         A, B = mpmath.mpf(a), mpmath.mpf(b)
-        if alpha == 0.0 or _scaled_damping(alpha, a, b) == 0.0:   # D = p² + (a + b): a cosine
+        if _cosine(alpha, a, b):                           # D = p² + (a + b)
             w = mpmath.sqrt(A + B)
             return _complex_plan(mpmath.mpc(0, w), mpmath.mpc(0, 2 * w))
         if alpha == 1.0:                                   # D = p² + a p + b: viscous damping
@@ -474,7 +502,12 @@ def _panel_edges(singular, x_lo, x_hi, x_e, frac):
         d = math.pi / 2 if x >= x_e else math.hypot(x_e - x, math.pi / 2)
         if s.size:
             d = min(d, float(np.min(np.abs(x - s))))
-        x = min(x + min(2.0, frac * d), x_hi)
+        width = min(2.0, frac * d)
+        if width < 8 * math.ulp(x):
+            raise RuntimeError(f"branch-cut quadrature: a pole of the integrand lies {d:.2g} from the node "
+                               f"x = {x:.6g}, too close to resolve with float64 nodes (pole pair on the cut, "
+                               "α within ~1e-14 of 1, where the response equals the α = 1 one to O(1 − α))")
+        x = min(x + width, x_hi)
         edges.append(x)
     return np.array(edges)
 
@@ -519,7 +552,8 @@ def _range(plan, alpha, tau_min, tau_max):
     """x = ln ρ interval outside which each cut integral is below _TAIL for τ in [tau_min, tau_max]."""
     at = plan.at
     spa = _cos_sin_pi(alpha)[1]
-    # ρ → 0: integrand ≤ ã sinπα/π · ρ^{α+m} min(τ, 1/ρ)^{[m=−1]} / |d|², |d| ≥ min(1, sin πα)
+    # ρ → 0: the integrands are ≤ ã sinπα/π · ρ^α·τ/|d|² (m = −1) or ρ^{α+m}/|d|², with
+    # |d| ≥ 1 for α ≤ 1/2 and |d| ≥ sin πα otherwise; m = 0 and the step response dominate
     dmin2 = 1.0 if alpha <= 0.5 else spa ** 2
     lo = (_TAIL * math.pi * (1 + alpha) * dmin2 / (at * spa * max(tau_max, 1.0))) ** (1 / (1 + alpha))
     x_lo = math.log(min(lo, 1e-2))
@@ -528,11 +562,11 @@ def _range(plan, alpha, tau_min, tau_max):
     while True:
         worst = 0.0
         for m in _ORDERS:
-            p = m + alpha - 4
-            if m == -1:
-                bound = 2 * R ** (p + 1) / (-(p + 1))
+            k = (3 - m) - alpha                      # integrand ≤ 2ρ^{−k−1}, k > 0 (exact for α → 1)
+            if m == -1:                              # (1 − e^{−ρτ})/ρ ≤ 1/ρ
+                bound = 2 * R ** -k / k
             else:
-                bound = 2 * R ** p * min(R / (-(p + 1)), 1 / tau_min) * math.exp(-R * tau_min)
+                bound = 2 * R ** (-k - 1) * min(R / k, 1 / tau_min) * math.exp(-R * tau_min)
             worst = max(worst, bound)
         if at * spa / math.pi * worst < _TAIL:
             break
@@ -551,7 +585,7 @@ def _cut_sums(rule, t):
         E = np.exp(-np.outer(tc, rule.r[:keep]))
         S = E @ rule.W[:keep]
         out[:, idx] = S.T
-    out[0] -= rule.w_step_sum       # W[:, 0] holds −r^{α−1}/|D|²: −∫(1 − e^{−rt}) r^{α−1}/|D|²·(−1)
+    out[0] -= rule.w_step_sum       # W[:, 0] carries (−r)^{−1}: Σ W (e^{−rt} − 1) is the (1 − e^{−rt})/r form
     return out
 
 
@@ -599,18 +633,18 @@ def _stable(t, alpha, a, b):
     if plan.kind == "real":
         return _real_roots(t, a, b, plan.lam_s, plan.gamma)
     p, e = _two_prod(plan.omega_hi, t)
-    d = e + plan.omega_lo * t
-    cp, sp = np.cos(p), np.sin(p)
-    c, s = cp - d * sp, sp + d * cp                     # cos, sin of Im p*·t in double-double
+    d = e + plan.omega_lo * t                           # Im p*·t = p + d in double-double
+    cp, sp, cd, sd = np.cos(p), np.sin(p), np.cos(d), np.sin(d)
+    c, s = cp * cd - sp * sd, sp * cd + cp * sd         # exact phase to ~1e-32·Im p*·t
     decay = 2 * np.exp(plan.sigma * t)
     out = np.empty((4, t.size))
     for i, r in enumerate(plan.res):
         out[i] = decay * (r.real * c - r.imag * s)
     out[0] -= 2 * plan.res[0].real                      # (e^{p*t} − 1)/p* in the step response
     if plan.has_cut:
-        tau = math.sqrt(b) * t                          # rules for ln τ in buckets of width 4
-        lt_min = 4 * math.floor(math.log(tau.min()) / 4)
-        lt_max = max(4 * math.ceil(math.log(tau.max()) / 4), lt_min + 4)
+        ln_tau = math.log(b) / 2 + np.log([t.min(), t.max()])
+        lt_min = 4 * math.floor(ln_tau[0] / 4)          # rules for ln τ in buckets of width 4
+        lt_max = max(4 * math.ceil(ln_tau[1] / 4), lt_min + 4)
         out += _cut_sums(_cut_rule(alpha, a, b, lt_min, lt_max), t)
     return out
 
