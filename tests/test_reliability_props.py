@@ -108,10 +108,15 @@ def test_memory_and_modal_solvers_agree(params, history):
     assume(train.is_proportional)
     modal = run_stepper(make_stepper(train, "modal"), history)
     memory = run_stepper(make_stepper(train, "memory", tolerance=1e-9), history)
-    scale = np.max(np.abs(modal), axis=0)
-    assume(np.all(scale > 0))
-    err = np.max(np.abs(memory - modal), axis=0) / scale
-    assert np.all(err <= 1e-6), dict(zip(OUTPUT_NAMES, err))
+    # errors relative to the largest value of the quantity (angles, speeds, deflections, forces):
+    # a shaft that has hardly moved yet is a difference of large modal terms in the modal solver
+    err = {}
+    for group in (slice(0, 3), slice(3, 6), slice(6, 8), slice(8, 10)):
+        scale = np.max(np.abs(modal[:, group]))
+        for k, name in enumerate(OUTPUT_NAMES[group]):
+            col = group.start + k
+            err[name] = np.max(np.abs(memory[:, col] - modal[:, col])) / scale if scale > 0 else 0.0
+    assert max(err.values()) <= 1e-6, err
 
 
 @pytest.mark.parametrize("solver", ["memory", "modal", "reference"])

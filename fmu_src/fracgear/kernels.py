@@ -49,6 +49,8 @@ class SOEKernel:
 
 
 RADAU_NODES = 3
+ALPHA_EDGE_0 = 1e-100   # α below this: the α = 0 kernel (a spring on δ − δ(0))
+ALPHA_EDGE_1 = 2e-9     # 1 − α below this: the α = 1 kernel (a dashpot)
 
 
 def _radau_at_zero(x, v, m):
@@ -87,10 +89,13 @@ def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon
         raise ValueError(f"alpha = {alpha!r} is out of range; valid range [0, 1]")
     if not 0.0 < tolerance < 1.0:
         raise ValueError(f"tolerance = {tolerance!r} is out of range; valid range (0, 1)")
-    if alpha == 0.0:
-        return SOEKernel(0.0, np.zeros(1), np.ones(1), 0.0)
-    if alpha == 1.0:
-        return SOEKernel(1.0, np.zeros(0), np.zeros(0), 1.0)
+    # Near the ends the construction loses accuracy (the tails' sums cancel: relative error ~6e-17/(1 − α)
+    # near 1; underflow for subnormal α near 0), while the limiting kernel errs by only ~11·(1 − α)
+    # resp. ~25·α over [1/horizon, fastest]: use the limit there (worst case ~3e-8 at 1 − α = 2e-9).
+    if alpha < ALPHA_EDGE_0:
+        return SOEKernel(alpha, np.zeros(1), np.ones(1), 0.0)
+    if alpha > 1.0 - ALPHA_EDGE_1:
+        return SOEKernel(alpha, np.zeros(0), np.zeros(0), 1.0)
     s = math.sin(math.pi * alpha) / math.pi
     tol = tolerance / 10.0
     h = math.pi ** 2 / math.log(1.0 / tol)

@@ -171,15 +171,15 @@ def _evaluate(t, alpha, a, b, method, orders):
     todo = ~zero
     closed = alpha == 1.0 or _cosine(alpha, a, b)
     if (method == "series" or (method == "auto" and not closed)) and todo.any():
-        with np.errstate(over="ignore"):
-            tau = math.sqrt(b) * t
-        cand = todo & (tau <= _f64_tau_limit(alpha, _scaled_damping(alpha, a, b)))
-        if cand.any():
+        at = _scaled_damping(alpha, a, b)
+        tau = math.sqrt(b) * t
+        cand = todo & (tau <= _f64_tau_limit(alpha, at))
+        if cand.any():                                  # float64 series where its error bound allows
             idx = np.flatnonzero(cand)
             ok = np.ones(idx.size, bool)
             vals = {}
             for m in orders:
-                vals[m], err = _series_f64(tau[idx], 1 - m, alpha, _scaled_damping(alpha, a, b))
+                vals[m], err = _series_f64(tau[idx], 1 - m, alpha, at)
                 ok &= err <= _TOL_SERIES
             for m in orders:
                 out[m][idx[ok]] = vals[m][ok] * b ** ((m - 1) / 2)
@@ -585,7 +585,7 @@ def _cut_sums(rule, t):
         E = np.exp(-np.outer(tc, rule.r[:keep]))
         S = E @ rule.W[:keep]
         out[:, idx] = S.T
-    out[0] -= rule.w_step_sum       # W[:, 0] carries (−r)^{−1}: Σ W (e^{−rt} − 1) is the (1 − e^{−rt})/r form
+    out[0] -= rule.w_step_sum       # W[:, 0] carries (−r)^{−1}: Σ W·(e^{−rt} − 1) = (1 − e^{−rt})/r form
     return out
 
 

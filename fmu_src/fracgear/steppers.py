@@ -363,7 +363,9 @@ class ModalStepper(Stepper):
         M = train.mass_matrix
         self.b = train.modal_omega2
         self.a = train.modal_omega_alpha2
-        self.alpha = train.alpha_1
+        # within 1e-13 of 1 the branch-cut quadrature of `series` meets its pole: use α = 1 there
+        # (the responses change by ~3(1 − α) relative)
+        self.alpha = 1.0 if train.alpha_1 > 1.0 - 1e-13 else train.alpha_1
         theta0 = np.array(self._angles(self.theta_in_initial, self.delta_initial))
         self.xi0 = self.Phi.T @ M @ theta0
         self.xidot0 = self.Phi.T @ M @ self.omega_initial
