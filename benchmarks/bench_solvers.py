@@ -25,7 +25,7 @@ PECE (Diethelm's predictor-corrector) with `PECE.corrector_iterations_from_order
 passes, and the implicit Trapezoidal rule, whose implicit equation — linear here — is solved
 exactly by overriding `solve` (the documented hook), rather than by scipy's root finder.
 
-Runs that would exceed the per-run cap (full mode: 75 s for the O(N²) methods, 15 s for modal,
+Runs that would exceed the per-run cap (full mode: 120 s for the O(N²) methods, 15 s for modal,
 60 s for memory; predicted from the previous N with the method's known growth, N for
 memory/modal, N² for reference/pycaputo) are not run (but every method gets two N); their time and error are
 extrapolated from the measured ones (time: a·N + b·N² fit; error: the last measured log-log slope)
@@ -59,7 +59,7 @@ GROWTH = {"memory": 1, "memory_tol1e-9": 1, "modal": 1, "reference": 2,
 MODES = {
     #        N grid                                              cap per run (s) by method kind, repeats budget (s)
     "full": dict(ns=(1000, 3000, 10000, 30000, 100000, 300000, 1000000),
-                 cap={"linear": 60.0, "modal": 15.0, "quadratic": 75.0}, budget=12.0, scaling_repeats=5,
+                 cap={"linear": 60.0, "modal": 15.0, "quadratic": 120.0}, budget=12.0, scaling_repeats=5,
                  min_points=2),
     "quick": dict(ns=(1000, 3000, 10000, 30000, 100000),
                   cap={"linear": 10.0, "modal": 4.0, "quadratic": 8.0}, budget=3.0, scaling_repeats=3,

@@ -266,7 +266,12 @@ def test_any_torque_runs_finite_or_is_rejected_with_the_state_unchanged(kind, pa
         else:
             assert all(math.isfinite(x) for x in tau)
         del s.g.log_queue[:]
-    assert s.step(1e-5, (100.0, 0.0, -258.4))               # still steps with a sane torque
+    # a sane torque: steps, unless accepted huge torques left a state that now overflows (rejected,
+    # state unchanged: the importer must roll back)
+    before = s.outputs()
+    if not s.step(1e-5, (100.0, 0.0, -258.4)):
+        assert s.g._fault is None and np.array_equal(s.outputs(), before)
+        assert np.max(np.abs(before)) > 1e90, before
 
 
 @pytest.mark.parametrize("kind", sorted(SLAVES))
