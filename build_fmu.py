@@ -150,7 +150,7 @@ def validate_fmutool(fmu: Path) -> tuple[bool, str]:
 
 
 _SMOKE = r"""
-import sys, math
+import os, sys, math
 from fmpy import simulate_fmu
 fmu = sys.argv[1]
 r = simulate_fmu(fmu, stop_time=2e-4, output_interval=1e-5,
@@ -162,11 +162,13 @@ assert all(math.isfinite(float(last[n])) for n in names), last
 assert abs(float(last["time"]) - 2e-4) < 1e-12
 assert float(last["F_mesh_1"]) > 0.0, last
 print("smoke run ok:", ", ".join(f"{n}={float(last[n]):.6g}" for n in ("omega_in", "F_mesh_1", "F_mesh_2")))
+sys.stdout.flush()
+os._exit(0)  # skip interpreter teardown: pythonfmu 0.7.0 can crash there after an FMU was used
 """
 
 
 _SMOKE_MACHINE = r"""
-import sys, math
+import os, sys, math
 from fmpy import simulate_fmu
 fmu, sign = sys.argv[1], float(sys.argv[2])
 r = simulate_fmu(fmu, stop_time=2e-3, output_interval=1e-4, start_values={"omega": 20.0})
@@ -174,11 +176,13 @@ last = r[-1]
 assert abs(float(last["time"]) - 2e-3) < 1e-12
 assert math.isfinite(float(last["tau"])) and sign * float(last["tau"]) > 0.0, last
 print(f"smoke run ok: tau={float(last['tau']):.6g}")
+sys.stdout.flush()
+os._exit(0)  # skip interpreter teardown: pythonfmu 0.7.0 can crash there after an FMU was used
 """
 
 # A few steps of the SSP under fmpy.ssp and libcosim (SSP and OSP file); they must agree.
 _SMOKE_SYSTEM = r"""
-import sys
+import os, sys
 import numpy as np
 from fmpy.ssp.simulation import simulate_ssp
 from libcosimpy.CosimExecution import CosimExecution
@@ -200,6 +204,8 @@ for ex in (CosimExecution.from_ssp_file(ssp, step_size=10_000), CosimExecution.f
     assert np.allclose(got, ref, rtol=1e-9, atol=0), (got, ref)
     assert ref[0] > 0.0 and ref[1] > 0.0, ref
 print(f"smoke run ok: fmpy.ssp = libcosim (SSP, OSP) after {n} steps: omega_in={ref[0]:.6g} drive.tau={ref[1]:.6g}")
+sys.stdout.flush()
+os._exit(0)  # skip interpreter teardown: pythonfmu 0.7.0 can crash there after an FMU was used
 """
 
 

@@ -4,7 +4,8 @@
     python benchmarks/long_run.py --via fmpy --steps 1000000          # FMI 2.0 FMU through fmpy's FMU2Slave
     python benchmarks/long_run.py --via fmpy3 --steps 1000000         # FMI 3.0 FMU through fmpy's FMU3Slave
     python benchmarks/long_run.py --via slave --steps 1000000         # the slave class in-process (no FMI bridge)
-    python benchmarks/long_run.py --via libcosim --steps 200000       # FMI 2.0 FMU in libcosim
+    python benchmarks/long_run.py --via libcosim --steps 100000       # FMI 2.0 FMU in libcosim (override manipulator)
+    python benchmarks/long_run.py --via libcosim-constant --steps 100000   # ... torques set once
     python benchmarks/long_run.py ... --json                          # one JSON line (used by the tests)
 
 Every communication step sets new torques (a slow sine around the Table 1 operating point plus a
@@ -140,7 +141,7 @@ def _fmpy_slave(kind):
     return step, state_cycle, close
 
 
-def driver_libcosim():
+def driver_libcosim(constant_inputs=False):
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
@@ -155,13 +156,16 @@ def driver_libcosim():
     vr = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
     manip = CosimManipulator.create_override()
     ex.add_manipulator(manip)
+    if constant_inputs:
+        manip.slave_real_values(idx, [vr["tau_in"], vr["tau_out"]], [100.0, -258.4])
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     vr_tau = [vr[n] for n in ("tau_in", "tau_mid", "tau_out")]
     vr_out = [vr[n] for n in OUTPUTS]
 
     def step(k):
-        manip.slave_real_values(idx, vr_tau, list(torques(k)))
+        if not constant_inputs:
+            manip.slave_real_values(idx, vr_tau, list(torques(k)))
         if not ex.step(step_count=1):
             raise RuntimeError(f"libcosim step failed at step {k}")
         return obs.last_real_values(idx, vr_out)
@@ -174,8 +178,8 @@ def run(via: str, steps: int, block: int) -> dict:
         step, state_cycle, close = driver_slave()
     elif via in ("fmpy", "fmpy3"):
         step, state_cycle, close = _fmpy_slave("fmi2" if via == "fmpy" else "fmi3")
-    elif via == "libcosim":
-        step, state_cycle, close = driver_libcosim()
+    elif via in ("libcosim", "libcosim-constant"):
+        step, state_cycle, close = driver_libcosim(constant_inputs=via == "libcosim-constant")
     else:
         raise SystemExit(f"unknown --via {via}")
     warm = min(10_000, steps // 10)
@@ -217,7 +221,8 @@ def run(via: str, steps: int, block: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--via", default="fmpy", choices=["fmpy", "fmpy3", "slave", "libcosim"])
+    ap.add_argument("--via", default="fmpy", choices=["fmpy", "fmpy3", "slave", "libcosim", "libcosim-constant"],
+                    help="libcosim-constant: no override manipulator call per step (torques set once)")
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--block", type=int, default=100_000, help="steps per timing/RSS sample")
     ap.add_argument("--json", action="store_true", help="print one JSON line")

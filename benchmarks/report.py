@@ -99,10 +99,10 @@ def figures(sol: dict, out_dir: Path, prefix: str) -> list[Path]:
             ax.loglog([r["n"] for r in chain], [r["time"] for r in chain], color=color, marker=marker, ms=5,
                       ls="--", mfc="none", lw=1.0)
     ns = [1e3, 1e6]
-    ax.loglog(ns, [1e-5 * n for n in ns], color="0.6", lw=0.8, ls=":")
-    ax.loglog([1e3, 1e5], [1e-7 * n * n for n in (1e3, 1e5)], color="0.6", lw=0.8, ls="-.")
-    ax.text(2e5, 2.5, "∝ N", fontsize=7, color="0.4")
-    ax.text(2e4, 60, "∝ N²", fontsize=7, color="0.4")
+    ax.loglog(ns, [5e-6 * n for n in ns], color="0.6", lw=0.8, ls=":")
+    ax.loglog([1e3, 1e5], [2e-8 * n * n for n in (1e3, 1e5)], color="0.6", lw=0.8, ls="-.")
+    ax.text(1.2e5, 0.25, "∝ N", fontsize=7, color="0.4")
+    ax.text(1.2e5, 120, "∝ N²", fontsize=7, color="0.4")
     ax.set_xlabel("steps N (T = %g ms)" % (sol["T_end"] * 1e3))
     ax.set_ylabel("wall time (s)")
     ax.set_title("train: wall time versus steps", fontsize=9)

@@ -157,6 +157,9 @@ def test_fresh_process_uses_the_bundled_package(fmu_path, tmp_path):
                          start_values={{"tau_in": 100.0, "tau_out": -542.4}})
         print(sys.modules["fracgear"].__file__)
         print(float(r["F_mesh_1"][-1]))
+        sys.stdout.flush()
+        import os
+        os._exit(0)  # skip interpreter teardown: pythonfmu 0.7.0 can crash there (docs/reliability.md)
     """)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path,
                           env=SUBPROCESS_ENV)

@@ -516,6 +516,7 @@ class GearTransmissionMixin:
         self._fault: Optional[str] = None     # error state from a rejected call (sticky until restore/reset)
         self._t_free = True                   # the next doStep may start at any communication point
         self._large = False                   # the last outputs were huge: keep a rollback copy
+        self._good_outputs = [0.0] * _N_OUT   # outputs at the last good communication point
         self._init_mode = False
         self._initialized = False
         self._stale = False
@@ -580,7 +581,7 @@ class GearTransmissionMixin:
         """Copy the stepper outputs (and time) into the value list after a step."""
         st = self._stepper
         if st is not None:
-            self._vals[self._out_slice] = st.outputs.tolist()
+            self._vals[self._out_slice] = self._good_outputs = st.outputs.tolist()
             if self._time_vr is not None:
                 self._vals[self._time_vr] = self._t_comm
         self._stale = False
@@ -761,10 +762,16 @@ class GearTransmissionMixin:
             return self._do_step(current_time, step_size)
         except Exception as e:  # noqa: BLE001 - last line of defence: nothing may escape into pythonfmu
             try:
-                self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
+                self._step_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
             except Exception:  # noqa: BLE001
                 pass
             return self._step_failed(_STATUS_ERROR)
+
+    def _step_fault(self, reason):
+        """A step that broke the solver state: error state, the outputs stay the last good ones."""
+        self._vals[self._out_slice] = self._good_outputs
+        self._stale = False
+        self._set_fault(reason)
 
     def _do_step(self, current_time, step_size):
         st = self._stepper
@@ -800,10 +807,13 @@ class GearTransmissionMixin:
         except Exception as e:  # noqa: BLE001
             if backup is not None:
                 st.set_state(backup)
-            self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
+                self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
+            else:
+                self._step_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
             return self._step_failed(_STATUS_ERROR)
         out = st.outputs
-        if not sum(map(abs, out.tolist())) < _LARGE:
+        values = out.tolist()
+        if not sum(map(abs, values)) < _LARGE:
             if not np.all(np.isfinite(out)):
                 if backup is not None:
                     st.set_state(backup)
@@ -811,13 +821,14 @@ class GearTransmissionMixin:
                               f"the outputs would not be finite (torques {tau.tolist()!r} N.m, step size "
                               "or state too large for this parameter set)", _STATUS_DISCARD)
                     return self._step_failed(_STATUS_DISCARD)
-                self._set_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) produced non-finite "
-                                "outputs (torques or step too large for this parameter set); the outputs "
-                                "keep the values of the last good communication point")
+                self._step_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) produced non-finite "
+                                 "outputs (torques or step too large for this parameter set); the outputs "
+                                 "keep the values of the last good communication point")
                 return self._step_failed(_STATUS_ERROR)
             self._large = True
         else:
             self._large = False
+        self._good_outputs = values
         self._t_comm = current_time + step_size
         self._t_free = False
         self._stale = True
