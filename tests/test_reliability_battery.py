@@ -459,6 +459,21 @@ def test_quasi_static_start_with_non_finite_initial_torque(spawn):
         _no_fatal(r)
 
 
+@pytest.mark.parametrize("values", [{"J_1": 1e-300}, {"c_1": 1e300, "c_2": 1e300}, {"m_12": 1e150, "m_34": 1e150}],
+                         ids=["J_1 1e-300", "c 1e300", "m 1e150"])
+def test_numerically_unusable_parameter_set_is_rejected_cleanly(spawn, values):
+    """In range but beyond what float64 can simulate: rejected at initialisation or at the first
+    step (error state), never a non-finite output."""
+    result, _ = spawn({"case": "parameters", "values": values})
+    for kind, r in result.items():
+        expected = DISCARD if kind == "fmi2" else ERROR
+        assert r["steps"] == [expected, expected], (kind, r)
+        assert r["outputs_finite"]
+        line = next(m for s, m in r["messages"] if s >= ERROR)
+        assert "numerically unusable" in line or "numerically usable range" in line, line
+        _no_fatal(r)
+
+
 # --- bad inputs ----------------------------------------------------------------------------------
 INPUT_CASES = {
     "tau_in nan": ("tau_in", [NAN, NAN]),

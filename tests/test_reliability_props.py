@@ -287,6 +287,27 @@ def test_boundary_values_are_valid(kind):
         assert np.all(np.isfinite(s.outputs()))
 
 
+@pytest.mark.parametrize("kind", sorted(SLAVES))
+def test_a_step_that_breaks_the_solver_keeps_the_last_good_outputs(kind, monkeypatch):
+    """The error-state path of doStep (no rollback copy: a normal-sized step gave non-finite
+    outputs): the outputs read afterwards are those of the last good step, also when that step's
+    outputs had not been read yet."""
+    s, twin = Slave(kind), Slave(kind)
+    for x in (s, twin):
+        x.step(1e-5, (100.0, 0.0, -258.4))
+    good = twin.outputs()
+    st_ = s.g._stepper
+
+    def broken(h, tau):
+        st_.outputs[:] = math.nan
+    monkeypatch.setattr(st_, "_advance", broken)
+    assert not s.step(1e-5)
+    assert np.array_equal(s.outputs(), good)
+    assert s.g._fault is not None and "non-finite outputs" in s.g._fault
+    assert not s.step(1e-5)                           # error state
+    assert np.array_equal(s.outputs(), good)
+
+
 def test_parameter_metadata_matches_the_fmu_table():
     for p in PARAMETERS:
         v = VARIABLE_BY_NAME[p.name]

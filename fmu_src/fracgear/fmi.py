@@ -701,9 +701,13 @@ class GearTransmissionMixin:
             return self._reject("start_quasi_static = true needs finite initial torques; got "
                                 + ", ".join(f"{n} = {float(t)!r}" for n, t in zip(INPUT_NAMES, self._tau)))
         try:
-            train = GearTrain(**gear)
+            try:   # every value is in range (checked above): a failure here is numerical
+                train = GearTrain(**gear)
+            except ValueError as e:
+                return self._reject(f"the parameter set is numerically unusable ({e}); check the magnitudes "
+                                    "of J_*, m_*, c_* and c_alpha_*")
             if not (np.all(np.isfinite(train.modal_omega2)) and np.all(np.isfinite(train.mode_shapes))):
-                return self._reject("the parameter set is numerically degenerate (natural frequencies "
+                return self._reject("the parameter set is numerically unusable (natural frequencies "
                                     f"{train.natural_frequencies().tolist()!r} Hz)")
             if solver == "modal" and not train.is_proportional:
                 k = train.c_alphas / train.stiffnesses
@@ -822,8 +826,8 @@ class GearTransmissionMixin:
                               "or state too large for this parameter set)", _STATUS_DISCARD)
                     return self._step_failed(_STATUS_DISCARD)
                 self._step_fault(f"doStep(t = {current_time!r}, h = {step_size!r}) produced non-finite "
-                                 "outputs (torques or step too large for this parameter set); the outputs "
-                                 "keep the values of the last good communication point")
+                                 "outputs (torques, step size or parameter magnitudes beyond the numerically "
+                                 "usable range); the outputs keep the values of the last good communication point")
                 return self._step_failed(_STATUS_ERROR)
             self._large = True
         else:
@@ -883,6 +887,10 @@ class GearTransmissionMixin:
         start_time, time = float(state["start_time"]), float(state["time"])
         if not (math.isfinite(start_time) and math.isfinite(time)):
             raise ValueError(f"the state's time {time!r} is not finite")
+        initialized, t_free = bool(state["initialized"]), bool(state["t_free"])
+        error, fault = state["error"], state["fault"]
+        if not all(x is None or isinstance(x, str) for x in (error, fault)):
+            raise ValueError("corrupt FMU state: error fields")
         new_vals = list(self._vals)
         new_tau = self._tau.copy()
         for k, v in enumerate(VARIABLES):
@@ -920,10 +928,10 @@ class GearTransmissionMixin:
         self._tau[:] = new_tau
         self._start_time = start_time
         self._t_comm = time
-        self._initialized = bool(state["initialized"])
-        self._error = state["error"]
-        self._fault = state["fault"]
-        self._t_free = bool(state["t_free"])
+        self._initialized = initialized
+        self._error = error
+        self._fault = fault
+        self._t_free = t_free
         self._large = True       # recomputed by the next step
         self._stepper = stepper
         self._stepper_key = key
