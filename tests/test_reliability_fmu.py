@@ -268,3 +268,10 @@ def test_fmpy_simulate_fmu_with_an_invalid_parameter(fmu2, fmu3):
     assert float(r["time"][-1]) == 0.0 and len(r) <= 2
     ok = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": 0.002})
     assert abs(float(ok["time"][-1]) - 1e-4) < 1e-12
+    # a NaN torque from t = 50 µs: FMI 2.0 ends the result there, FMI 3.0 raises
+    inp = np.array([(0.0, 100.0, -258.4), (5e-5, 100.0, -258.4), (5e-5, math.nan, -258.4), (1e-4, math.nan, -258.4)],
+                   dtype=[("time", float), ("tau_in", float), ("tau_out", float)])
+    r = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, input=inp)
+    assert abs(float(r["time"][-1]) - 5e-5) < 1e-12 and np.all(np.isfinite(r["omega_in"]))
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(fmu3), stop_time=1e-4, output_interval=1e-5, input=inp)
