@@ -191,4 +191,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # leave without interpreter teardown: pythonfmu 0.7.0 can abort there ("corrupted double-linked
+    # list") after an FMU instance was freed, although every result is complete (docs/reliability.md)
+    os._exit(rc)
