@@ -30,31 +30,14 @@ OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega
            "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
 
-# `fmpy simulate ...` exactly as the fmpy command runs it (fmpy.cli.main), but leaving without the
-# interpreter teardown, where pythonfmu 0.7.0 can abort after the FMU instance was freed although
-# the result file is complete (docs/reliability.md).
-FMPY_CLI = """
-import os, sys
-from fmpy.cli import main
-sys.argv[0] = "fmpy"
-rc = 0
-try:
-    main()
-except SystemExit as e:
-    rc = e.code if isinstance(e.code, int) else 1
-sys.stdout.flush()
-sys.stderr.flush()
-os._exit(rc)
-"""
-
-
 def run_fmpy(fmu: Path, input_file: Path, result: Path, start_values: list[str]) -> None:
     args = ["simulate", str(fmu), "--input-file", str(input_file),
             "--output-file", str(result), "--output-variables", *OUTPUTS]
     if start_values:
         args += ["--start-values", *start_values]
     print("$ fmpy " + " ".join(args))
-    subprocess.run([sys.executable, "-c", FMPY_CLI, *args], check=True, env=single_threaded_blas())
+    # fmpy's command line via examples/fmpy_cli.py: the same code, with a clean exit status
+    subprocess.run([sys.executable, str(HERE / "fmpy_cli.py"), *args], check=True, env=single_threaded_blas())
 
 
 def single_threaded_blas() -> dict:

@@ -23,7 +23,8 @@ W_MID=$("$PY" -c "print(repr($W_IN * 51 / 72))")          # z_1/z_2
 W_OUT=$("$PY" -c "print(repr($W_IN * 51 / 72 * 19 / 73))") # and z_3/z_4
 
 set -x
-"$PY" -m fmpy simulate "$FMU" \
+# `fmpy simulate ...`; fmpy_cli.py runs fmpy's own command line and exits cleanly (docs/reliability.md)
+"$PY" "$HERE/fmpy_cli.py" simulate "$FMU" \
     --input-file "$HERE/gear_alone_input.csv" \
     --stop-time 0.01 --output-interval 1e-5 \
     --start-values start_quasi_static true omega_in_0 "$W_IN" omega_mid_0 "$W_MID" omega_out_0 "$W_OUT" \

@@ -128,13 +128,14 @@ def test_results_do_not_depend_on_the_communication_steps(fmu2, open_fmu):
 
 
 def test_fmpy_command_line_with_input_file_and_start_values(fmu2, tmp_path):
-    """`fmpy simulate X.fmu --input-file in.csv --start-values ...` in a fresh Python process."""
+    """`fmpy simulate X.fmu --input-file in.csv --start-values ...` in a fresh Python process
+    (fmpy's command line through examples/fmpy_cli.py, which only skips the interpreter teardown)."""
     t_event = 2.0 ** -12
     inp = tmp_path / "in.csv"
     inp.write_text('"time","tau_in","tau_mid","tau_out"\n'
                    f"0,0,0,0\n{t_event!r},0,0,0\n{t_event!r},100,0,-258.4\n1,100,0,-258.4\n")
     out = tmp_path / "out.csv"
-    cmd = [sys.executable, "-m", "fmpy", "simulate", str(fmu2), "--input-file", str(inp), "--output-file", str(out),
+    cmd = [sys.executable, str(ROOT / "examples" / "fmpy_cli.py"), "simulate", str(fmu2), "--input-file", str(inp), "--output-file", str(out),
            "--stop-time", repr(N * H), "--output-interval", repr(H), "--start-values", "J_4", "0.02", "solver", "memory",
            "--output-variables", *OUTPUTS]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path,
