@@ -4,19 +4,13 @@ A thin adapter: the variable table, checks, stepping, logging and FMU state hand
 ``fracgear.fmi`` (shared with the FMI 3.0 slave ``GearTransmission_fmi3``); the physics and
 numerics in ``fracgear``. Built by ``python build_fmu.py``.
 """
-import math
-
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from fracgear.fmi import GearTransmissionMixin, finish_model_description
-
-_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
-_VARIABILITY = {"fixed": Fmi2Variability.fixed, "continuous": Fmi2Variability.continuous}
-_TYPES = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
+from fracgear.fmi import Fmi2Registration, Fmi2TypedAccess, GearTransmissionMixin, finish_model_description
 
 
-class GearTransmission(GearTransmissionMixin, Fmi2Slave):
+class GearTransmission(GearTransmissionMixin, Fmi2Registration, Fmi2TypedAccess, Fmi2Slave):
     """Two-stage gear transmission with fractional tooth coupling (FMI 2.0 co-simulation)."""
 
     _status = Fmi2Status
@@ -28,13 +22,6 @@ class GearTransmission(GearTransmissionMixin, Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._setup_gear()
-
-    def _register(self, v, vr, getter, setter):
-        initial = {"parameter": Fmi2Initial.exact, "output": Fmi2Initial.calculated}.get(v.causality)
-        var = _TYPES[v.kind](v.name, causality=_CAUSALITY[v.causality], variability=_VARIABILITY[v.variability],
-                             initial=initial, description=v.description, getter=getter, setter=setter)
-        self.register_variable(var, nested=False)
-        assert var.value_reference == vr, (v.name, var.value_reference, vr)
 
     def _register_time(self, vr, getter):  # FMI 2.0 has no independent variable in ModelVariables
         raise NotImplementedError
@@ -48,30 +35,7 @@ class GearTransmission(GearTransmissionMixin, Fmi2Slave):
     def _step_failed(level):
         return False
 
-    # fast getters/setters (no per-variable Python callbacks)
-    def get_real(self, vrs):
-        return self._get_values(vrs, self._real_vrs, "real", math.nan)
-
-    def get_integer(self, vrs):
-        return self._get_values(vrs, self._int_vrs, "integer", 0)
-
-    def get_boolean(self, vrs):
-        return self._get_values(vrs, self._bool_vrs, "boolean", False)
-
-    def get_string(self, vrs):
-        return self._get_values(vrs, self._str_vrs, "string", "")
-
-    def set_real(self, vrs, values):
-        self._set_values(vrs, values, "real")
-
-    def set_integer(self, vrs, values):
-        self._set_values(vrs, values, "integer")
-
-    def set_boolean(self, vrs, values):
-        self._set_values(vrs, values, "boolean")
-
-    def set_string(self, vrs, values):
-        self._set_values(vrs, values, "string")
+    # fast getters/setters (get_real, set_real, ...): fracgear.fmi.Fmi2TypedAccess
 
     def to_xml(self, model_options=dict()):
         return finish_model_description(super().to_xml(model_options), "2.0")

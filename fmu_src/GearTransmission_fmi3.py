@@ -5,12 +5,11 @@ Same variables and behaviour as the FMI 2.0 slave ``GearTransmission`` (shared c
 reference 0. Its own module name keeps it apart from the FMI 2.0 slave when both FMUs run in
 one Python process. Built by ``python build_fmu.py``.
 """
-import math
-
 from pythonfmu3 import Boolean, Fmi3Causality, Fmi3Initial, Fmi3Slave, Fmi3Status, Fmi3Variability, Float64, Int32, String
 from pythonfmu3.fmi3slave import Fmi3StepResult
 
-from fracgear.fmi import FMI3_TIME_VR, FMI3_VR_OFFSET, GearTransmissionMixin, finish_model_description
+from fracgear.fmi import (FMI3_TIME_VR, FMI3_VR_OFFSET, Fmi3TypedAccess, GearTransmissionMixin,
+                          finish_model_description)
 
 _CAUSALITY = {"parameter": Fmi3Causality.parameter, "input": Fmi3Causality.input, "output": Fmi3Causality.output}
 _VARIABILITY = {"fixed": Fmi3Variability.fixed, "continuous": Fmi3Variability.continuous}
@@ -19,7 +18,7 @@ _STEP_OK = Fmi3StepResult()
 _STEP_FAILED = {level: Fmi3StepResult(status=Fmi3Status(level)) for level in (2, 3)}
 
 
-class GearTransmission_fmi3(GearTransmissionMixin, Fmi3Slave):
+class GearTransmission_fmi3(GearTransmissionMixin, Fmi3TypedAccess, Fmi3Slave):
     """Two-stage gear transmission with fractional tooth coupling (FMI 3.0 co-simulation)."""
 
     _status = Fmi3Status
@@ -56,30 +55,7 @@ class GearTransmission_fmi3(GearTransmissionMixin, Fmi3Slave):
     def _step_failed(level):
         return _STEP_FAILED[level]
 
-    # fast getters/setters (no per-variable Python callbacks)
-    def get_float64(self, vrs):
-        return self._get_values(vrs, self._real_vrs, "real", math.nan)
-
-    def get_int32(self, vrs):
-        return self._get_values(vrs, self._int_vrs, "integer", 0)
-
-    def get_boolean(self, vrs):
-        return self._get_values(vrs, self._bool_vrs, "boolean", False)
-
-    def get_string(self, vrs):
-        return self._get_values(vrs, self._str_vrs, "string", "")
-
-    def set_float64(self, vrs, values):
-        self._set_values(vrs, values, "real")
-
-    def set_int32(self, vrs, values):
-        self._set_values(vrs, values, "integer")
-
-    def set_boolean(self, vrs, values):
-        self._set_values(vrs, values, "boolean")
-
-    def set_string(self, vrs, values):
-        self._set_values(vrs, values, "string")
+    # fast getters/setters (get_float64, set_float64, ...): fracgear.fmi.Fmi3TypedAccess
 
     def to_xml(self, model_options=dict()):
         return finish_model_description(super().to_xml(model_options), "3.0")

@@ -5,14 +5,10 @@ A thin adapter: the variable table, checks, stepping, logging and FMU state hand
 Input the shaft speed ``omega`` (rad/s), output the load torque ``tau`` (N.m, negative when it
 resists). Built by ``python build_fmu.py``.
 """
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from fracgear.fmi_machines import LOAD_SPEC, MachineSlaveMixin, finish_model_description
-
-_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
-_VARIABILITY = {"fixed": Fmi2Variability.fixed, "continuous": Fmi2Variability.continuous}
-_TYPES = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
 
 
 class LoadMachine(MachineSlaveMixin, Fmi2Slave):
@@ -24,13 +20,6 @@ class LoadMachine(MachineSlaveMixin, Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._setup_machine()
-
-    def _register(self, v, vr, getter, setter):
-        initial = {"parameter": Fmi2Initial.exact, "output": Fmi2Initial.calculated}.get(v.causality)
-        var = _TYPES[v.kind](v.name, causality=_CAUSALITY[v.causality], variability=_VARIABILITY[v.variability],
-                             initial=initial, description=v.description, getter=getter, setter=setter)
-        self.register_variable(var, nested=False)
-        assert var.value_reference == vr, (v.name, var.value_reference, vr)
 
     def to_xml(self, model_options=dict()):
         return finish_model_description(super().to_xml(model_options), self._spec)

@@ -224,20 +224,24 @@ def units_used() -> list[str]:
     return seen
 
 
-def unit_definitions() -> Element:
+def unit_definitions(units: Optional[list[str]] = None,
+                     base_units: dict[str, dict[str, int]] = BASE_UNITS) -> Element:
+    """UnitDefinitions of `units` (default: the gear's :func:`units_used`) with base units from
+    `base_units` and the display units of :data:`DISPLAY_UNITS`."""
     root = Element("UnitDefinitions")
-    for name in units_used():
+    for name in (units_used() if units is None else units):
         u = SubElement(root, "Unit", name=name)
-        if name in BASE_UNITS:
-            SubElement(u, "BaseUnit", {k: str(e) for k, e in BASE_UNITS[name].items()})
+        if name in base_units:
+            SubElement(u, "BaseUnit", {k: str(e) for k, e in base_units[name].items()})
         for dname, factor in DISPLAY_UNITS.get(name, ()):
             SubElement(u, "DisplayUnit", name=dname, factor=repr(factor))
     return root
 
 
-def default_experiment() -> Element:
-    return Element("DefaultExperiment", startTime=_fmt(DEFAULT_START_TIME),
-                   stopTime=_fmt(DEFAULT_STOP_TIME), stepSize=_fmt(DEFAULT_STEP_SIZE))
+def default_experiment(start_time: float = DEFAULT_START_TIME, stop_time: float = DEFAULT_STOP_TIME,
+                       step_size: float = DEFAULT_STEP_SIZE) -> Element:
+    return Element("DefaultExperiment", startTime=_fmt(start_time),
+                   stopTime=_fmt(stop_time), stepSize=_fmt(step_size))
 
 
 def _common_attributes(v: Var, vr: int) -> dict:
@@ -336,13 +340,9 @@ def _replace_or_insert(root: Element, new: Element, after: tuple[str, ...]) -> N
     root.insert(pos, new)
 
 
-def finish_model_description(root: Element, fmi_version: str) -> Element:
-    """Complete the modelDescription written by pythonfmu/pythonfmu3 (in place; returns root).
-
-    Sets model metadata and capability flags, and replaces UnitDefinitions, DefaultExperiment,
-    ModelVariables and ModelStructure by the ones generated from the variable table.
-    """
-    root.set("description", MODEL_DESCRIPTION)
+def set_model_metadata(root: Element, description: str) -> Element:
+    """Model metadata of a fracgear FMU and the common capability flag; returns CoSimulation."""
+    root.set("description", description)
     root.set("author", AUTHOR)
     root.set("license", LICENSE)
     root.set("version", __version__)
@@ -351,18 +351,35 @@ def finish_model_description(root: Element, fmi_version: str) -> Element:
     if cs is None:
         raise RuntimeError("modelDescription has no CoSimulation element")
     cs.set("canHandleVariableCommunicationStepSize", "true")
+    return cs
+
+
+def put_fmi2_sections(root: Element, cs: Element, units: Element, experiment: Element,
+                      variables: Element, structure: Element) -> None:
+    """FMI 2.0 capability flags and the generated sections, each in its place."""
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    cs.set("canInterpolateInputs", "false")
+    cs.set("canNotUseMemoryManagementFunctions", "true")
+    head = ("CoSimulation", "ModelExchange")
+    _replace_or_insert(root, units, head)
+    _replace_or_insert(root, experiment, head + ("UnitDefinitions", "TypeDefinitions", "LogCategories"))
+    _replace_or_insert(root, variables, head + ("UnitDefinitions", "TypeDefinitions",
+                                                "LogCategories", "DefaultExperiment",
+                                                "VendorAnnotations"))
+    _replace_or_insert(root, structure, ("ModelVariables",))
+
+
+def finish_model_description(root: Element, fmi_version: str) -> Element:
+    """Complete the modelDescription written by pythonfmu/pythonfmu3 (in place; returns root).
+
+    Sets model metadata and capability flags, and replaces UnitDefinitions, DefaultExperiment,
+    ModelVariables and ModelStructure by the ones generated from the variable table.
+    """
+    cs = set_model_metadata(root, MODEL_DESCRIPTION)
     if fmi_version == "2.0":
-        cs.set("canGetAndSetFMUstate", "true")
-        cs.set("canSerializeFMUstate", "true")
-        cs.set("canInterpolateInputs", "false")
-        cs.set("canNotUseMemoryManagementFunctions", "true")
-        head = ("CoSimulation", "ModelExchange")
-        _replace_or_insert(root, unit_definitions(), head)
-        _replace_or_insert(root, default_experiment(), head + ("UnitDefinitions", "TypeDefinitions", "LogCategories"))
-        _replace_or_insert(root, model_variables_fmi2(), head + ("UnitDefinitions", "TypeDefinitions",
-                                                                 "LogCategories", "DefaultExperiment",
-                                                                 "VendorAnnotations"))
-        _replace_or_insert(root, model_structure_fmi2(), ("ModelVariables",))
+        put_fmi2_sections(root, cs, unit_definitions(), default_experiment(), model_variables_fmi2(),
+                          model_structure_fmi2())
     elif fmi_version == "3.0":
         cs.set("canGetAndSetFMUState", "true")
         cs.set("canSerializeFMUState", "true")
@@ -469,13 +486,113 @@ def state_from_bytes(data: bytes) -> Any:
         raise ValueError(f"corrupt FMU state: {e}") from None
 
 
+def fmu_state_to_bytes(state: Any, state_format: str) -> bytes:
+    """state_to_bytes that never raises: a failure gives a serialised "invalid" state of `state_format`."""
+    try:
+        return state_to_bytes(state)
+    except Exception as e:  # noqa: BLE001
+        return state_to_bytes({"format": state_format, "invalid": f"serialisation failed: {e}"})
+
+
+def fmu_state_from_bytes(data: bytes, state_format: str) -> Any:
+    """state_from_bytes that never raises: a failure gives an "invalid" state of `state_format`."""
+    try:
+        return state_from_bytes(data)
+    except Exception as e:  # noqa: BLE001
+        return {"format": state_format, "invalid": f"deserialisation failed: {e}"}
+
+
 # =================================================================================================
 # the slave behaviour
 # =================================================================================================
 _STATUS_OK, _STATUS_WARNING, _STATUS_DISCARD, _STATUS_ERROR = 0, 1, 2, 3
 
 
-class GearTransmissionMixin:
+class SlaveLoggingMixin:
+    """``_log(msg, level)`` for pythonfmu/pythonfmu3 slaves; the concrete class sets ``_status``
+    (the FMI status enum) and ``_printf_logger`` (True when the importer's logger formats the
+    message printf-style, as in FMI 2.0)."""
+
+    _status = None
+    _printf_logger = False
+
+    def _log(self, msg: str, level: int):
+        try:
+            if self._printf_logger:
+                msg = msg.replace("%", "%%")   # the FMI 2.0 logger treats the message as a format string
+            self.log(msg, self._status(level))
+        except Exception:   # never let logging raise into pythonfmu
+            pass
+
+
+class Fmi2Registration:
+    """``_register(v, vr, getter, setter)`` creating the pythonfmu (FMI 2.0) variable of a :class:`Var`."""
+
+    def _register(self, v, vr, getter, setter):
+        from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Variability, Integer, Real, String
+
+        causality = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
+                     "output": Fmi2Causality.output}
+        variability = {"fixed": Fmi2Variability.fixed, "continuous": Fmi2Variability.continuous}
+        types = {"real": Real, "integer": Integer, "boolean": Boolean, "string": String}
+        initial = {"parameter": Fmi2Initial.exact, "output": Fmi2Initial.calculated}.get(v.causality)
+        var = types[v.kind](v.name, causality=causality[v.causality], variability=variability[v.variability],
+                            initial=initial, description=v.description, getter=getter, setter=setter)
+        self.register_variable(var, nested=False)
+        assert var.value_reference == vr, (v.name, var.value_reference, vr)
+
+
+class _TypedAccessCommon:
+    """Fast typed getters/setters (no per-variable Python callbacks) over ``_get_values`` /
+    ``_set_values`` and the value-reference sets ``_real_vrs``, ``_int_vrs``, ``_bool_vrs``,
+    ``_str_vrs``; the types whose names FMI 2.0 and 3.0 share."""
+
+    def get_boolean(self, vrs):
+        return self._get_values(vrs, self._bool_vrs, "boolean", False)
+
+    def get_string(self, vrs):
+        return self._get_values(vrs, self._str_vrs, "string", "")
+
+    def set_boolean(self, vrs, values):
+        self._set_values(vrs, values, "boolean")
+
+    def set_string(self, vrs, values):
+        self._set_values(vrs, values, "string")
+
+
+class Fmi2TypedAccess(_TypedAccessCommon):
+    """FMI 2.0 names of the fast typed getters/setters."""
+
+    def get_real(self, vrs):
+        return self._get_values(vrs, self._real_vrs, "real", math.nan)
+
+    def get_integer(self, vrs):
+        return self._get_values(vrs, self._int_vrs, "integer", 0)
+
+    def set_real(self, vrs, values):
+        self._set_values(vrs, values, "real")
+
+    def set_integer(self, vrs, values):
+        self._set_values(vrs, values, "integer")
+
+
+class Fmi3TypedAccess(_TypedAccessCommon):
+    """FMI 3.0 names of the fast typed getters/setters."""
+
+    def get_float64(self, vrs):
+        return self._get_values(vrs, self._real_vrs, "real", math.nan)
+
+    def get_int32(self, vrs):
+        return self._get_values(vrs, self._int_vrs, "integer", 0)
+
+    def set_float64(self, vrs, values):
+        self._set_values(vrs, values, "real")
+
+    def set_int32(self, vrs, values):
+        self._set_values(vrs, values, "integer")
+
+
+class GearTransmissionMixin(SlaveLoggingMixin):
     """Behaviour shared by both slaves; combine as ``class X(GearTransmissionMixin, FmiNSlave)``.
 
     The concrete class sets:
@@ -567,14 +684,6 @@ class GearTransmissionMixin:
             self._fault = reason
         self._log(f"{reason}; the instance is in the error state and will not step until a valid "
                   "FMU state is restored (setFMUstate) or it is reset", _STATUS_ERROR)
-
-    def _log(self, msg: str, level: int):
-        try:
-            if self._printf_logger:
-                msg = msg.replace("%", "%%")   # the FMI 2.0 logger treats the message as a format string
-            self.log(msg, self._status(level))
-        except Exception:   # never let logging raise into pythonfmu
-            pass
 
     # --- values ----------------------------------------------------------------------------------
     def _refresh(self):
@@ -942,14 +1051,8 @@ class GearTransmissionMixin:
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        try:
-            return state_to_bytes(state)
-        except Exception as e:  # noqa: BLE001
-            return state_to_bytes({"format": STATE_FORMAT, "invalid": f"serialisation failed: {e}"})
+        return fmu_state_to_bytes(state, STATE_FORMAT)
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        try:
-            return state_from_bytes(data)
-        except Exception as e:  # noqa: BLE001
-            return {"format": STATE_FORMAT, "invalid": f"deserialisation failed: {e}"}
+        return fmu_state_from_bytes(data, STATE_FORMAT)

@@ -3,8 +3,10 @@
 The gear's adapter (``fracgear.fmi``) is built around the gear's variable table; this module is
 the same kind of adapter, generalised over a small :class:`MachineSpec` (model name, variable
 table built from a machine's parameter metadata, how to build and step the model). It reuses
-from ``fracgear.fmi`` the variable record :class:`~fracgear.fmi.Var`, the unit tables and the
-exact, pickle-free state serialisation, and leaves that module unchanged.
+from ``fracgear.fmi`` the variable record :class:`~fracgear.fmi.Var`, the unit tables, the
+modelDescription helpers (metadata, units, DefaultExperiment, variable attributes, FMI 2.0
+sections), logging, variable registration, the typed getters/setters and the exact, pickle-free
+state serialisation.
 
 Machines are memory-light torque sources of one input, the shaft speed ``omega``, and one output,
 the torque ``tau`` on that shaft (see ``fracgear.machines``). ``tau`` may depend directly on the
@@ -30,7 +32,10 @@ from typing import Any, Callable, Optional
 from xml.etree.ElementTree import Element, SubElement
 
 from . import __version__
-from .fmi import AUTHOR, BASE_UNITS, DISPLAY_UNITS, LICENSE, Var, state_from_bytes, state_to_bytes
+from .fmi import (_FMI2_TYPES, AUTHOR, BASE_UNITS, LICENSE, Fmi2Registration, Fmi2TypedAccess, SlaveLoggingMixin,
+                  Var, _common_attributes, _fmt, _number_attributes, default_experiment, fmu_state_from_bytes,
+                  fmu_state_to_bytes, put_fmi2_sections, set_model_metadata)
+from .fmi import unit_definitions as _unit_definitions
 from .machines import (DRIVE_PARAMETERS, LOAD_PARAMETERS, DriveMotor, LoadMachine, Switch)
 
 STATE_FORMAT = "fracgear-machine-fmu-state"
@@ -142,16 +147,6 @@ LOAD_SPEC = MachineSpec(
 # =================================================================================================
 # modelDescription
 # =================================================================================================
-def _text(x) -> str:
-    if isinstance(x, bool):
-        return "true" if x else "false"
-    if isinstance(x, int):
-        return str(x)
-    if isinstance(x, float):
-        return repr(x)
-    return str(x)
-
-
 def _units_used(spec: MachineSpec) -> list[str]:
     seen = []
     for v in spec.variables:
@@ -161,39 +156,17 @@ def _units_used(spec: MachineSpec) -> list[str]:
 
 
 def unit_definitions(spec: MachineSpec) -> Element:
-    root = Element("UnitDefinitions")
-    for name in _units_used(spec):
-        u = SubElement(root, "Unit", name=name)
-        if name in MACHINE_BASE_UNITS:
-            SubElement(u, "BaseUnit", {k: str(e) for k, e in MACHINE_BASE_UNITS[name].items()})
-        for dname, factor in DISPLAY_UNITS.get(name, ()):
-            SubElement(u, "DisplayUnit", name=dname, factor=repr(factor))
-    return root
+    return _unit_definitions(_units_used(spec), MACHINE_BASE_UNITS)
 
 
 def model_variables(spec: MachineSpec) -> Element:
     root = Element("ModelVariables")
     for vr, v in enumerate(spec.variables):
-        a = {"name": v.name, "valueReference": str(vr), "description": v.description,
-             "causality": v.causality, "variability": v.variability}
-        if v.causality == "parameter":
-            a["initial"] = "exact"
-        elif v.causality == "output":
-            a["initial"] = "calculated"
-        sv = SubElement(root, "ScalarVariable", a)
-        t = {}
-        if v.kind == "real":
-            if v.unit:
-                t["unit"] = v.unit
-            if v.display_unit:
-                t["displayUnit"] = v.display_unit
-        if v.minimum is not None:
-            t["min"] = _text(int(v.minimum) if v.kind == "integer" else float(v.minimum))
-        if v.maximum is not None:
-            t["max"] = _text(int(v.maximum) if v.kind == "integer" else float(v.maximum))
-        if v.start is not None:
-            t["start"] = _text(v.start)
-        SubElement(sv, {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}[v.kind], t)
+        sv = SubElement(root, "ScalarVariable", _common_attributes(v, vr))
+        t = _number_attributes(v)
+        if v.kind == "string" and v.start is not None:
+            t["start"] = _fmt(v.start)
+        SubElement(sv, _FMI2_TYPES[v.kind], t)
     return root
 
 
@@ -209,58 +182,28 @@ def model_structure(spec: MachineSpec) -> Element:
     return root
 
 
-def _put(root: Element, new: Element, after: tuple[str, ...]) -> None:
-    """Replace the element of new's tag in root, else insert it after the last of `after`."""
-    for i, child in enumerate(list(root)):
-        if child.tag == new.tag:
-            root.remove(child)
-            root.insert(i, new)
-            return
-    pos = 0
-    for i, child in enumerate(list(root)):
-        if child.tag in after:
-            pos = i + 1
-    root.insert(pos, new)
-
-
 def finish_model_description(root: Element, spec: MachineSpec) -> Element:
     """Complete pythonfmu's modelDescription for a machine FMU (units, structure, capabilities)."""
-    root.set("description", spec.description)
-    root.set("author", AUTHOR)
-    root.set("license", LICENSE)
-    root.set("version", __version__)
-    root.set("variableNamingConvention", "structured")
-    cs = root.find("CoSimulation")
-    if cs is None:
-        raise RuntimeError("modelDescription has no CoSimulation element")
-    cs.set("canHandleVariableCommunicationStepSize", "true")
-    cs.set("canGetAndSetFMUstate", "true")
-    cs.set("canSerializeFMUstate", "true")
-    cs.set("canInterpolateInputs", "false")
-    cs.set("canNotUseMemoryManagementFunctions", "true")
-    head = ("CoSimulation", "ModelExchange")
-    _put(root, unit_definitions(spec), head)
-    _put(root, Element("DefaultExperiment", startTime="0.0", stopTime=_text(spec.stop_time),
-                       stepSize=_text(spec.step_size)),
-         head + ("UnitDefinitions", "TypeDefinitions", "LogCategories"))
-    _put(root, model_variables(spec), head + ("UnitDefinitions", "TypeDefinitions", "LogCategories",
-                                              "DefaultExperiment", "VendorAnnotations"))
-    _put(root, model_structure(spec), ("ModelVariables",))
+    cs = set_model_metadata(root, spec.description)
+    put_fmi2_sections(root, cs, unit_definitions(spec),
+                      default_experiment(0.0, spec.stop_time, spec.step_size),
+                      model_variables(spec), model_structure(spec))
     return root
 
 
 # =================================================================================================
 # the slave behaviour
 # =================================================================================================
-class MachineSlaveMixin:
+class MachineSlaveMixin(SlaveLoggingMixin, Fmi2Registration, Fmi2TypedAccess):
     """Behaviour of a machine slave; combine as ``class X(MachineSlaveMixin, Fmi2Slave)``.
 
-    The concrete class sets ``_spec`` (a :class:`MachineSpec`) and ``_status`` (Fmi2Status) and
-    implements ``_register(var, vr, getter, setter)``.
+    The concrete class sets ``_spec`` (a :class:`MachineSpec`) and ``_status`` (Fmi2Status);
+    ``_register(var, vr, getter, setter)`` comes from :class:`~fracgear.fmi.Fmi2Registration`.
     """
 
     _spec: MachineSpec = None
     _status = None
+    _printf_logger = True        # FMI 2.0 loggers format printf-style
 
     def _setup_machine(self):
         spec = self._spec
@@ -280,6 +223,8 @@ class MachineSlaveMixin:
         self._is_output = frozenset(self._output_vrs)
         self._by_kind = {k: frozenset(vr for vr, kk in enumerate(self._kind) if kk == k)
                          for k in ("real", "integer", "boolean", "string")}
+        self._real_vrs, self._int_vrs, self._bool_vrs, self._str_vrs = (
+            self._by_kind[k] for k in ("real", "integer", "boolean", "string"))
         self._start_time = 0.0
         self._model = None
         self._model_key = None
@@ -296,13 +241,6 @@ class MachineSlaveMixin:
 
     def _make_setter(self, vr):
         return lambda value: self._set_values((vr,), (value,), self._kind[vr])
-
-    # --- logging ---------------------------------------------------------------------------------
-    def _log(self, msg: str, level: int):
-        try:
-            self.log(msg.replace("%", "%%"), self._status(level))   # FMI 2.0 loggers format printf-style
-        except Exception:   # never let logging raise into pythonfmu
-            pass
 
     # --- values ----------------------------------------------------------------------------------
     def _params(self) -> dict:
@@ -449,30 +387,7 @@ class MachineSlaveMixin:
         self._fresh = False
         return True
 
-    # fast typed access (no per-variable Python callbacks)
-    def get_real(self, vrs):
-        return self._get_values(vrs, self._by_kind["real"], "real", math.nan)
-
-    def get_integer(self, vrs):
-        return self._get_values(vrs, self._by_kind["integer"], "integer", 0)
-
-    def get_boolean(self, vrs):
-        return self._get_values(vrs, self._by_kind["boolean"], "boolean", False)
-
-    def get_string(self, vrs):
-        return self._get_values(vrs, self._by_kind["string"], "string", "")
-
-    def set_real(self, vrs, values):
-        self._set_values(vrs, values, "real")
-
-    def set_integer(self, vrs, values):
-        self._set_values(vrs, values, "integer")
-
-    def set_boolean(self, vrs, values):
-        self._set_values(vrs, values, "boolean")
-
-    def set_string(self, vrs, values):
-        self._set_values(vrs, values, "string")
+    # fast typed access (get_real, set_real, ...): from fracgear.fmi.Fmi2TypedAccess
 
     # --- FMU state -----------------------------------------------------------------------------
     def _get_fmu_state(self):
@@ -529,14 +444,8 @@ class MachineSlaveMixin:
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        try:
-            return state_to_bytes(state)
-        except Exception as e:  # noqa: BLE001
-            return state_to_bytes({"format": STATE_FORMAT, "invalid": f"serialisation failed: {e}"})
+        return fmu_state_to_bytes(state, STATE_FORMAT)
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        try:
-            return state_from_bytes(data)
-        except Exception as e:  # noqa: BLE001
-            return {"format": STATE_FORMAT, "invalid": f"deserialisation failed: {e}"}
+        return fmu_state_from_bytes(data, STATE_FORMAT)
