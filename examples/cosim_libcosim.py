@@ -191,9 +191,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    rc = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # leave without interpreter teardown: pythonfmu 0.7.0 can abort there ("corrupted double-linked
-    # list") after an FMU instance was freed, although every result is complete (docs/reliability.md)
-    os._exit(rc)
+    # skip the interpreter teardown, where pythonfmu 0.7.0 can abort after an FMU instance was freed
+    from fmpy_cli import exit_without_teardown  # examples/fmpy_cli.py, next to this script
+    exit_without_teardown(main())

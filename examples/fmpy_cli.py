@@ -10,15 +10,21 @@ an FMU instance was freed, although the simulation and its result file are compl
 import os
 import sys
 
-from fmpy.cli import main
+
+def exit_without_teardown(rc: int) -> None:
+    """Flush the output and end the process with status rc, skipping the interpreter teardown."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
 
 if __name__ == "__main__":
+    from fmpy.cli import main
+
     sys.argv[0] = "fmpy"
     rc = 0
     try:
         main()
     except SystemExit as e:
         rc = e.code if isinstance(e.code, int) else 1
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(rc)
+    exit_without_teardown(rc)

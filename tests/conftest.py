@@ -127,6 +127,21 @@ _FMI2_SINKS: dict[str, list] = {}
 _FMI2_CALLBACKS = []
 
 
+def libcosim_initial_values(ex, idx, variables, values: dict) -> None:
+    """Set start values of slave `idx` of a libcosim execution by name, with the setter of each
+    value's type (variables: name -> libcosim variable description)."""
+    for name, value in values.items():
+        ref = variables[name].reference
+        if isinstance(value, str):
+            ex.string_initial_value(idx, ref, value)
+        elif isinstance(value, bool):
+            ex.boolean_initial_value(idx, ref, value)
+        elif isinstance(value, int):
+            ex.integer_initial_value(idx, ref, value)
+        else:
+            ex.real_initial_value(idx, ref, value)
+
+
 def _fmi2_callbacks():
     if not _FMI2_CALLBACKS:
         from ctypes import byref

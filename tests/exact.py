@@ -213,6 +213,37 @@ def _compare(a, b, tol, what):
 # ----------------------------------------------------------------------------
 # method C: matrix exponential (alpha_i in {0, 1})
 # ----------------------------------------------------------------------------
+def _march_expm(aug, x0, t, steps, zero):
+    """States at times t of x' = aug(u) x, with the input u piecewise constant: u jumps by d at
+    each (t_k, d) of `steps` (starting from `zero`). Exact per held segment; inside a segment it
+    marches from output to output (small |A dt|, accurate expm), caching per distinct dt."""
+    bounds, levels, level = [0.0], [], zero
+    for tk, d in steps:
+        if tk > bounds[-1]:
+            levels.append(level)
+            bounds.append(tk)
+        level = level + d
+    levels.append(level)
+    states = [x0]
+    for j in range(1, len(bounds)):
+        states.append(scipy.linalg.expm(aug(levels[j - 1]) * (bounds[j] - bounds[j - 1])) @ states[-1])
+    X = np.empty((t.size, x0.size))
+    last, cache = {}, {}
+    for n in np.argsort(t, kind="stable"):
+        tn = t[n]
+        j = int(np.searchsorted(bounds, tn, side="right")) - 1
+        t_prev, x_prev = last.get(j, (bounds[j], states[j]))
+        dt = tn - t_prev
+        if dt == 0:
+            X[n] = x_prev
+        else:
+            if (j, dt) not in cache:     # a uniform grid has only a few distinct float steps
+                cache[j, dt] = scipy.linalg.expm(aug(levels[j]) * dt)
+            X[n] = cache[j, dt] @ x_prev
+        last[j] = (tn, X[n])
+    return X
+
+
 def _train_expm(S, t, steps, th0, om0):
     """alpha_i in {0, 1}: d'' + Q (Ks d + Kv d' - Ca0 d(0)) = G^T M^-1 tau is LTI; matrix
     exponential of its first-order form per held-torque segment.  The rigid mode is
@@ -236,31 +267,7 @@ def _train_expm(S, t, steps, th0, om0):
         Ab[2:4, 4] = (Q @ (ca0 * d0) + G.T @ (S.Minv * tau)) / w
         return Ab
 
-    # segments [b_j, b_j+1) with constant torque
-    bounds, taus, tau = [0.0], [], np.zeros(3)
-    for tk, dtau in steps:
-        if tk > bounds[-1]:
-            taus.append(tau.copy())
-            bounds.append(tk)
-        tau = tau + dtau
-    taus.append(tau.copy())
-    states = [np.concatenate([d0, v0 / w, [1.0]])]
-    for j in range(1, len(bounds)):
-        states.append(scipy.linalg.expm(aug(taus[j - 1]) * (bounds[j] - bounds[j - 1])) @ states[-1])
-    X = np.empty((t.size, 5))
-    last, cache = {}, {}   # march from output to output inside a segment: small |A dt|
-    for n in np.argsort(t, kind="stable"):
-        tn = t[n]
-        j = int(np.searchsorted(bounds, tn, side="right")) - 1
-        t_prev, x_prev = last.get(j, (bounds[j], states[j]))
-        dt = tn - t_prev
-        if dt == 0:
-            X[n] = x_prev
-        else:
-            if (j, dt) not in cache:     # a uniform grid has only a few distinct float steps
-                cache[j, dt] = scipy.linalg.expm(aug(taus[j]) * dt)
-            X[n] = cache[j, dt] @ x_prev
-        last[j] = (tn, X[n])
+    X = _march_expm(aug, np.concatenate([d0, v0 / w, [1.0]]), t, steps, np.zeros(3))
     delta, ddot = X[:, 0:2], X[:, 2:4] * w
     # rigid mode
     xi = float(S.phi0 @ (S.Jd * th0)) / S.m0 + float(S.phi0 @ (S.Jd * om0)) / S.m0 * t
@@ -859,36 +866,13 @@ def _sm_expm(t, alpha, a, b, xi0, xidot0, steps):
                   [-(b + (a if alpha == 0 else 0.0)) / w, -(a if alpha == 1 else 0.0), 0.0],
                   [0.0, 0.0, 0.0]])
     off = a * xi0 if alpha == 0 else 0.0
-    bounds, fs, f = [0.0], [], 0.0
-    for tk, df in steps:
-        if tk > bounds[-1]:
-            fs.append(f)
-            bounds.append(tk)
-        f += df
-    fs.append(f)
 
     def aug(fv):
         Ab = A.copy()
         Ab[1, 2] = (fv + off) / w
         return Ab
 
-    states = [np.array([xi0, xidot0 / w, 1.0])]
-    for j in range(1, len(bounds)):
-        states.append(scipy.linalg.expm(aug(fs[j - 1]) * (bounds[j] - bounds[j - 1])) @ states[-1])
-    X = np.empty((t.size, 3))
-    last, cache = {}, {}   # march from output to output: small |A dt|, accurate expm
-    for n in np.argsort(t, kind="stable"):
-        tn = t[n]
-        j = int(np.searchsorted(bounds, tn, side="right")) - 1
-        t_prev, x_prev = last.get(j, (bounds[j], states[j]))
-        dt = tn - t_prev
-        if dt == 0:
-            X[n] = x_prev
-        else:
-            if (j, dt) not in cache:
-                cache[j, dt] = scipy.linalg.expm(aug(fs[j]) * dt)
-            X[n] = cache[j, dt] @ x_prev
-        last[j] = (tn, X[n])
+    X = _march_expm(aug, np.array([xi0, xidot0 / w, 1.0]), t, steps, 0.0)
     return dict(xi=X[:, 0], xidot=X[:, 1] * w)
 
 

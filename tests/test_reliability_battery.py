@@ -190,6 +190,8 @@ def child_libcosim(spec):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
+    import conftest  # tests/conftest.py
+
     log_output_level(CosimLogLevel.WARNING)
     outputs = ["omega_in", "omega_out", "F_mesh_1", "F_mesh_2"]
 
@@ -197,16 +199,7 @@ def child_libcosim(spec):
         ex = CosimExecution.from_step_size(step_size=10_000)
         idx = ex.add_local_slave(CosimLocalSlave(fmu_path=spec["path"], instance_name="gear"))
         v = {x.name.decode(): x for x in ex.slave_variables(idx)}
-        for name, value in values.items():
-            ref = v[name].reference
-            if isinstance(value, str):
-                ex.string_initial_value(idx, ref, value)
-            elif isinstance(value, bool):
-                ex.boolean_initial_value(idx, ref, value)
-            elif isinstance(value, int):
-                ex.integer_initial_value(idx, ref, value)
-            else:
-                ex.real_initial_value(idx, ref, value)
+        conftest.libcosim_initial_values(ex, idx, v, values)
         obs = CosimObserver.create_last_value()
         ex.add_observer(obs)
         return ex, idx, v, obs

@@ -102,6 +102,8 @@ def _cosim_run(fmu2, setups, steps, interleave_executions=False):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
+    import conftest  # tests/conftest.py
+
     log_output_level(CosimLogLevel.ERROR)
     n_ex = len(setups) if interleave_executions else 1
     exs = [CosimExecution.from_step_size(step_size=10_000) for _ in range(n_ex)]
@@ -112,16 +114,7 @@ def _cosim_run(fmu2, setups, steps, interleave_executions=False):
         ex = exs[e]
         idx = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu2), instance_name=f"gear{i}"))
         vr = {v.name.decode(): v for v in ex.slave_variables(idx)}
-        for name, value in values.items():
-            ref = vr[name].reference
-            if isinstance(value, str):
-                ex.string_initial_value(idx, ref, value)
-            elif isinstance(value, bool):
-                ex.boolean_initial_value(idx, ref, value)
-            elif isinstance(value, int):
-                ex.integer_initial_value(idx, ref, value)
-            else:
-                ex.real_initial_value(idx, ref, value)
+        conftest.libcosim_initial_values(ex, idx, vr, values)
         slaves.append((e, idx, [vr[n].reference for n in OUTPUTS]))
     for ex, o in zip(exs, obs):
         ex.add_observer(o)
