@@ -13,7 +13,8 @@ ladder and stays dissipative.
 What the band [z_lo, z_hi] leaves out is not dropped. The trapezoid sum continues beyond the
 band as geometric tails of nodes; each tail is condensed into a Gauss–Radau rule of a few nodes
 (positive weights, exact for the first 2m moments of the tail):
-- the slow tail (z < z_lo) into a spring on δ − δ(0) (a node at z = 0) plus m slow nodes, so its
+- the slow tail (z < z_lo) into a spring on δ − δ(0) (the Radau node at z = 0, kept as the scalar
+  `spring`, not as a state: it would only duplicate δ's own integrator) plus m slow nodes, so its
   symbol errs by O((z_lo/|p|)^{2m+1});
 - the fast tail (z > z_hi) into a dashpot on δ' (a node at 1/z = 0) plus m fast nodes, erring by
   O((|p|/z_hi)^{2m+1}).
@@ -30,22 +31,27 @@ import numpy as np
 
 @dataclass(frozen=True)
 class SOEKernel:
-    """D^α δ ≈ dashpot·δ' + Σ_j weights[j]·φ_j with φ_j' = −rates[j]·φ_j + δ' (rates ≥ 0)."""
+    """D^α δ ≈ spring·(δ − δ(0)) + dashpot·δ' + Σ_j weights[j]·φ_j, φ_j' = −rates[j]·φ_j + δ', φ_j(0) = 0.
+
+    All rates are > 0: the zero-rate (slow) part is the scalar spring, not an internal variable.
+    """
 
     alpha: float
-    rates: np.ndarray    # z_j (1/s); rates[0] == 0 is the slow-part spring node when present
-    weights: np.ndarray  # w_j (s^{−α}·s^{0}): positive
+    spring: float        # coefficient of δ − δ(0) (s^{−α}), the slow part
+    rates: np.ndarray    # z_j (1/s), all > 0
+    weights: np.ndarray  # w_j (s^{−α}): positive
     dashpot: float       # coefficient of δ' (s^{1−α}), the fast part
 
     def laplace(self, p) -> np.ndarray:
         """Laplace symbol of the approximation, to compare with p^α."""
-        p = np.asarray(p, dtype=complex)[..., None]
-        return (self.dashpot * p[..., 0] + np.sum(self.weights * p / (p + self.rates), axis=-1))
+        p = np.asarray(p, dtype=complex)
+        return (self.spring + self.dashpot * p
+                + np.sum(self.weights * p[..., None] / (p[..., None] + self.rates), axis=-1))
 
     def kernel(self, t) -> np.ndarray:
-        """Time-domain kernel Σ w_j e^{−z_j t} (the dashpot is a delta at t = 0 and not included)."""
-        t = np.asarray(t, dtype=float)[..., None]
-        return np.sum(self.weights * np.exp(-self.rates * t), axis=-1)
+        """Time-domain kernel spring + Σ w_j e^{−z_j t} (the dashpot is a delta at t = 0, not included)."""
+        t = np.asarray(t, dtype=float)
+        return self.spring + np.sum(self.weights * np.exp(-self.rates * t[..., None]), axis=-1)
 
 
 RADAU_NODES = 3
@@ -93,9 +99,9 @@ def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon
     # near 1; underflow for subnormal α near 0), while the limiting kernel errs by only ~11·(1 − α)
     # resp. ~25·α over [1/horizon, fastest]: use the limit there (worst case ~3e-8 at 1 − α = 2e-9).
     if alpha < ALPHA_EDGE_0:
-        return SOEKernel(alpha, np.zeros(1), np.ones(1), 0.0)
+        return SOEKernel(alpha, 1.0, np.zeros(0), np.zeros(0), 0.0)
     if alpha > 1.0 - ALPHA_EDGE_1:
-        return SOEKernel(alpha, np.zeros(0), np.zeros(0), 1.0)
+        return SOEKernel(alpha, 0.0, np.zeros(0), np.zeros(0), 1.0)
     s = math.sin(math.pi * alpha) / math.pi
     tol = tolerance / 10.0
     h = math.pi ** 2 / math.log(1.0 / tol)
@@ -113,6 +119,6 @@ def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon
     rest_fast = v_fast[-1] * math.exp((alpha - 1.0) * h) / -math.expm1((alpha - 1.0) * h)
     spring, z_s, w_s = _radau_at_zero(np.exp(x_slow), w_slow, m)
     dashpot, y_f, v_f = _radau_at_zero(np.exp(-x_fast), v_fast, m)
-    rates = np.concatenate(([0.0], z_s, np.exp(x), 1.0 / y_f))
-    weights = np.concatenate(([spring + rest_slow], w_s, s * h * np.exp(alpha * x), v_f / y_f))
-    return SOEKernel(alpha, rates, weights, dashpot + rest_fast)
+    rates = np.concatenate((z_s, np.exp(x), 1.0 / y_f))
+    weights = np.concatenate((w_s, s * h * np.exp(alpha * x), v_f / y_f))
+    return SOEKernel(alpha, float(spring + rest_slow), rates, weights, float(dashpot + rest_fast))

@@ -135,11 +135,16 @@ class Stepper:
 class MemoryStepper(Stepper):
     """Exact stepping of the sum-of-exponentials system; cost per step independent of history.
 
-    State x = (δ (2), ω (3), φ_1, φ_2): δ' = Gᵀω, M ω' = τ − G F,
-    F_i = c_i δ_i + cα_i (d_i (Gᵀω)_i + Σ_j w_ij φ_ij), φ_ij' = −z_ij φ_ij + (Gᵀω)_i.
-    θ_in (which grows without bound) is kept apart from x so that δ never comes from a
-    difference of large angles. With τ held, (x, θ_in) advances exactly:
-    s = (x, θ_in, τ) ↦ P(h) s, and the outputs are a fixed linear map of (x, θ_in).
+    The motion splits into the rigid mode u0 (Gᵀu0 = 0, u0[0] = 1) and the elastic subsystem
+    e = (δ (2), v = Gᵀω (2), φ_1, φ_2):
+        δ' = v,   v' = Gᵀ M⁻¹ (τ − G F),   φ_ij' = −z_ij φ_ij + v_i,
+        F_i = c_i δ_i + cα_i (spring_i (δ_i − δ0_i) + dashpot_i v_i + Σ_j w_ij φ_ij),
+    and the rigid coordinate: θ_r' = ω_r, ω_r' = u0ᵀτ / m_r with m_r = u0ᵀ M u0. The train is
+    θ = u0 θ_r + W δ, ω = u0 ω_r + W v with W = M⁻¹G (GᵀM⁻¹G)⁻¹ (GᵀW = I, u0ᵀ M W = 0).
+    The rigid speed never enters the elastic equations, so a rigid spin cannot reach δ, F or the
+    kernel states, and δ never comes from a difference of large angles. With τ held, the elastic
+    state advances exactly (e ↦ P(h)·(e, τ, δ0), one matrix exponential per step size) and the
+    rigid one in closed form; the outputs are a fixed linear map of the new state.
     """
 
     solver = "memory"
@@ -153,91 +158,109 @@ class MemoryStepper(Stepper):
         fastest = math.sqrt(train.modal_omega2[-1])
         self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in train.alphas]
         self._build_system()
-        self._cache = OrderedDict()
-        n = self.A.shape[0]
-        self.n = n
-        self.s = np.zeros(n + 4)        # (x, θ_in, τ)
+        ne = self.ne
+        # s = (e (ne), θ_r, ω_r, τ (3), δ0 (2)); both buffers carry δ0, τ is written at each step
+        self.s = np.zeros(ne + 7)
         self.s[0:2] = self.delta_initial
-        self.s[2:5] = self.omega_initial
-        self.s[n] = self.theta_in_initial
+        self.s[2:4] = self.G.T @ self.omega_initial
+        self.s[ne] = self.theta_in_initial - self.W[0] @ self.delta_initial
+        self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
+        self.s[ne + 5:] = self.delta_initial
         self._snew = self.s.copy()
-        self._h = None                  # step size of the maps in use (hot path of _advance)
-        np.dot(self.L, self.s[:n + 1], out=self.outputs)
+        self._h = None                  # step size of the propagator in use (hot path of _advance)
+        self._cache = OrderedDict()     # exact h -> P(h)
+        self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
-        self.force[:] = train.stiffnesses * self.delta_initial
+        self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
+                          train.stiffnesses * self.delta_initial)
 
     def _build_system(self):
-        """A, B of x' = A x + B τ and the output map L: outputs = L (x, θ_in)."""
-        tr, G, r = self.train, self.G, self.r
+        """Aug (d/dt (e, τ, δ0), zero rows for τ, δ0) and the output map L: outputs = L·s."""
+        tr, G = self.train, self.G
         c, ca = tr.stiffnesses, tr.c_alphas
+        self.mass = np.diag(tr.mass_matrix).copy()
+        MinvG = G / self.mass[:, None]
+        self.W = MinvG @ np.linalg.inv(G.T @ MinvG)
+        self.rigid_mode = tr.rigid_mode
+        self.rigid_mass = float(self.rigid_mode @ (self.mass * self.rigid_mode))
         sizes = [len(k.rates) for k in self.kernels]
-        n = 5 + sum(sizes)
-        L = np.zeros((10, n + 1))
-        A = np.zeros((n, n))
-        A[0:2, 2:5] = G.T
-        start = 5
+        ne = 4 + sum(sizes)
+        na = ne + 5                     # (e, τ, δ0)
+        fmap = np.zeros((2, na))        # F = fmap·(e, τ, δ0)
+        aug = np.zeros((na, na))
+        aug[0:2, 2:4] = np.eye(2)
+        start = 4
         for i, (k, size) in enumerate(zip(self.kernels, sizes)):
             sl = slice(start, start + size)
-            L[8 + i, i] = c[i]
-            L[8 + i, 2:5] = ca[i] * k.dashpot * G[:, i]
-            L[8 + i, sl] = ca[i] * k.weights
-            A[sl, sl] = -np.diag(k.rates)
-            A[sl, 2:5] = G[:, i]
+            fmap[i, i] = c[i] + ca[i] * k.spring
+            fmap[i, ne + 3 + i] = -ca[i] * k.spring
+            fmap[i, 2 + i] = ca[i] * k.dashpot
+            fmap[i, sl] = ca[i] * k.weights
+            aug[sl, sl] = -np.diag(k.rates)
+            aug[sl, 2 + i] = 1.0
             start += size
-        Minv = np.diag(1.0 / np.diag(tr.mass_matrix))
-        A[2:5, :] = -Minv @ G @ L[8:10, :n]
-        B = np.zeros((n, 3))
-        B[2:5, :] = Minv
-        # θ_in, θ_mid = (r1 θ_in − δ1)/r2, θ_out = (r3 θ_mid − δ2)/r4; ω and δ are states
-        L[0, n] = 1.0
-        L[1, n], L[1, 0] = r[0] / r[1], -1.0 / r[1]
-        L[2, :] = r[2] / r[3] * L[1, :]
-        L[2, 1] = -1.0 / r[3]
-        L[3:6, 2:5] = np.eye(3)
+        aug[2:4, :] = -(G.T @ MinvG) @ fmap
+        aug[2:4, ne:ne + 3] = MinvG.T
+        # outputs from s = (e, θ_r, ω_r, τ, δ0): θ = u0 θ_r + W δ, ω = u0 ω_r + W v, δ, F
+        L = np.zeros((10, ne + 7))
+        L[0:3, ne], L[0:3, 0:2] = self.rigid_mode, self.W
+        L[3:6, ne + 1], L[3:6, 2:4] = self.rigid_mode, self.W
         L[6:8, 0:2] = np.eye(2)
-        self.A, self.B, self.L = A, B, L
+        L[8:10, :ne] = fmap[:, :ne]
+        L[8:10, ne + 5:] = fmap[:, ne + 3:]
+        self.ne, self.aug, self.L = ne, aug, L
 
-    def _propagator(self, h):
-        """P(h) mapping (x, θ_in, τ) to the new (x, θ_in): one expm of the augmented system, cached.
-
-        The key is h rounded to 12 significant digits: importers compute communication steps as
-        differences of time points, which vary in the last bits; P is computed for the rounded
-        step (a relative change of 1e-12 in h), so repeated steps hit the cache deterministically.
-        """
-        return self._maps(h)[0]
-
-    def _maps(self, h):
-        """(P(h), L·P(h)) for the rounded step (see _propagator), least recently used out beyond
-        _CACHE_SIZE. L·P maps the *old* (x, θ_in, τ) straight to the new outputs, so a step's two
-        matrix-vector products (new state, new outputs) both read the old state.
-        """
-        key = float(f"{h:.12g}")
-        maps = self._cache.get(key)
-        if maps is not None:
-            self._cache.move_to_end(key)
-            return maps
-        n = self.n
-        aug = np.zeros((n + 4, n + 4))  # d/dt (x, θ_in, τ) = (A x + B τ, ω_in, 0)
-        aug[:n, :n] = self.A
-        aug[:n, n + 1:] = self.B
-        aug[n, 2] = 1.0
-        P = np.ascontiguousarray(scipy.linalg.expm(aug * key)[:n + 1])
-        maps = (P, np.ascontiguousarray(self.L @ P))
-        self._cache[key] = maps
-        if len(self._cache) > self._CACHE_SIZE:
-            self._cache.popitem(last=False)
+    def _elastic_maps(self, key):
+        """expm(Aug·key)[:ne] and its derivative in h, Aug[:ne]·expm(Aug·key), cached per key."""
+        maps = self._expm_cache.get(key)
+        if maps is None:
+            E = scipy.linalg.expm(self.aug * key)
+            maps = (E[:self.ne], self.aug[:self.ne] @ E)
+            self._expm_cache[key] = maps
+            if len(self._expm_cache) > self._CACHE_SIZE:
+                self._expm_cache.popitem(last=False)
+        else:
+            self._expm_cache.move_to_end(key)
         return maps
 
+    def _propagator(self, h):
+        """P(h): s = (e, θ_r, ω_r, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h (LRU).
+
+        Elastic rows: the matrix exponential is computed for key = h rounded to 9 significant
+        digits and corrected to first order, P(key) + (h − key)·dP/dh(key) (error ~(h − key)²,
+        |h − key| ≤ 5e-10 h). Importers compute communication steps as differences of time
+        points, which vary in the last bits: those steps share one expm, and the result is
+        continuous in h and depends on h alone (bit-identical replays). Rigid rows: closed form.
+        """
+        P = self._cache.get(h)
+        if P is not None:
+            self._cache.move_to_end(h)
+            return P
+        ne = self.ne
+        key = float(f"{h:.9g}")
+        E, dE = self._elastic_maps(key)
+        if h != key:
+            E = E + (h - key) * dE
+        P = np.zeros((ne + 2, ne + 7))
+        P[:ne, :ne], P[:ne, ne + 2:] = E[:, :ne], E[:, ne:]
+        acc = self.rigid_mode / self.rigid_mass          # rigid acceleration per unit torque
+        P[ne, ne], P[ne, ne + 1], P[ne, ne + 2:ne + 5] = 1.0, h, 0.5 * h * h * acc
+        P[ne + 1, ne + 1], P[ne + 1, ne + 2:ne + 5] = 1.0, h * acc
+        self._cache[h] = P
+        if len(self._cache) > self._CACHE_SIZE:
+            self._cache.popitem(last=False)
+        return P
+
     def _advance(self, h, tau):
-        # hot path: two matrix-vector products into preallocated buffers; the maps of the
-        # last step size are kept at hand (no cache lookup while h stays the same)
+        # hot path: two matrix-vector products into preallocated buffers; the propagator of the
+        # last step size is kept at hand (no cache lookup while h stays the same)
         if h != self._h:
-            self._P, self._LP = self._maps(h)
+            self._P = self._propagator(h)
             self._h = h
-        s, snew, n1 = self.s, self._snew, self.n + 1
-        s[n1:] = tau
-        np.dot(self._P, s, out=snew[:n1])
-        np.dot(self._LP, s, out=self.outputs)
+        s, snew, ne = self.s, self._snew, self.ne
+        s[ne + 2:ne + 5] = tau
+        np.dot(self._P, s, out=snew[:ne + 2])
+        np.dot(self.L, snew, out=self.outputs)   # L ignores the τ slot (stale in snew)
         self.s, self._snew = snew, s
 
     def _signature(self):
@@ -245,10 +268,13 @@ class MemoryStepper(Stepper):
         return {**super()._signature(), "tolerance": self.tolerance}
 
     def _memory(self):
-        return {"s": self.s[:self.n + 1]}
+        ne = self.ne
+        return {"s": self.s[:ne + 2], "delta0": self.s[ne + 5:]}
 
     def _restore(self, m):
-        self.s[:self.n + 1] = m["s"]
+        ne = self.ne
+        self.s[:ne + 2] = m["s"]
+        self.s[ne + 5:] = self._snew[ne + 5:] = m["delta0"]
 
 
 class ReferenceStepper(Stepper):
