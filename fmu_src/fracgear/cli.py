@@ -66,6 +66,54 @@ def _cmd_figures(parser, args):
     return 0
 
 
+def _cmd_sweep(parser, args):
+    from pathlib import Path
+
+    from .sweep import RESULT_COLUMNS, parse_values, plot_sweep, split_assignment, sweep
+
+    try:
+        options = [("--param", t) for t in args.param] + [("--sample", t) for t in args.sample] \
+            + [("--set", t) for t in args.set]
+        given = [(option, *split_assignment(text, option)) for option, text in options]
+        names = [name for _, name, _ in given]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"parameter(s) given more than once (--param/--sample/--set): {', '.join(dup)}")
+        grid = {n: parse_values(n, v) for option, n, v in given if option == "--param"}
+        sample = {n: v for option, n, v in given if option == "--sample"}
+        fixed = {n: v for option, n, v in given if option == "--set"}
+        for option, name in (("--tau-in", "tau_in"), ("--tau-mid", "tau_mid"), ("--tau-out", "tau_out")):
+            if getattr(args, name) is not None and name in names:
+                raise ValueError(f"{option} and a --param/--sample/--set of {name} exclude each other")
+        plot_quantities = args.plot_quantity or ["peak_F_mesh_1", "peak_F_mesh_2"]
+        unknown = [q for q in plot_quantities if q not in (*RESULT_COLUMNS, "wall_time")]
+        if unknown:
+            raise ValueError(f"--plot-quantity {', '.join(unknown)}: not a result column; valid: "
+                             f"{', '.join(RESULT_COLUMNS)}, wall_time")
+        if args.plot and sample:
+            raise ValueError("--plot draws grid sweeps (--param); plot Monte Carlo results from the CSV")
+        if args.plot and not 1 <= len(grid) <= 2:
+            raise ValueError(f"--plot needs one or two --param grids, got {len(grid)}")
+        table = sweep(grid, sample, runs=args.runs, seed=args.seed, fixed=fixed, t_end=args.t_end,
+                      step=args.step, tau_in=100.0 if args.tau_in is None else args.tau_in,
+                      tau_mid=args.tau_mid or 0.0, tau_out=args.tau_out or 0.0, balanced=args.balanced,
+                      solver=args.solver, workers=args.workers, scheduler=args.scheduler, fmu=args.fmu,
+                      out=args.out, resume=args.resume, progress=not args.no_progress)
+    except ValueError as exc:
+        parser.error(str(exc))
+    failed = table[table["error"] != ""]
+    print(f"{args.out}: {len(table)} runs, {len(failed)} failed", file=sys.stderr)
+    for _, row in failed.iterrows():
+        print(f"  run {row['run']}: {row['error']}", file=sys.stderr)
+    if args.plot:
+        png = Path(args.out).with_suffix(".png")
+        try:
+            print(plot_sweep(table, list(grid), png, plot_quantities), file=sys.stderr)
+        except ValueError as exc:
+            parser.error(str(exc))
+    return 1 if len(failed) else 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="fracgear", description=__doc__)
     parser.add_argument("--version", action="version", version=f"fracgear {__version__}")
@@ -96,6 +144,60 @@ def build_parser():
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_train_options(p)
     p.set_defaults(func=_cmd_figures, subparser=p)
+
+    p = sub.add_parser("sweep", help="parameter study (grid or Monte Carlo) on a Dask cluster, one CSV row per run",
+                       description="Run the gear train for every point of a parameter grid (Cartesian product of the "
+                                   "--param values) and/or N random samples (--sample, --runs, --seed) on a Dask "
+                                   "LocalCluster of processes (--workers) or a running Dask scheduler (--scheduler), "
+                                   "and write one CSV row per run: the parameters, the final outputs, peak |F_mesh_i|, "
+                                   "the dynamic factor peak |F_mesh_i| / quasi-static mesh force of the applied "
+                                   "torques, the wall time and an error column (a failed run is a row with its "
+                                   "error text). Parameters not given take Table 1 values. Names: the gear-train "
+                                   "parameters (see `fracgear modes --help`) and tau_in, tau_mid, tau_out. Exit "
+                                   "status 0 when every run succeeded, 1 when some failed, 2 for invalid input. "
+                                   "See docs/sweep.md.")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=START:STOP:COUNT|NAME=v1,v2,...",
+                   help="grid of one parameter: COUNT values from START to STOP (ends included) or a list; "
+                        "repeat for a Cartesian product (the last --param varies fastest)")
+    p.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(a,b)",
+                   help="random parameter: uniform(low,high), normal(mean,std) or lognormal(mu,sigma) "
+                        "(ln X ~ normal(mu, sigma)); needs --runs")
+    p.add_argument("--runs", type=int, default=None, metavar="N", help="number of random samples (Monte Carlo)")
+    p.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="seed of numpy's default_rng for --sample (same seed, same samples)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="fix a parameter for every run (others: Table 1)")
+    p.add_argument("--t-end", type=float, required=True, metavar="T", help="simulated time per run [s]")
+    p.add_argument("--step", type=float, default=1e-5, metavar="H",
+                   help="output and torque-hold step [s], default 1e-5; T must be a whole multiple")
+    p.add_argument("--tau-in", type=float, default=None, metavar="X",
+                   help="torque on the pinion [N.m], default 100")
+    p.add_argument("--tau-mid", type=float, default=None, metavar="Y",
+                   help="torque on the intermediate shaft [N.m], default 0")
+    load = p.add_mutually_exclusive_group()
+    load.add_argument("--tau-out", type=float, default=None, metavar="Z",
+                      help="torque on the output shaft [N.m] (a resisting load is negative), default 0")
+    load.add_argument("--balanced", action="store_true",
+                      help="tau_out = the load that balances tau_in and tau_mid in each run (no rigid acceleration)")
+    p.add_argument("--solver", choices=("memory", "modal"), default="memory", help="solver (default memory)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="worker processes of the local Dask cluster (default: one per core; 0: run serially "
+                            "in this process without Dask)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="address of a running Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")
+    p.add_argument("--fmu", default=None, metavar="PATH",
+                   help="run this GearTransmission FMU through fmpy instead of the library")
+    p.add_argument("--out", required=True, metavar="CSV", help="output table (CSV, one row per run)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the successful rows already in --out (or its .partial journal) and run the others")
+    p.add_argument("--plot", action="store_true",
+                   help="also draw a one-parameter sweep as lines, a two-parameter sweep as heat maps, "
+                        "into the --out path with suffix .png")
+    p.add_argument("--plot-quantity", action="append", default=None, metavar="COLUMN",
+                   help="column to plot (repeatable; default peak_F_mesh_1 and peak_F_mesh_2)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep, subparser=p)
     return parser
 
 
