@@ -30,6 +30,11 @@ class Parameter:
     min_inclusive: bool = False
     max_inclusive: bool = True
     integer: bool = False
+    display_unit: str = ""      # unit an importer should show (FMI displayUnit), e.g. "deg" for "rad"
+
+    @property
+    def annotation(self) -> type:
+        return int if self.integer else float
 
     def range_text(self) -> str:
         lo = "[" if self.min_inclusive else "("
@@ -49,8 +54,24 @@ class Parameter:
         if self.integer:
             ok = ok and v == int(v)
         if not ok:
-            raise ValueError(f"{self.name} = {value!r} is out of range; valid range {self.range_text()} {self.unit}".rstrip())
+            raise ValueError(f"{self.name} = {value!r} is out of range; valid range {self.range_text()}{self.unit_text()}")
         return int(v) if self.integer else v
+
+    def unit_text(self) -> str:
+        """The unit after a value in messages, none for a dimensionless quantity (unit "1" or "")."""
+        return "" if self.unit in ("", "1") else f" {self.unit}"
+
+
+def with_parameter_fields(parameters):
+    """Class decorator (apply below ``@dataclass``): one field per parameter, its default taken from
+    the metadata, so that each default is stated once (the class's own fields follow)."""
+    def decorate(cls):
+        own = dict(cls.__dict__.get("__annotations__", {}))
+        cls.__annotations__ = {**{p.name: p.annotation for p in parameters}, **own}
+        for p in parameters:
+            setattr(cls, p.name, p.default)
+        return cls
+    return decorate
 
 
 _pos = dict(minimum=0.0, min_inclusive=False)
@@ -66,7 +87,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("m_12", 1.405e-3, "m", "normal module of stage 1 (gears 1-2)", **_pos),
     Parameter("m_34", 2.2175e-3, "m", "normal module of stage 2 (gears 3-4)", **_pos),
     Parameter("pressure_angle", math.radians(20.0), "rad", "pressure angle of both stages",
-              minimum=0.0, maximum=math.pi / 2, max_inclusive=False),
+              minimum=0.0, maximum=math.pi / 2, max_inclusive=False, display_unit="deg"),
     Parameter("c_1", 3.45e9, "N/m", "mean mesh stiffness of stage 1 along the line of action", **_pos),
     Parameter("c_2", 3.45e9, "N/m", "mean mesh stiffness of stage 2 along the line of action", **_pos),
     Parameter("alpha_1", 0.5, "1", "fractional order of the stage 1 tooth coupling (0 elastic, 1 viscous)",
@@ -82,30 +103,15 @@ PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS}
 
 
 @dataclass(frozen=True)
+@with_parameter_fields(PARAMETERS)
 class GearTrain:
     """Two-stage gear train with fractional Kelvin–Voigt meshes; Table 1 of the seed paper by default.
 
-    Every argument is validated against its range; invalid input raises ValueError naming the
-    parameter, the value and the valid range. Instances are immutable.
+    One field per entry of :data:`PARAMETERS` (name, default), in that order. Every argument is
+    validated against its range; invalid input raises ValueError naming the parameter, the value
+    and the valid range. Instances are immutable.
     """
 
-    J_1: float = 0.001837
-    J_2: float = 0.003837
-    J_3: float = 0.000071
-    J_4: float = 0.01740
-    z_1: int = 51
-    z_2: int = 72
-    z_3: int = 19
-    z_4: int = 73
-    m_12: float = 1.405e-3
-    m_34: float = 2.2175e-3
-    pressure_angle: float = math.radians(20.0)
-    c_1: float = 3.45e9
-    c_2: float = 3.45e9
-    alpha_1: float = 0.5
-    alpha_2: float = 0.5
-    c_alpha_1: float = 2.5e6
-    c_alpha_2: float = 2.5e6
     _modes: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
