@@ -9,6 +9,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from fracgear.fmi_machines import DRIVE_SPEC, MachineSlaveMixin, finish_model_description
+from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class DriveMotor(MachineSlaveMixin, Fmi2Slave):
@@ -19,6 +20,7 @@ class DriveMotor(MachineSlaveMixin, Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
         self._setup_machine()
 
     def to_xml(self, model_options=dict()):

@@ -8,6 +8,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from fracgear.fmi import Fmi2Registration, Fmi2TypedAccess, GearTransmissionMixin, finish_model_description
+from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class GearTransmission(GearTransmissionMixin, Fmi2Registration, Fmi2TypedAccess, Fmi2Slave):
@@ -21,6 +22,7 @@ class GearTransmission(GearTransmissionMixin, Fmi2Registration, Fmi2TypedAccess,
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
         self._setup_gear()
 
     def _register_time(self, vr, getter):  # FMI 2.0 has no independent variable in ModelVariables

@@ -10,6 +10,7 @@ from pythonfmu3.fmi3slave import Fmi3StepResult
 
 from fracgear.fmi import (FMI3_TIME_VR, FMI3_VR_OFFSET, Fmi3TypedAccess, GearTransmissionMixin,
                           finish_model_description)
+from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 _CAUSALITY = {"parameter": Fmi3Causality.parameter, "input": Fmi3Causality.input, "output": Fmi3Causality.output}
 _VARIABILITY = {"fixed": Fmi3Variability.fixed, "continuous": Fmi3Variability.continuous}
@@ -28,6 +29,7 @@ class GearTransmission_fmi3(GearTransmissionMixin, Fmi3TypedAccess, Fmi3Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
         self._setup_gear()
 
     def _register(self, v, vr, getter, setter):
