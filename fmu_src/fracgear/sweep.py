@@ -273,7 +273,7 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, progress
         cluster = None
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=":0")   # any free port: no clash with others
             client = Client(cluster)
         else:
             client = Client(scheduler)
