@@ -1,0 +1,58 @@
+"""The plain `fmpy simulate` command on both Python FMUs: exit status 0 and a complete result file.
+
+pythonfmu's binary used to corrupt the heap at process exit (a use-after-free between its static
+shared_ptr destructor and its ELF destructor, fixed in fracgear.pythonfmu_exit): the command then
+died with "free(): corrupted unsorted chunks" (status 134) after writing the CSV, every time with
+the reference solver and now and then with the default one. Whether glibc noticed the corruption
+depends on the heap layout; ``glibc.malloc.tcache_count=50`` made it abort every time with either
+solver, so the runs are repeated under that tunable to make a regression show deterministically.
+"""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fracgear import GearTrain
+
+ROOT = Path(__file__).resolve().parents[1]
+FMPY = Path(sys.executable).with_name("fmpy")          # the `fmpy` command of this environment
+INPUT = ROOT / "examples" / "demo_input.csv"           # tau_in 100 N.m and tau_out -258.4 N.m from 1 ms
+T_ON, TAU_IN, TAU_OUT = 1e-3, 100.0, -258.4
+STOP, STEP = 0.01, 1e-5                                # the FMU's DefaultExperiment
+ENVIRONMENTS = {"default malloc": {}, "tcache_count=50": {"GLIBC_TUNABLES": "glibc.malloc.tcache_count=50"}}
+
+
+@pytest.mark.parametrize("env", ENVIRONMENTS, ids=list(ENVIRONMENTS))
+@pytest.mark.parametrize("solver", [None, "reference"], ids=["default solver", "reference"])
+def test_plain_fmpy_simulate_exits_0_with_a_complete_csv(fmu_path, solver, env, tmp_path):
+    out = tmp_path / "result.csv"
+    cmd = [str(FMPY), "simulate", str(fmu_path), "--input-file", str(INPUT), "--output-file", str(out)]
+    if solver:
+        cmd += ["--start-values", "solver", solver]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1", **ENVIRONMENTS[env]})
+    assert proc.returncode == 0, f"exit status {proc.returncode}\n{proc.stdout}{proc.stderr}"
+    assert "corrupted" not in proc.stderr and "free()" not in proc.stderr, proc.stderr
+
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    n = round(STOP / STEP)
+    np.testing.assert_allclose(data["time"], np.arange(n + 1) * STEP, rtol=0, atol=1e-12)
+    outputs = [k for k in data.dtype.names if k != "time"]
+    assert len(outputs) == 10 and all(np.isfinite(data[k]).all() for k in outputs)
+
+    # Independent check that the file holds the run driven by the input file: the tooth forces are
+    # internal, so the rigid-body angular momentum referred to the pinion equals the impulse of the
+    # torques, J_1 w_in + (J_2 + J_3) w_mid / i_12 + J_4 w_out / i_14 = (tau_in + tau_out / i_14)(t - 1 ms).
+    train = GearTrain()
+    i_12, _, i_14 = train.ratios
+    momentum = (train.J_1 * data["omega_in"] + (train.J_2 + train.J_3) * data["omega_mid"] / i_12
+                + train.J_4 * data["omega_out"] / i_14)
+    net = TAU_IN + TAU_OUT / i_14
+    impulse = net * np.clip(data["time"] - T_ON, 0.0, None)
+    # memory solver: exact up to rounding; any solver: within one step's impulse (the accuracy of
+    # the reference solver is the subject of its own tests)
+    tol = 1e-12 * impulse[-1] if solver is None else abs(net) * STEP
+    assert np.max(np.abs(momentum - impulse)) <= tol
