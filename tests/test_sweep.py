@@ -215,3 +215,16 @@ def test_plot_png(tmp_path, scheduler):
     assert res.returncode == 0, res.stderr
     png = tmp_path / "r.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_example_sweep_alpha(tmp_path, scheduler):
+    example = Path(__file__).resolve().parents[1] / "examples" / "sweep_alpha.py"
+    res = subprocess.run([sys.executable, str(example), "--points", "3", "--t-end", "5e-3", "--scheduler", scheduler,
+                          "--out", str(tmp_path)], capture_output=True, text=True, env=ENV, timeout=300)
+    assert res.returncode == 0, res.stderr
+    df = read(tmp_path / "sweep_alpha.csv")
+    assert list(df["alpha_1"]) == [0.0, 0.5, 1.0] and list(df["alpha_2"]) == [0.0, 0.5, 1.0]
+    # α = 0: elastic teeth, no damping, the start-up ringing never decays; α = 1: viscous, settles at once
+    assert math.isnan(df.loc[0, "decay_time"])
+    assert 0 < df.loc[2, "decay_time"] < df.loc[1, "decay_time"] < 5e-3
+    assert (tmp_path / "sweep_alpha.png").stat().st_size > 10_000

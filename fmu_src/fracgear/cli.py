@@ -69,13 +69,13 @@ def _cmd_figures(parser, args):
 def _cmd_sweep(parser, args):
     from pathlib import Path
 
-    from .sweep import RESULT_COLUMNS, parse_values, plot_sweep, split_assignment, sweep
+    from .sweep import RESULT_COLUMNS, grid_names, parse_values, plot_sweep, split_assignment, sweep
 
     try:
         options = [("--param", t) for t in args.param] + [("--sample", t) for t in args.sample] \
             + [("--set", t) for t in args.set]
-        given = [(option, *split_assignment(text, option)) for option, text in options]
-        names = [name for _, name, _ in given]
+        given = [(option, *split_assignment(text, option, tied=option == "--param")) for option, text in options]
+        names = [name for _, key, _ in given for name in grid_names(key)]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"parameter(s) given more than once (--param/--sample/--set): {', '.join(dup)}")
@@ -108,7 +108,7 @@ def _cmd_sweep(parser, args):
     if args.plot:
         png = Path(args.out).with_suffix(".png")
         try:
-            print(plot_sweep(table, list(grid), png, plot_quantities), file=sys.stderr)
+            print(plot_sweep(table, [grid_names(key)[0] for key in grid], png, plot_quantities), file=sys.stderr)
         except ValueError as exc:
             parser.error(str(exc))
     return 1 if len(failed) else 0
@@ -158,7 +158,8 @@ def build_parser():
                                    "See docs/sweep.md.")
     p.add_argument("--param", action="append", default=[], metavar="NAME=START:STOP:COUNT|NAME=v1,v2,...",
                    help="grid of one parameter: COUNT values from START to STOP (ends included) or a list; "
-                        "repeat for a Cartesian product (the last --param varies fastest)")
+                        "repeat for a Cartesian product (the last --param varies fastest); NAME1,NAME2=... "
+                        "ties parameters to the same values (e.g. alpha_1,alpha_2=0:1:11)")
     p.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(a,b)",
                    help="random parameter: uniform(low,high), normal(mean,std) or lognormal(mu,sigma) "
                         "(ln X ~ normal(mu, sigma)); needs --runs")

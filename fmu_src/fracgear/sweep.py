@@ -124,12 +124,19 @@ class Distribution:
         return cls(m.group(1), _number(m.group(2).strip(), text), _number(m.group(3).strip(), text))
 
 
-def split_assignment(text: str, option: str) -> tuple[str, str]:
-    """'NAME=VALUE' -> (NAME, VALUE) with NAME checked against the sweepable names."""
+def split_assignment(text: str, option: str, tied: bool = False) -> tuple[str, str]:
+    """'NAME=VALUE' -> (NAME, VALUE) with NAME checked against the sweepable names; with tied,
+    NAME may be 'NAME1,NAME2,...' (parameters that take the same value in every run)."""
     name, sep, value = text.partition("=")
     if not sep or not name.strip():
         raise ValueError(f"{option} {text!r}: expected NAME=VALUE")
-    return _check_name(name.strip(), option), value.strip()
+    names = [n.strip() for n in name.split(",")] if tied else [name.strip()]
+    return ",".join(_check_name(n, option) for n in names), value.strip()
+
+
+def grid_names(key: str) -> list[str]:
+    """The parameters of one grid entry: 'alpha_1' or tied 'alpha_1,alpha_2'."""
+    return key.split(",")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -137,9 +144,10 @@ def split_assignment(text: str, option: str) -> tuple[str, str]:
 # ------------------------------------------------------------------------------------------------
 def plan_runs(grid: Mapping, sample: Mapping, runs: Optional[int], seed: Optional[int], fixed: Mapping,
               torques: Mapping, t_end: float, step: float, solver: str) -> list[dict]:
-    """The runs in their stable order: the grid's Cartesian product (last name fastest), each point
-    with samples 0..runs-1 drawn with numpy's default_rng(seed), one name after another."""
-    names = [*grid, *sample, *fixed]
+    """The runs in their stable order: the grid's Cartesian product (last entry fastest; a tied entry
+    'a,b' gives all its names the same value), each point with samples 0..runs-1 drawn with numpy's
+    default_rng(seed), one name after another."""
+    names = [*(n for key in grid for n in grid_names(key)), *sample, *fixed]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ValueError(f"parameter(s) given more than once (--param/--sample/--set): {', '.join(dup)}")
@@ -156,7 +164,8 @@ def plan_runs(grid: Mapping, sample: Mapping, runs: Optional[int], seed: Optiona
     plan = []
     for point in points:
         for k in range(n_samples):
-            p = {"run": len(plan), **dict(zip(grid, point)), **{n: v[k] for n, v in draws.items()}, **fixed}
+            p = {"run": len(plan), **{n: v for key, v in zip(grid, point) for n in grid_names(key)},
+                 **{n: v[k] for n, v in draws.items()}, **fixed}
             p.update({n: v for n, v in torques.items() if n not in p})
             p.update(t_end=t_end, step=step, solver=solver)
             plan.append(p)
@@ -355,7 +364,8 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
           progress: bool = False, metrics: Optional[Callable] = None):
     """Run a parameter study and return one row per run as a pandas DataFrame (see the module doc).
 
-    grid: {name: values} (a sequence, or the text 'START:STOP:COUNT' / 'v1,v2,...'); sample:
+    grid: {name: values} (a sequence, or the text 'START:STOP:COUNT' / 'v1,v2,...'; a key
+    'name1,name2' or a tuple of names ties the parameters: they take the same values); sample:
     {name: Distribution or 'uniform(a,b)' / 'normal(m,s)' / 'lognormal(mu,sigma)'} drawn `runs`
     times with numpy's default_rng(seed); fixed: {name: value}. Names: the GearTrain parameters
     and tau_in, tau_mid, tau_out (a swept or fixed torque overrides the keyword of the same name).
@@ -369,8 +379,8 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
     run's `GearTrain` and `Result`. Raises ValueError for an invalid specification; a run that
     fails is a row with its error text.
     """
-    grid = {_check_name(n, "--param"): parse_values(n, v) if isinstance(v, str) else [float(x) for x in v]
-            for n, v in (grid or {}).items()}
+    grid = {",".join(_check_name(n, "--param") for n in (k.split(",") if isinstance(k, str) else k)):
+            parse_values(k, v) if isinstance(v, str) else [float(x) for x in v] for k, v in (grid or {}).items()}
     for n, v in grid.items():
         if not v:
             raise ValueError(f"--param {n}: no values")
@@ -387,7 +397,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
         raise ValueError(f"workers = {workers!r} is out of range; valid range integer >= 0")
     if workers is not None and scheduler is not None:
         raise ValueError("give either workers (a local cluster) or scheduler (an existing one), not both")
-    if balanced and "tau_out" in {*grid, *sample, *fixed}:
+    if balanced and "tau_out" in {*(n for k in grid for n in grid_names(k)), *sample, *fixed}:
         raise ValueError("balanced computes tau_out: do not also sweep or set tau_out")
     if fmu is not None:
         fmu = os.path.abspath(fmu)
