@@ -228,3 +228,13 @@ def test_example_sweep_alpha(tmp_path, scheduler):
     assert math.isnan(df.loc[0, "decay_time"])
     assert 0 < df.loc[2, "decay_time"] < df.loc[1, "decay_time"] < 5e-3
     assert (tmp_path / "sweep_alpha.png").stat().st_size > 10_000
+
+
+def test_benchmark_smoke(tmp_path, scheduler):
+    """benchmarks/bench_sweep.py runs (timings of a smoke run mean nothing) and finds the tables identical."""
+    bench = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_sweep.py"
+    res = subprocess.run([sys.executable, str(bench), "--smoke", "--scheduler", scheduler, "--out", str(tmp_path)],
+                         capture_output=True, text=True, env=ENV, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    data = json.loads((tmp_path / "sweep_smoke.json").read_text())
+    assert data["runs"] == 4 and data["cases"][0]["identical"] is True
