@@ -1,0 +1,252 @@
+/* Matrix exponential by scaling and squaring with diagonal Pade approximants.
+ *
+ * Algorithm 2.3 of N. J. Higham, "The scaling and squaring method for the matrix exponential
+ * revisited", SIAM J. Matrix Anal. Appl. 26(4), 1179-1193 (2005): with the 1-norm of A, the
+ * lowest Pade degree m in {3, 5, 7, 9} whose theta_m bounds the norm (backward error below the
+ * unit roundoff of double), otherwise degree 13 after scaling A by 2^-s, s = ceil(log2(|A|_1 /
+ * theta_13)), and s squarings. The Pade denominator is factorised by LU with partial pivoting.
+ * Before that, A is balanced by a diagonal similarity D^-1 A D with powers of 2 (exact in floating
+ * point; Parlett & Reinsch 1969, as LAPACK dgebal): the gear's elastic system mixes deflections
+ * (~1e-5 m) with rates, so its unbalanced norm is ~1e4 and would need ~13 squarings that lose
+ * digits; balanced, the norm is ~ the largest rate times h. expm(A) = D expm(D^-1 A D) D^-1.
+ * Plain loops, no BLAS: this runs once per step size at initialisation, not per step.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "gear_model.h"
+
+static const double THETA[5] = {1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
+                                2.097847961257068e0, 5.371920351148152e0};
+static const double B3[4] = {120.0, 60.0, 12.0, 1.0};
+static const double B5[6] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
+static const double B7[8] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0};
+static const double B9[10] = {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0,
+                              2162160.0, 110880.0, 3960.0, 90.0, 1.0};
+static const double B13[14] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                               1187353796428800.0, 129060195264000.0, 10559470521600.0,
+                               670442572800.0, 33522128640.0, 1323241920.0, 40840800.0,
+                               960960.0, 16380.0, 182.0, 1.0};
+
+/* C = A B (n x n, row-major); C must not alias A or B */
+static void matmul(int n, const double *A, const double *B, double *C)
+{
+    int i, j, k;
+    for (i = 0; i < n; i++) {
+        double *c = C + (size_t)i * n;
+        for (j = 0; j < n; j++)
+            c[j] = 0.0;
+        for (k = 0; k < n; k++) {
+            const double a = A[(size_t)i * n + k];
+            const double *b = B + (size_t)k * n;
+            if (a == 0.0)
+                continue;
+            for (j = 0; j < n; j++)
+                c[j] += a * b[j];
+        }
+    }
+}
+
+static double norm1(int n, const double *A)
+{
+    double best = 0.0;
+    int i, j;
+    for (j = 0; j < n; j++) {
+        double s = 0.0;
+        for (i = 0; i < n; i++)
+            s += fabs(A[(size_t)i * n + j]);
+        if (s > best || s != s)
+            best = s;
+    }
+    return best;
+}
+
+/* Solve Q X = R in place (R becomes X; Q is destroyed): LU with partial pivoting. */
+static void solve(int n, double *Q, double *R)
+{
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        int p = k;
+        double big = fabs(Q[(size_t)k * n + k]);
+        for (i = k + 1; i < n; i++)
+            if (fabs(Q[(size_t)i * n + k]) > big) {
+                big = fabs(Q[(size_t)i * n + k]);
+                p = i;
+            }
+        if (p != k) {
+            for (j = 0; j < n; j++) {
+                double t = Q[(size_t)k * n + j];
+                Q[(size_t)k * n + j] = Q[(size_t)p * n + j];
+                Q[(size_t)p * n + j] = t;
+                t = R[(size_t)k * n + j];
+                R[(size_t)k * n + j] = R[(size_t)p * n + j];
+                R[(size_t)p * n + j] = t;
+            }
+        }
+        for (i = k + 1; i < n; i++) {
+            const double f = Q[(size_t)i * n + k] / Q[(size_t)k * n + k];
+            if (f == 0.0)
+                continue;
+            Q[(size_t)i * n + k] = f;
+            for (j = k + 1; j < n; j++)
+                Q[(size_t)i * n + j] -= f * Q[(size_t)k * n + j];
+            for (j = 0; j < n; j++)
+                R[(size_t)i * n + j] -= f * R[(size_t)k * n + j];
+        }
+    }
+    for (k = n - 1; k >= 0; k--) {
+        const double d = Q[(size_t)k * n + k];
+        for (j = 0; j < n; j++)
+            R[(size_t)k * n + j] /= d;
+        for (i = 0; i < k; i++) {
+            const double f = Q[(size_t)i * n + k];
+            if (f == 0.0)
+                continue;
+            for (j = 0; j < n; j++)
+                R[(size_t)i * n + j] -= f * R[(size_t)k * n + j];
+        }
+    }
+}
+
+/* out = sum_k c[k] P[k] (+ c0 I); P[k] are n x n */
+static void combine(int n, double *out, int terms, const double *const *P, const double *c, double c0)
+{
+    size_t i, nn = (size_t)n * n;
+    int k;
+    for (i = 0; i < nn; i++) {
+        double s = 0.0;
+        for (k = 0; k < terms; k++)
+            s += c[k] * P[k][i];
+        out[i] = s;
+    }
+    for (i = 0; i < (size_t)n; i++)
+        out[i * n + i] += c0;
+}
+
+/* D^-1 A D in place with d[i] powers of 2 (row i scaled by 1/d[i], column i by d[i]) */
+static void balance(int n, double *A, double *d)
+{
+    int i, j, done = 0, sweeps = 0;
+    for (i = 0; i < n; i++)
+        d[i] = 1.0;
+    while (!done && sweeps++ < 100) {
+        done = 1;
+        for (i = 0; i < n; i++) {
+            double c = 0.0, r = 0.0, g, f = 1.0, s;
+            for (j = 0; j < n; j++)
+                if (j != i) {
+                    c += fabs(A[(size_t)j * n + i]);
+                    r += fabs(A[(size_t)i * n + j]);
+                }
+            if (c == 0.0 || r == 0.0 || !isfinite(c) || !isfinite(r))
+                continue;
+            s = c + r;
+            g = r / 2.0;
+            while (c < g && f < 0x1p500) {
+                f *= 2.0;
+                c *= 4.0;
+            }
+            g = r * 2.0;
+            while (c >= g && f > 0x1p-500) {
+                f /= 2.0;
+                c /= 4.0;
+            }
+            if ((c + r) / f < 0.95 * s) {
+                done = 0;
+                d[i] *= f;
+                for (j = 0; j < n; j++) {
+                    A[(size_t)i * n + j] /= f;
+                    A[(size_t)j * n + i] *= f;
+                }
+            }
+        }
+    }
+}
+
+int gear_expm(int n, const double *A0, double *E)
+{
+    size_t nn = (size_t)n * n, i;
+    double *buf = (double *)malloc(sizeof(double) * (nn * 8 + (size_t)n));
+    double *A, *A2, *A4, *A6, *U, *V, *T, *T2, *d;
+    double nrm;
+    int s = 0, m, k;
+    if (!buf)
+        return -1;
+    A = buf; A2 = A + nn; A4 = A2 + nn; A6 = A4 + nn; U = A6 + nn; V = U + nn; T = V + nn; T2 = T + nn;
+    d = T2 + nn;
+    memcpy(A, A0, sizeof(double) * nn);
+    balance(n, A, d);
+    nrm = norm1(n, A);
+    for (m = 0; m < 4; m++)
+        if (nrm <= THETA[m])
+            break;
+    if (m == 4 && nrm > THETA[4]) {
+        s = (int)ceil(log2(nrm / THETA[4]));
+        if (s < 0)
+            s = 0;
+        if (s > 1100)
+            s = 1100;   /* non-finite or absurd norms: the result is not finite either */
+        for (i = 0; i < nn; i++)
+            A[i] = ldexp(A[i], -s);
+    }
+    matmul(n, A, A, A2);
+    if (m < 4) {
+        /* degree 3, 5, 7 or 9: U = A sum_k b_{2k+1} A^{2k}, V = sum_k b_{2k} A^{2k} */
+        static const double *const BS[4] = {B3, B5, B7, B9};
+        const double *b = BS[m];
+        const int deg = 3 + 2 * m;
+        const double *P[4];
+        double cu[4], cv[4];
+        int terms = 0;
+        P[terms++] = A2;
+        if (deg >= 5) { matmul(n, A2, A2, A4); P[terms++] = A4; }
+        if (deg >= 7) { matmul(n, A4, A2, A6); P[terms++] = A6; }
+        if (deg >= 9) { matmul(n, A6, A2, T2); P[terms++] = T2; }   /* A^8 */
+        for (k = 0; k < terms; k++) {
+            cu[k] = b[2 * k + 3];
+            cv[k] = b[2 * k + 2];
+        }
+        combine(n, T, terms, P, cu, b[1]);
+        matmul(n, A, T, U);
+        combine(n, V, terms, P, cv, b[0]);
+    } else {
+        const double *P3[3];
+        double c[3];
+        matmul(n, A2, A2, A4);
+        matmul(n, A4, A2, A6);
+        P3[0] = A6; P3[1] = A4; P3[2] = A2;
+        c[0] = B13[13]; c[1] = B13[11]; c[2] = B13[9];
+        combine(n, T, 3, P3, c, 0.0);
+        matmul(n, A6, T, T2);
+        c[0] = B13[7]; c[1] = B13[5]; c[2] = B13[3];
+        combine(n, T, 3, P3, c, B13[1]);
+        for (i = 0; i < nn; i++)
+            T[i] += T2[i];
+        matmul(n, A, T, U);
+        c[0] = B13[12]; c[1] = B13[10]; c[2] = B13[8];
+        combine(n, T, 3, P3, c, 0.0);
+        matmul(n, A6, T, T2);
+        c[0] = B13[6]; c[1] = B13[4]; c[2] = B13[2];
+        combine(n, V, 3, P3, c, B13[0]);
+        for (i = 0; i < nn; i++)
+            V[i] += T2[i];
+    }
+    /* (V - U) E = (V + U) */
+    for (i = 0; i < nn; i++) {
+        T[i] = V[i] - U[i];
+        E[i] = V[i] + U[i];
+    }
+    solve(n, T, E);
+    for (k = 0; k < s; k++) {
+        matmul(n, E, E, T);
+        memcpy(E, T, sizeof(double) * nn);
+    }
+    for (k = 0; k < n; k++) {   /* undo the balancing: E <- D E D^-1 */
+        int j;
+        for (j = 0; j < n; j++)
+            E[(size_t)k * n + j] *= d[k] / d[j];
+    }
+    free(buf);
+    return 0;
+}

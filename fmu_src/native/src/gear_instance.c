@@ -1,0 +1,701 @@
+/* FMI-independent instance behaviour (see gear_instance.h). Mirrors the Python FMU
+ * (fracgear.fmi): the same checks and messages, the same step-size and time checks; a rejected
+ * step leaves the state unchanged (the C step computes into scratch and commits only a finite
+ * result). */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "gear_instance.h"
+
+#define MSG_SIZE 2048
+
+static char *dup_string(const char *s)
+{
+    size_t n = strlen(s) + 1;
+    char *d = (char *)malloc(n);
+    if (d)
+        memcpy(d, s, n);
+    return d;
+}
+
+void gear_log(GearInstance *inst, GearStatus status, const char *fmt, ...)
+{
+    char msg[MSG_SIZE];
+    va_list ap;
+    const char *category;
+    if (!inst->log || (status == GEAR_OK && !inst->logging_on))
+        return;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    switch (status) {
+    case GEAR_WARNING: category = "logStatusWarning"; break;
+    case GEAR_DISCARD: category = "logStatusDiscard"; break;
+    case GEAR_ERROR: category = "logStatusError"; break;
+    case GEAR_FATAL: category = "logStatusFatal"; break;
+    default: category = "logAll"; break;
+    }
+    inst->log(inst->env, status, category, msg);
+}
+
+/* shortest text that reads back as x (Python's repr of a float) */
+static void format_double(char *out, size_t size, double x)
+{
+    int digits;
+    if (isnan(x)) { snprintf(out, size, "nan"); return; }
+    if (isinf(x)) { snprintf(out, size, x > 0 ? "inf" : "-inf"); return; }
+    for (digits = 1; digits <= 17; digits++) {
+        snprintf(out, size, "%.*g", digits, x);
+        if (strtod(out, NULL) == x)
+            break;
+    }
+    if (!strchr(out, '.') && !strchr(out, 'e') && !strchr(out, 'n') && strlen(out) + 3 < size)
+        strcat(out, ".0");   /* 1.0, not 1, as Python prints a float */
+}
+
+static void format_value(char *out, size_t size, const GearVariable *v, double x)
+{
+    if (v->kind == GEAR_INTEGER)
+        snprintf(out, size, "%.0f", x);
+    else if (v->kind == GEAR_BOOLEAN)
+        snprintf(out, size, "%s", x != 0.0 ? "True" : "False");
+    else
+        format_double(out, size, x);
+}
+
+static void set_defaults(GearInstance *inst)
+{
+    int i;
+    for (i = 0; i < GEAR_NVARS; i++) {
+        const GearVariable *v = &gear_variables[i];
+        inst->values[i] = v->start;
+        if (v->kind == GEAR_STRING) {
+            free(inst->strings[i]);
+            inst->strings[i] = dup_string(v->start_string);
+        }
+    }
+}
+
+GearInstance *gear_instance_new(const char *name, int fmi_version, void *env, GearLogFn log, int logging_on)
+{
+    GearInstance *inst = (GearInstance *)calloc(1, sizeof(GearInstance));
+    int i;
+    if (!inst)
+        return NULL;
+    inst->name = dup_string(name ? name : "");
+    inst->fmi_version = fmi_version;
+    inst->env = env;
+    inst->log = log;
+    inst->logging_on = logging_on;
+    set_defaults(inst);
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].kind == GEAR_STRING && !inst->strings[i]) {
+            gear_instance_free(inst);
+            return NULL;
+        }
+    if (!inst->name) {
+        gear_instance_free(inst);
+        return NULL;
+    }
+    inst->mode = GEAR_INSTANTIATED;
+    inst->dirty = 1;
+    return inst;
+}
+
+void gear_instance_free(GearInstance *inst)
+{
+    int i;
+    if (!inst)
+        return;
+    gear_system_free(inst->sys);
+    for (i = 0; i < GEAR_NVARS; i++)
+        free(inst->strings[i]);
+    free(inst->error);
+    free(inst->name);
+    free(inst);
+}
+
+static void set_error(GearInstance *inst, const char *msg)
+{
+    free(inst->error);
+    inst->error = msg ? dup_string(msg) : NULL;
+}
+
+void gear_instance_reset(GearInstance *inst)
+{
+    gear_system_free(inst->sys);
+    inst->sys = NULL;
+    set_defaults(inst);
+    set_error(inst, NULL);
+    inst->mode = GEAR_INSTANTIATED;
+    inst->dirty = 1;
+    inst->start_time = inst->t_comm = 0.0;
+    inst->t_free = 1;
+}
+
+static void parameters_of(const GearInstance *inst, const double *values, GearParameters *p)
+{
+    int i;
+    p->J[0] = values[GEAR_VAR_J_1]; p->J[1] = values[GEAR_VAR_J_2];
+    p->J[2] = values[GEAR_VAR_J_3]; p->J[3] = values[GEAR_VAR_J_4];
+    p->z[0] = values[GEAR_VAR_z_1]; p->z[1] = values[GEAR_VAR_z_2];
+    p->z[2] = values[GEAR_VAR_z_3]; p->z[3] = values[GEAR_VAR_z_4];
+    p->m_12 = values[GEAR_VAR_m_12];
+    p->m_34 = values[GEAR_VAR_m_34];
+    p->pressure_angle = values[GEAR_VAR_pressure_angle];
+    p->c[0] = values[GEAR_VAR_c_1]; p->c[1] = values[GEAR_VAR_c_2];
+    p->alpha[0] = values[GEAR_VAR_alpha_1]; p->alpha[1] = values[GEAR_VAR_alpha_2];
+    p->c_alpha[0] = values[GEAR_VAR_c_alpha_1]; p->c_alpha[1] = values[GEAR_VAR_c_alpha_2];
+    p->tolerance = values[GEAR_VAR_tolerance];
+    p->theta0[0] = values[GEAR_VAR_theta_in_0]; p->theta0[1] = values[GEAR_VAR_theta_mid_0];
+    p->theta0[2] = values[GEAR_VAR_theta_out_0];
+    p->omega0[0] = values[GEAR_VAR_omega_in_0]; p->omega0[1] = values[GEAR_VAR_omega_mid_0];
+    p->omega0[2] = values[GEAR_VAR_omega_out_0];
+    p->quasi_static = values[GEAR_VAR_start_quasi_static] != 0.0;
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].role == GEAR_INPUT)
+            p->tau0[gear_variables[i].index] = values[i];
+    (void)inst;
+}
+
+static void append(char *buf, size_t size, const char *text)
+{
+    size_t n = strlen(buf);
+    if (n && n + 2 < size) {
+        strcat(buf, "; ");
+        n += 2;
+    }
+    if (n < size - 1)
+        strncat(buf, text, size - 1 - n);
+}
+
+/* the problems of the current values ("" when valid), as the Python FMU words them */
+static void check_values(const GearInstance *inst, char *problems, size_t size)
+{
+    char text[512], val[64];
+    int i;
+    problems[0] = '\0';
+    for (i = 0; i < GEAR_NVARS; i++) {
+        const GearVariable *v = &gear_variables[i];
+        const double x = inst->values[i];
+        int ok = 1;
+        if (v->role != GEAR_PARAMETER)
+            continue;
+        switch (v->check) {
+        case GEAR_CHECK_RANGE:
+            ok = isfinite(x) && (!v->has_min || (v->min_inclusive ? x >= v->min : x > v->min))
+                 && (!v->has_max || (v->max_inclusive ? x <= v->max : x < v->max));
+            if (!ok) {
+                format_value(val, sizeof val, v, x);
+                snprintf(text, sizeof text, "%s = %s is out of range; valid range %s%s", v->name, val,
+                         v->range_text, v->unit_text);
+            }
+            break;
+        case GEAR_CHECK_CHOICE:
+            ok = strcmp(inst->strings[i], v->start_string) == 0;
+            if (!ok)
+                snprintf(text, sizeof text, "%s = '%.200s' is unknown; valid values: %s (%s)", v->name,
+                         inst->strings[i], v->start_string, v->range_text);
+            break;
+        default:
+            break;
+        }
+        if (!ok)
+            append(problems, size, text);
+    }
+    if (!problems[0] && inst->values[GEAR_VAR_start_quasi_static] != 0.0) {
+        int bad = 0;
+        text[0] = '\0';
+        for (i = 0; i < GEAR_NVARS; i++)
+            if (gear_variables[i].role == GEAR_INPUT) {
+                bad |= !isfinite(inst->values[i]);
+                format_double(val, sizeof val, inst->values[i]);
+                snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s = %s", text[0] ? ", " : "",
+                         gear_variables[i].name, val);
+            }
+        if (bad) {
+            char msg[600];
+            snprintf(msg, sizeof msg, "start_quasi_static = true needs finite initial torques; got %s", text);
+            append(problems, size, msg);
+        }
+    }
+}
+
+/* validate the values and build the system (when they changed); 1 when usable */
+static int prepare(GearInstance *inst)
+{
+    char problems[MSG_SIZE], msg[MSG_SIZE + 64];
+    GearParameters p;
+    GearSystem *sys;
+    double fastest;
+    int i;
+    if (!inst->dirty)
+        return inst->sys != NULL;
+    inst->dirty = 0;
+    gear_system_free(inst->sys);
+    inst->sys = NULL;
+    check_values(inst, problems, sizeof problems);
+    if (!problems[0]) {
+        parameters_of(inst, inst->values, &p);
+        fastest = gear_fastest(&p);
+        if (!(isfinite(fastest) && fastest > 0.0))
+            snprintf(problems, sizeof problems, "the parameter set is numerically unusable (highest natural "
+                     "angular frequency %g rad/s); check the magnitudes of J_*, m_*, c_* and c_alpha_*", fastest);
+    }
+    if (problems[0]) {
+        snprintf(msg, sizeof msg, "invalid parameters: %s", problems);
+        set_error(inst, msg);
+        gear_log(inst, GEAR_ERROR, "%s", msg);
+        return 0;
+    }
+    sys = gear_system_new(&p);
+    if (!sys) {
+        set_error(inst, "invalid parameters: out of memory while building the system");
+        gear_log(inst, GEAR_ERROR, "%s", inst->error);
+        return 0;
+    }
+    for (i = 0; i < GEAR_N_OUTPUTS; i++)
+        if (!isfinite(sys->outputs[i])) {
+            gear_system_free(sys);
+            set_error(inst, "invalid parameters: the initial state is not finite (initial conditions too "
+                            "large for this parameter set)");
+            gear_log(inst, GEAR_ERROR, "%s", inst->error);
+            return 0;
+        }
+    inst->sys = sys;
+    set_error(inst, NULL);
+    return 1;
+}
+
+GearStatus gear_enter_initialization(GearInstance *inst, double start_time)
+{
+    if (inst->mode != GEAR_INSTANTIATED) {
+        gear_log(inst, GEAR_ERROR, "enterInitializationMode is only allowed after instantiation or reset");
+        return GEAR_ERROR;
+    }
+    if (isfinite(start_time))
+        inst->start_time = start_time;
+    inst->mode = GEAR_INITIALIZATION;
+    return GEAR_OK;
+}
+
+GearStatus gear_exit_initialization(GearInstance *inst)
+{
+    if (inst->mode != GEAR_INITIALIZATION) {
+        gear_log(inst, GEAR_ERROR, "exitInitializationMode is only allowed in initialization mode");
+        return GEAR_ERROR;
+    }
+    inst->mode = GEAR_STEPPING;
+    inst->t_comm = inst->start_time;
+    inst->t_free = 1;
+    return prepare(inst) ? GEAR_OK : GEAR_ERROR;
+}
+
+GearStatus gear_terminate(GearInstance *inst)
+{
+    inst->mode = GEAR_TERMINATED;
+    return GEAR_OK;
+}
+
+static int bad_index(GearInstance *inst, int index, GearKind kind)
+{
+    static const char *const names[4] = {"Real/Float64", "Integer/Int32", "Boolean", "String"};
+    if (index < 0 || index >= GEAR_NVARS) {
+        gear_log(inst, GEAR_ERROR, "unknown value reference");
+        return 1;
+    }
+    if (gear_variables[index].kind != kind) {
+        gear_log(inst, GEAR_ERROR, "%s is not of type %s", gear_variables[index].name, names[kind]);
+        return 1;
+    }
+    return 0;
+}
+
+GearStatus gear_get_number(GearInstance *inst, int index, GearKind kind, double *value)
+{
+    const GearVariable *v;
+    if (bad_index(inst, index, kind))
+        return GEAR_ERROR;
+    v = &gear_variables[index];
+    if (v->role == GEAR_OUTPUT) {
+        if (inst->mode == GEAR_INITIALIZATION && !prepare(inst))
+            return GEAR_ERROR;
+        *value = inst->sys ? inst->sys->outputs[v->index] : 0.0;
+        return GEAR_OK;
+    }
+    *value = inst->values[index];
+    return GEAR_OK;
+}
+
+static GearStatus check_settable(GearInstance *inst, int index)
+{
+    const GearVariable *v = &gear_variables[index];
+    if (v->role == GEAR_OUTPUT) {
+        gear_log(inst, GEAR_ERROR, "%s is an output and cannot be set", v->name);
+        return GEAR_ERROR;
+    }
+    if (v->role == GEAR_PARAMETER && inst->mode != GEAR_INSTANTIATED && inst->mode != GEAR_INITIALIZATION) {
+        gear_log(inst, GEAR_ERROR, "%s is a fixed parameter: it cannot change after initialisation (reset "
+                 "the instance first)", v->name);
+        return GEAR_ERROR;
+    }
+    if (inst->mode == GEAR_TERMINATED) {
+        gear_log(inst, GEAR_ERROR, "cannot set %s: the instance is terminated", v->name);
+        return GEAR_ERROR;
+    }
+    return GEAR_OK;
+}
+
+GearStatus gear_set_number(GearInstance *inst, int index, GearKind kind, double value)
+{
+    if (bad_index(inst, index, kind) || check_settable(inst, index) != GEAR_OK)
+        return GEAR_ERROR;
+    if (gear_variables[index].role == GEAR_PARAMETER
+        || (inst->mode != GEAR_STEPPING && inst->values[GEAR_VAR_start_quasi_static] != 0.0))
+        inst->dirty |= inst->values[index] != value || value != value;
+    inst->values[index] = value;
+    return GEAR_OK;
+}
+
+GearStatus gear_get_string(GearInstance *inst, int index, const char **value)
+{
+    if (bad_index(inst, index, GEAR_STRING))
+        return GEAR_ERROR;
+    *value = inst->strings[index];
+    return GEAR_OK;
+}
+
+GearStatus gear_set_string(GearInstance *inst, int index, const char *value)
+{
+    char *copy;
+    if (bad_index(inst, index, GEAR_STRING) || check_settable(inst, index) != GEAR_OK)
+        return GEAR_ERROR;
+    if (!value) {
+        gear_log(inst, GEAR_ERROR, "%s: NULL string", gear_variables[index].name);
+        return GEAR_ERROR;
+    }
+    copy = dup_string(value);
+    if (!copy) {
+        gear_log(inst, GEAR_ERROR, "out of memory");
+        return GEAR_ERROR;
+    }
+    free(inst->strings[index]);
+    inst->strings[index] = copy;
+    inst->dirty = 1;
+    return GEAR_OK;
+}
+
+GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size)
+{
+    char t[64], h[64];
+    double tau[3];
+    int i, rc;
+    format_double(t, sizeof t, current_time);
+    format_double(h, sizeof h, step_size);
+    if (inst->mode != GEAR_STEPPING) {
+        gear_log(inst, GEAR_ERROR, "doStep called %s", inst->mode == GEAR_TERMINATED ? "after terminate"
+                 : "before initialisation");
+        return GEAR_ERROR;
+    }
+    if (!inst->sys) {
+        gear_log(inst, GEAR_ERROR, "cannot step: %s", inst->error ? inst->error : "not initialised");
+        return GEAR_ERROR;
+    }
+    if (!(step_size > 0.0 && step_size < HUGE_VAL)) {
+        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: step size h = %s is "
+                 "out of range; valid range (0, inf) s", t, h, h);
+        return GEAR_DISCARD;
+    }
+    if (!inst->t_free && !(fabs(current_time - inst->t_comm)
+                           <= 1e-6 * step_size + 16.0 * (nextafter(fabs(inst->t_comm), HUGE_VAL) - fabs(inst->t_comm)))) {
+        char now[64];
+        format_double(now, sizeof now, inst->t_comm);
+        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the FMU is at t = %s "
+                 "(a step must start where the previous one ended, or at the time of a restored FMU state)",
+                 t, h, now);
+        return GEAR_DISCARD;
+    }
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].role == GEAR_INPUT)
+            tau[gear_variables[i].index] = inst->values[i];
+    if (!(isfinite(tau[0]) && isfinite(tau[1]) && isfinite(tau[2]))) {
+        char a[64], b[64], c[64];
+        format_double(a, sizeof a, tau[0]);
+        format_double(b, sizeof b, tau[1]);
+        format_double(c, sizeof c, tau[2]);
+        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: torques (tau_in, "
+                 "tau_mid, tau_out) = [%s, %s, %s] must be 3 finite numbers (N.m)", t, h, a, b, c);
+        return GEAR_DISCARD;
+    }
+    rc = gear_system_step(inst->sys, step_size, tau);
+    if (rc == 1) {
+        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the outputs would not "
+                 "be finite (torques, step size or state too large for this parameter set)", t, h);
+        return GEAR_DISCARD;
+    }
+    if (rc != 0) {
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) failed, state unchanged: out of memory", t, h);
+        return GEAR_ERROR;
+    }
+    inst->t_comm = current_time + step_size;
+    inst->t_free = 0;
+    return GEAR_OK;
+}
+
+/* ---- FMU state --------------------------------------------------------------------------------- */
+/* Layout (native byte order, all fields 8 bytes): magic, version, fmi version, number of variables,
+ * mode, t_free, has system, ne, start_time, t_comm, values[GEAR_NVARS], then the strings and the
+ * error message (length, bytes padded to 8), then with a system: s (ne + 5), theta_r, omega_r,
+ * outputs (10). */
+#define STATE_MAGIC 0x31454752414547ULL   /* "GEARGE1" */
+#define STATE_VERSION 1
+
+typedef struct {
+    unsigned char *p;
+    size_t pos, size;
+} Buf;
+
+static void put(Buf *b, const void *x, size_t n)
+{
+    if (b->p)
+        memcpy(b->p + b->pos, x, n);
+    b->pos += n;
+}
+
+static void put_u64(Buf *b, uint64_t x) { put(b, &x, 8); }
+static void put_f64(Buf *b, double x) { put(b, &x, 8); }
+
+static void put_str(Buf *b, const char *s)
+{
+    static const char zeros[8] = {0};
+    uint64_t n = s ? (uint64_t)strlen(s) + 1 : 0;
+    put_u64(b, n);
+    if (n) {
+        put(b, s, (size_t)n);
+        put(b, zeros, (size_t)((8 - n % 8) % 8));
+    }
+}
+
+static void write_state(const GearInstance *inst, Buf *b)
+{
+    int i;
+    const GearSystem *g = inst->sys;
+    put_u64(b, STATE_MAGIC);
+    put_u64(b, STATE_VERSION);
+    put_u64(b, (uint64_t)inst->fmi_version);
+    put_u64(b, GEAR_NVARS);
+    put_u64(b, (uint64_t)inst->mode);
+    put_u64(b, (uint64_t)inst->t_free);
+    put_u64(b, g ? 1u : 0u);
+    put_u64(b, g ? (uint64_t)g->ne : 0u);
+    put_f64(b, inst->start_time);
+    put_f64(b, inst->t_comm);
+    for (i = 0; i < GEAR_NVARS; i++)
+        put_f64(b, inst->values[i]);
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].kind == GEAR_STRING)
+            put_str(b, inst->strings[i]);
+    put_str(b, inst->error);
+    if (g) {
+        for (i = 0; i < g->N; i++)
+            put_f64(b, g->s[i]);
+        put_f64(b, g->theta_r);
+        put_f64(b, g->omega_r);
+        for (i = 0; i < GEAR_N_OUTPUTS; i++)
+            put_f64(b, g->outputs[i]);
+    }
+}
+
+GearStatus gear_state_save(GearInstance *inst, unsigned char **blob, size_t *size)
+{
+    Buf b = {NULL, 0, 0};
+    write_state(inst, &b);
+    b.size = b.pos;
+    b.p = (unsigned char *)malloc(b.size);
+    if (!b.p) {
+        gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+        return GEAR_ERROR;
+    }
+    b.pos = 0;
+    write_state(inst, &b);
+    *blob = b.p;
+    *size = b.size;
+    return GEAR_OK;
+}
+
+typedef struct {
+    const unsigned char *p;
+    size_t pos, size;
+    int bad;
+} Reader;
+
+static void get(Reader *r, void *x, size_t n)
+{
+    if (r->bad || n > r->size - r->pos) {
+        r->bad = 1;
+        memset(x, 0, n);
+        return;
+    }
+    memcpy(x, r->p + r->pos, n);
+    r->pos += n;
+}
+
+static uint64_t get_u64(Reader *r) { uint64_t x; get(r, &x, 8); return x; }
+static double get_f64(Reader *r) { double x; get(r, &x, 8); return x; }
+
+/* a malloc'ed copy of the next string (NULL for none); sets r->bad on malformed data */
+static char *get_str(Reader *r, int *present)
+{
+    uint64_t n = get_u64(r);
+    size_t padded;
+    char *s;
+    *present = n != 0;
+    if (r->bad || n == 0)
+        return NULL;
+    padded = (size_t)(n + (8 - n % 8) % 8);
+    if (n > r->size || padded > r->size - r->pos || r->p[r->pos + n - 1] != '\0') {
+        r->bad = 1;
+        return NULL;
+    }
+    s = (char *)malloc((size_t)n);
+    if (!s) {
+        r->bad = 1;
+        return NULL;
+    }
+    memcpy(s, r->p + r->pos, (size_t)n);
+    r->pos += padded;
+    return s;
+}
+
+GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t size)
+{
+    Reader r = {NULL, 0, 0, 0};
+    double values[GEAR_NVARS], start_time, t_comm, theta_r = 0.0, omega_r = 0.0, outputs[GEAR_N_OUTPUTS];
+    char *strings[GEAR_NVARS] = {0}, *error;
+    uint64_t mode, t_free, has_sys, ne;
+    GearSystem *sys = NULL;
+    double *s = NULL;
+    int i, present;
+    const char *why = "corrupt data";
+    r.p = blob;
+    r.size = size;
+    if (!blob || get_u64(&r) != STATE_MAGIC) {
+        gear_log(inst, GEAR_ERROR, "setFMUstate: not a GearTransmissionNative FMU state; the state is unchanged");
+        return GEAR_ERROR;
+    }
+    if (get_u64(&r) != STATE_VERSION || get_u64(&r) != (uint64_t)inst->fmi_version || get_u64(&r) != GEAR_NVARS) {
+        gear_log(inst, GEAR_ERROR, "setFMUstate: the state belongs to another version of GearTransmissionNative "
+                 "or to its FMI %d.0 FMU; the state is unchanged", inst->fmi_version == 2 ? 3 : 2);
+        return GEAR_ERROR;
+    }
+    mode = get_u64(&r);
+    t_free = get_u64(&r);
+    has_sys = get_u64(&r);
+    ne = get_u64(&r);
+    start_time = get_f64(&r);
+    t_comm = get_f64(&r);
+    for (i = 0; i < GEAR_NVARS; i++)
+        values[i] = get_f64(&r);
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].kind == GEAR_STRING) {
+            strings[i] = get_str(&r, &present);
+            if (!present)
+                r.bad = 1;
+        }
+    error = get_str(&r, &present);
+    if (!r.bad && (mode > GEAR_TERMINATED || t_free > 1 || has_sys > 1 || !isfinite(start_time) || !isfinite(t_comm)))
+        r.bad = 1;
+    if (!r.bad && has_sys) {
+        GearParameters p;
+        const GearSystem *cur = inst->sys;
+        int same = cur != NULL;
+        parameters_of(inst, values, &p);
+        if (same) {
+            double key[GEAR_N_STRUCT];
+            gear_structure(&p, key);
+            same = memcmp(key, cur->structure, sizeof key) == 0;
+        }
+        if (!same) {
+            /* the state's parameters were valid when it was taken: rebuild the system for them */
+            char problems[MSG_SIZE];
+            GearInstance probe = *inst;
+            memcpy(probe.values, values, sizeof values);
+            memcpy(probe.strings, strings, sizeof strings);
+            check_values(&probe, problems, sizeof problems);
+            if (problems[0]) {
+                why = "its parameters are invalid";
+                r.bad = 1;
+            } else {
+                sys = gear_system_new(&p);
+                if (!sys) {
+                    why = "out of memory";
+                    r.bad = 1;
+                }
+            }
+        }
+        if (!r.bad && (uint64_t)(sys ? sys->ne : cur->ne) != ne) {
+            why = "its system dimension does not match its parameters";
+            r.bad = 1;
+        }
+        if (!r.bad) {
+            size_t N = (size_t)ne + 5;
+            s = (double *)malloc(sizeof(double) * N);
+            if (!s) {
+                why = "out of memory";
+                r.bad = 1;
+            } else {
+                size_t k;
+                for (k = 0; k < N; k++)
+                    s[k] = get_f64(&r);
+                theta_r = get_f64(&r);
+                omega_r = get_f64(&r);
+                for (i = 0; i < GEAR_N_OUTPUTS; i++)
+                    outputs[i] = get_f64(&r);
+            }
+        }
+    }
+    if (!r.bad && r.pos != r.size)
+        r.bad = 1;
+    if (r.bad) {
+        gear_system_free(sys);
+        free(s);
+        for (i = 0; i < GEAR_NVARS; i++)
+            free(strings[i]);
+        free(error);
+        gear_log(inst, GEAR_ERROR, "setFMUstate: the FMU state cannot be restored (%s); the state is unchanged", why);
+        return GEAR_ERROR;
+    }
+    /* commit */
+    if (has_sys) {
+        if (sys) {
+            gear_system_free(inst->sys);
+            inst->sys = sys;
+        }
+        memcpy(inst->sys->s, s, sizeof(double) * ((size_t)ne + 5));
+        inst->sys->theta_r = theta_r;
+        inst->sys->omega_r = omega_r;
+        memcpy(inst->sys->outputs, outputs, sizeof outputs);
+        free(s);
+    } else {
+        gear_system_free(inst->sys);
+        inst->sys = NULL;
+    }
+    memcpy(inst->values, values, sizeof values);
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].kind == GEAR_STRING) {
+            free(inst->strings[i]);
+            inst->strings[i] = strings[i];
+        }
+    free(inst->error);
+    inst->error = error;
+    inst->mode = (GearMode)mode;
+    inst->t_free = (int)t_free;
+    inst->start_time = start_time;
+    inst->t_comm = t_comm;
+    inst->dirty = !has_sys && !error;
+    return GEAR_OK;
+}

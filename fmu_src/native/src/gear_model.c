@@ -1,0 +1,383 @@
+/* The gear train and its memory solver: elastic/rigid split, augmented system, exact step.
+ *
+ * G (3 x 2) = mesh vectors (delta = G' theta), M = diag(J_1, J_2 + J_3, J_4). The rigid mode
+ * u0 = (1, r1/r2, r1 r3/(r2 r4)) (G' u0 = 0) is advanced in closed form; the elastic state
+ * e = (delta (2), v = delta' (2), phi_1 (n1), phi_2 (n2)) obeys
+ *   delta' = v,  v' = G' M^-1 (tau - G F),  phi_ij' = -z_ij phi_ij + v_i,
+ *   F_i = c_i delta_i + ca_i [spring_i (delta_i - delta0_i) + dashpot_i v_i + sum_j w_ij phi_ij].
+ * With tau held over a step, s = (e, tau, delta0) advances exactly: e_new = P(h) s with
+ * P(h) = expm(Aug h)[:ne]. Propagator reuse: key = h rounded to 9 significant digits, one expm per
+ * key, and the step uses P(key) s + (h - key) dP/dh(key) s with dP/dh = Aug[:ne] expm(Aug key)
+ * (skipped when h == key), so results are continuous in h and a replay is bit-identical.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "gear_model.h"
+
+double gear_step_key(double h)
+{
+    char text[40];
+    snprintf(text, sizeof text, "%.9g", h);
+    return strtod(text, NULL);
+}
+
+static void base_radii(const GearParameters *p, double r[4])
+{
+    const double c = cos(p->pressure_angle);
+    r[0] = p->m_12 * p->z[0] * c / 2;
+    r[1] = p->m_12 * p->z[1] * c / 2;
+    r[2] = p->m_34 * p->z[2] * c / 2;
+    r[3] = p->m_34 * p->z[3] * c / 2;
+}
+
+static void mass_diagonal(const GearParameters *p, double m[3])
+{
+    m[0] = p->J[0];
+    m[1] = p->J[1] + p->J[2];
+    m[2] = p->J[3];
+}
+
+/* G' M^-1 G (2 x 2, symmetric) */
+static void coupling(const double r[4], const double m[3], double Q[2][2])
+{
+    Q[0][0] = r[0] * r[0] / m[0] + r[1] * r[1] / m[1];
+    Q[0][1] = Q[1][0] = -r[1] * r[2] / m[1];
+    Q[1][1] = r[2] * r[2] / m[1] + r[3] * r[3] / m[2];
+}
+
+double gear_fastest(const GearParameters *p)
+{
+    /* the elastic eigenvalues of M^-1 K are those of C^1/2 (G' M^-1 G) C^1/2 (2 x 2, symmetric) */
+    double r[4], m[3], Q[2][2], a, b, d, mean, half;
+    base_radii(p, r);
+    mass_diagonal(p, m);
+    coupling(r, m, Q);
+    a = p->c[0] * Q[0][0];
+    d = p->c[1] * Q[1][1];
+    b = sqrt(p->c[0] * p->c[1]) * Q[0][1];
+    mean = 0.5 * (a + d);
+    half = 0.5 * (a - d);
+    return sqrt(mean + sqrt(half * half + b * b));
+}
+
+void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT])
+{
+    key[0] = p->J[0]; key[1] = p->J[1]; key[2] = p->J[2]; key[3] = p->J[3];
+    key[4] = p->z[0]; key[5] = p->z[1]; key[6] = p->z[2]; key[7] = p->z[3];
+    key[8] = p->m_12; key[9] = p->m_34; key[10] = p->pressure_angle;
+    key[11] = p->c[0]; key[12] = p->c[1];
+    key[13] = p->alpha[0]; key[14] = p->alpha[1];
+    key[15] = p->c_alpha[0]; key[16] = p->c_alpha[1];
+    key[17] = p->tolerance;
+}
+
+static int map_alloc(GearMap *mp, int ne, int N)
+{
+    mp->PT = (double *)malloc(sizeof(double) * (size_t)ne * N);
+    mp->dPT = (double *)malloc(sizeof(double) * (size_t)ne * N);
+    mp->key = 0.0;
+    mp->used = 0;
+    return (mp->PT && mp->dPT) ? 0 : -1;
+}
+
+static void map_free(GearMap *mp)
+{
+    free(mp->PT);
+    free(mp->dPT);
+    mp->PT = mp->dPT = NULL;
+    mp->key = 0.0;
+}
+
+void gear_system_free(GearSystem *g)
+{
+    int i;
+    if (!g)
+        return;
+    for (i = 0; i < GEAR_CACHE_SIZE; i++)
+        map_free(&g->cache[i]);
+    free(g->aug);
+    free(g->fcoef);
+    free(g->s);
+    free(g->work);
+    free(g->corr);
+    free(g);
+}
+
+/* the ten outputs from the state x = (e, tau, delta0) (N entries; the relaxed start is set by the
+ * constructor) */
+static void outputs_of(const GearSystem *g, const double *x, double theta_r, double omega_r, double *out)
+{
+    const int N = g->N;
+    int i, k;
+    for (i = 0; i < 3; i++) {   /* theta = u0 theta_r + W delta, omega = u0 omega_r + W v */
+        out[i] = g->u0[i] * theta_r + (g->W[i][0] * x[0] + g->W[i][1] * x[1]);
+        out[3 + i] = g->u0[i] * omega_r + (g->W[i][0] * x[2] + g->W[i][1] * x[3]);
+    }
+    out[6] = x[0];
+    out[7] = x[1];
+    for (i = 0; i < 2; i++) {
+        const double *f = g->fcoef + (size_t)i * N;   /* zero on the tau entries */
+        double F = 0.0;
+        for (k = 0; k < N; k++)
+            F += f[k] * x[k];
+        out[8 + i] = F;
+    }
+}
+
+GearSystem *gear_system_new(const GearParameters *p)
+{
+    GearSystem *g = (GearSystem *)calloc(1, sizeof(GearSystem));
+    GearKernel kern[2] = {{0, 0, 0, NULL, NULL}, {0, 0, 0, NULL, NULL}};
+    double m[3], Q[2][2], Qi[2][2], det, fastest, delta0[2], v0[2];
+    int i, j, k, ne, N, start;
+    if (!g)
+        return NULL;
+    gear_structure(p, g->structure);
+    base_radii(p, g->r);
+    mass_diagonal(p, m);
+    coupling(g->r, m, Q);
+    det = Q[0][0] * Q[1][1] - Q[0][1] * Q[1][0];
+    Qi[0][0] = Q[1][1] / det; Qi[1][1] = Q[0][0] / det;
+    Qi[0][1] = -Q[0][1] / det; Qi[1][0] = -Q[1][0] / det;
+    {   /* W = M^-1 G Q^-1 */
+        const double G[3][2] = {{g->r[0], 0.0}, {-g->r[1], g->r[2]}, {0.0, -g->r[3]}};
+        for (i = 0; i < 3; i++)
+            for (j = 0; j < 2; j++)
+                g->W[i][j] = (G[i][0] * Qi[0][j] + G[i][1] * Qi[1][j]) / m[i];
+    }
+    g->u0[0] = 1.0;
+    g->u0[1] = 1.0 / (g->r[1] / g->r[0]);                       /* 1 / i_12 */
+    g->u0[2] = 1.0 / ((g->r[1] / g->r[0]) * (g->r[3] / g->r[2])); /* 1 / (i_12 i_34) */
+    g->m_r = m[0] * g->u0[0] * g->u0[0] + m[1] * g->u0[1] * g->u0[1] + m[2] * g->u0[2] * g->u0[2];
+    fastest = gear_fastest(p);
+    for (i = 0; i < 2; i++)
+        if (gear_kernel_build(&kern[i], p->alpha[i], p->tolerance, fastest, GEAR_HORIZON) != 0)
+            goto fail;
+    ne = 4 + kern[0].n + kern[1].n;
+    N = ne + 5;
+    g->ne = ne;
+    g->N = N;
+    g->aug = (double *)calloc((size_t)N * N, sizeof(double));
+    g->fcoef = (double *)calloc((size_t)2 * N, sizeof(double));
+    g->s = (double *)calloc((size_t)N, sizeof(double));
+    g->work = (double *)calloc((size_t)N, sizeof(double));
+    g->corr = (double *)calloc((size_t)ne, sizeof(double));
+    if (!g->aug || !g->fcoef || !g->s || !g->work || !g->corr)
+        goto fail;
+    /* F_i = fcoef_i . s */
+    start = 4;
+    for (i = 0; i < 2; i++) {
+        double *f = g->fcoef + (size_t)i * N;
+        const double ca = p->c_alpha[i];
+        f[i] = p->c[i] + ca * kern[i].spring;
+        f[ne + 3 + i] = -ca * kern[i].spring;
+        f[2 + i] = ca * kern[i].dashpot;
+        for (j = 0; j < kern[i].n; j++) {
+            f[start + j] = ca * kern[i].weights[j];
+            g->aug[(size_t)(start + j) * N + start + j] = -kern[i].rates[j];
+            g->aug[(size_t)(start + j) * N + 2 + i] = 1.0;
+        }
+        start += kern[i].n;
+    }
+    for (i = 0; i < 2; i++) {
+        double *row = g->aug + (size_t)(2 + i) * N;
+        g->aug[(size_t)i * N + 2 + i] = 1.0;          /* delta' = v */
+        for (k = 0; k < N; k++)                        /* v' = G' M^-1 tau - Q F */
+            row[k] = -(Q[i][0] * g->fcoef[k] + Q[i][1] * g->fcoef[(size_t)N + k]);
+    }
+    {   /* G' M^-1 (2 x 3) on the tau columns */
+        const double GtMi[2][3] = {{g->r[0] / m[0], -g->r[1] / m[1], 0.0}, {0.0, g->r[2] / m[1], -g->r[3] / m[2]}};
+        for (i = 0; i < 2; i++)
+            for (k = 0; k < 3; k++)
+                g->aug[(size_t)(2 + i) * N + ne + k] += GtMi[i][k];
+    }
+    /* initial state */
+    delta0[0] = g->r[0] * p->theta0[0] - g->r[1] * p->theta0[1];
+    delta0[1] = g->r[2] * p->theta0[1] - g->r[3] * p->theta0[2];
+    if (p->quasi_static) {
+        /* relaxed static forces: G F = tau - a M u0 with a = u0' tau / m_r; F = (G'G)^-1 G' (...) */
+        const double G[3][2] = {{g->r[0], 0.0}, {-g->r[1], g->r[2]}, {0.0, -g->r[3]}};
+        double acc = (g->u0[0] * p->tau0[0] + g->u0[1] * p->tau0[1] + g->u0[2] * p->tau0[2]) / g->m_r;
+        double rhs[3], GtG[2][2] = {{0, 0}, {0, 0}}, Gtr[2] = {0, 0}, dd;
+        for (k = 0; k < 3; k++)
+            rhs[k] = p->tau0[k] - acc * m[k] * g->u0[k];
+        for (i = 0; i < 2; i++) {
+            for (k = 0; k < 3; k++)
+                Gtr[i] += G[k][i] * rhs[k];
+            for (j = 0; j < 2; j++)
+                for (k = 0; k < 3; k++)
+                    GtG[i][j] += G[k][i] * G[k][j];
+        }
+        dd = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
+        delta0[0] += (GtG[1][1] * Gtr[0] - GtG[0][1] * Gtr[1]) / dd / p->c[0];
+        delta0[1] += (GtG[0][0] * Gtr[1] - GtG[1][0] * Gtr[0]) / dd / p->c[1];
+    }
+    v0[0] = g->r[0] * p->omega0[0] - g->r[1] * p->omega0[1];
+    v0[1] = g->r[2] * p->omega0[1] - g->r[3] * p->omega0[2];
+    g->s[0] = delta0[0];
+    g->s[1] = delta0[1];
+    g->s[2] = v0[0];
+    g->s[3] = v0[1];
+    g->s[ne + 3] = delta0[0];
+    g->s[ne + 4] = delta0[1];
+    g->omega_r = (m[0] * g->u0[0] * p->omega0[0] + m[1] * g->u0[1] * p->omega0[1]
+                  + m[2] * g->u0[2] * p->omega0[2]) / g->m_r;
+    g->theta_r = p->theta0[0] - (g->W[0][0] * delta0[0] + g->W[0][1] * delta0[1]);
+    /* t = 0: the initial values themselves; the element is relaxed, F = c delta0 (not even the
+     * dashpot part has built up) */
+    g->outputs[0] = p->theta0[0];
+    g->outputs[1] = (g->r[0] * p->theta0[0] - delta0[0]) / g->r[1];
+    g->outputs[2] = (g->r[2] * g->outputs[1] - delta0[1]) / g->r[3];
+    for (i = 0; i < 3; i++)
+        g->outputs[3 + i] = p->omega0[i];
+    g->outputs[6] = delta0[0];
+    g->outputs[7] = delta0[1];
+    g->outputs[8] = p->c[0] * delta0[0];
+    g->outputs[9] = p->c[1] * delta0[1];
+    gear_kernel_free(&kern[0]);
+    gear_kernel_free(&kern[1]);
+    return g;
+fail:
+    gear_kernel_free(&kern[0]);
+    gear_kernel_free(&kern[1]);
+    gear_system_free(g);
+    return NULL;
+}
+
+/* P(key) and dP/dh(key), transposed, into the map; 0 or -1 (out of memory) */
+static int compute_map(const GearSystem *g, double key, GearMap *mp)
+{
+    const int N = g->N, ne = g->ne;
+    size_t nn = (size_t)N * N;
+    double *A = (double *)malloc(sizeof(double) * nn * 2);
+    double *E;
+    int i, j, k;
+    if (!A)
+        return -1;
+    E = A + nn;
+    for (i = 0; i < (int)nn; i++)
+        A[i] = g->aug[i] * key;
+    if (gear_expm(N, A, E) != 0) {
+        free(A);
+        return -1;
+    }
+    for (i = 0; i < ne; i++)
+        for (j = 0; j < N; j++)
+            mp->PT[(size_t)j * ne + i] = E[(size_t)i * N + j];
+    for (i = 0; i < ne; i++) {   /* dP = Aug[:ne] E */
+        const double *a = g->aug + (size_t)i * N;
+        for (j = 0; j < N; j++)
+            A[j] = 0.0;
+        for (k = 0; k < N; k++) {
+            const double *erow = E + (size_t)k * N;
+            if (a[k] == 0.0)
+                continue;
+            for (j = 0; j < N; j++)
+                A[j] += a[k] * erow[j];
+        }
+        for (j = 0; j < N; j++)
+            mp->dPT[(size_t)j * ne + i] = A[j];
+    }
+    mp->key = key;
+    free(A);
+    return 0;
+}
+
+static GearMap *find_map(GearSystem *g, double key)
+{
+    GearMap *victim = NULL;
+    int i;
+    for (i = 0; i < GEAR_CACHE_SIZE; i++) {
+        GearMap *mp = &g->cache[i];
+        if (mp->PT && mp->key == key) {
+            mp->used = ++g->clock;
+            return mp;
+        }
+    }
+    for (i = 0; i < GEAR_CACHE_SIZE; i++) {   /* an empty slot, else the least recently used */
+        GearMap *mp = &g->cache[i];
+        if (!mp->PT) {
+            victim = mp;
+            break;
+        }
+        if (!victim || mp->used < victim->used)
+            victim = mp;
+    }
+    if (!victim->PT && map_alloc(victim, g->ne, g->N) != 0) {
+        map_free(victim);
+        return NULL;
+    }
+    if (compute_map(g, key, victim) != 0) {
+        victim->key = 0.0;
+        victim->used = 0;
+        return NULL;
+    }
+    victim->used = ++g->clock;
+    return victim;
+}
+
+/* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous, vectorisable axpy updates with
+ * one fixed summation order per element (the same result with or without SIMD). */
+static void axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+                        double *restrict y)
+{
+    int i, j;
+    for (j = 0; j < cols; j++) {
+        const double xj = x[j];
+        const double *restrict a = AT + (size_t)j * rows;
+        for (i = 0; i < rows; i++)
+            y[i] += a[i] * xj;
+    }
+}
+
+int gear_system_step(GearSystem *g, double h, const double tau[3])
+{
+    const int ne = g->ne, N = g->N;
+    const double key = gear_step_key(h);
+    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp;
+    GearMap *mp = find_map(g, key);
+    int i;
+    if (!mp)
+        return -1;
+    g->s[ne] = tau[0];
+    g->s[ne + 1] = tau[1];
+    g->s[ne + 2] = tau[2];
+    for (i = 0; i < ne; i++)
+        e_new[i] = 0.0;
+    axpy_matvec(ne, N, mp->PT, g->s, e_new);
+    if (h != key) {   /* first-order correction to the step actually asked for */
+        const double dh = h - key;
+        for (i = 0; i < ne; i++)
+            g->corr[i] = 0.0;
+        axpy_matvec(ne, N, mp->dPT, g->s, g->corr);
+        for (i = 0; i < ne; i++)
+            e_new[i] += dh * g->corr[i];
+    }
+    /* rigid mode in closed form with the exact h: acceleration (u0 / m_r) . tau */
+    theta_r = g->theta_r + h * g->omega_r;
+    omega_r = g->omega_r;
+    for (i = 0; i < 3; i++) {
+        const double acc = g->u0[i] / g->m_r;
+        theta_r += 0.5 * h * h * acc * tau[i];
+        omega_r += h * acc * tau[i];
+    }
+    for (i = ne; i < N; i++)
+        e_new[i] = g->s[i];
+    outputs_of(g, e_new, theta_r, omega_r, out);
+    for (i = 0; i < GEAR_N_OUTPUTS; i++)
+        if (!isfinite(out[i]))
+            return 1;
+    for (i = 0; i < ne; i++)
+        if (!isfinite(e_new[i]))
+            return 1;
+    tmp = g->s;
+    g->s = e_new;
+    g->work = tmp;
+    g->theta_r = theta_r;
+    g->omega_r = omega_r;
+    memcpy(g->outputs, out, sizeof out);
+    return 0;
+}
