@@ -122,11 +122,13 @@ def plot(path: Path, col: dict, train: GearTrain, title: str):
     t = col["time"] * 1e3
     rpm = 60.0 / (2.0 * math.pi)
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    ax[0].plot(t, col["gear.omega_in"] * rpm, label="omega_in")
-    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"omega_out x {train.ratios[2]:.4f}")
+    # one convention in both co-simulation examples: torques referred to the pinion shaft
+    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion speed omega_in")
+    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"output speed omega_out x {train.ratios[2]:.4f}")
     ax[0].set_ylabel("speed (rpm)")
-    ax[1].plot(t, col["drive.tau"], label="drive.tau")
-    ax[1].plot(t, col["load.tau"], label="load.tau")
+    ax[1].plot(t, col["drive.tau"], label="drive torque drive.tau (on the pinion)")
+    ax[1].plot(t, -col["load.tau"] / train.ratios[2],
+               label=f"resisting load -load.tau / {train.ratios[2]:.4f} (referred to the pinion)")
     ax[1].set_ylabel("torque (N·m)")
     ax[2].plot(t, col["gear.F_mesh_1"] / 1e3, label="F_mesh_1")
     ax[2].plot(t, col["gear.F_mesh_2"] / 1e3, label="F_mesh_2")
@@ -191,6 +193,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    # skip the interpreter teardown, where pythonfmu 0.7.0 can abort after an FMU instance was freed
-    from fmpy_cli import exit_without_teardown  # examples/fmpy_cli.py, next to this script
-    exit_without_teardown(main())
+    sys.exit(main())

@@ -2,7 +2,7 @@
 """A scripted co-simulation master on fmpy's low-level FMI 2.0 API: drive - gear - load.
 
     python examples/cosim_master.py [--fmu-dir dist] [--out out] [--scheme gauss-seidel|jacobi]
-                                    [--step 1e-5] [--stop 0.1] [--reject [--rtol 0.05]]
+                                    [--step 1e-5] [--stop 0.1] [--reject [--rtol 0.05] [--max-halvings 6]]
                                     [--set drive.K_p=2 load.fluctuation=1 ...] [--no-progress]
 
 Three FMUs (dist/DriveMotor.fmu, dist/GearTransmission.fmu, dist/LoadMachine.fmu), connected as
@@ -21,7 +21,7 @@ After every step the outputs are propagated through the connections until they n
 two sweeps settle it). With ``--reject`` a step is rejected when a connected input held over the
 step differs from the source's new output by more than atol + rtol*|output| (atol 1 N.m for
 torques, 0.1 rad/s for speeds): every FMU is rolled back with fmi2SetFMUstate and the interval is
-redone as two half steps (down to h/2**--max-halvings). A progress bar (tqdm) shows the run.
+redone as two half steps, each of which may be halved again (at most --max-halvings times, down to h/2**N). A progress bar (tqdm) shows the run.
 
 Writes ``<out>/cosim_master.csv`` (one row per accepted communication point: the gear's outputs,
 the torques and speeds exchanged, the step size taken) and ``<out>/cosim_master.png`` (speeds,
@@ -264,7 +264,7 @@ COLUMNS = ([f"gear.{n}" for n in OUTPUT_NAMES] + ["gear.tau_in", "gear.tau_out",
 
 
 def simulate(fmu_dir: Path, *, scheme="gauss-seidel", step=1e-5, stop=0.1, reject=False, rtol=0.05,
-             parameters=None, progress=True):
+             max_halvings=6, parameters=None, progress=True):
     """Run the system; returns (column names, rows array, master)."""
     params = {c: dict(SCENARIO.get(c, {})) for c in COMPONENTS}
     for c, values in (parameters or {}).items():
@@ -277,7 +277,7 @@ def simulate(fmu_dir: Path, *, scheme="gauss-seidel", step=1e-5, stop=0.1, rejec
                 raise SystemExit(f"{path} not found: build the FMUs first (python build_fmu.py)")
             comps[name] = Component(name, path)
             comps[name].initialize(0.0, params[name])
-        master = Master(comps, CONNECTIONS, scheme=scheme, reject=reject, rtol=rtol)
+        master = Master(comps, CONNECTIONS, scheme=scheme, reject=reject, rtol=rtol, max_halvings=max_halvings)
         gear_vrs = [comps["gear"].vr(n) for n in OUTPUT_NAMES]
         rows = []
 
@@ -339,11 +339,13 @@ def plot(path: Path, names, data, train: GearTrain, title: str):
     rpm = 60.0 / (2.0 * math.pi)
     r = train.base_radii
     fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion (motor) speed")
-    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"output speed x {train.ratios[2]:.4f}")
+    # one convention in both co-simulation examples: torques referred to the pinion shaft
+    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion speed omega_in")
+    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"output speed omega_out x {train.ratios[2]:.4f}")
     ax[0].set_ylabel("speed (rpm)")
-    ax[1].plot(t, col["drive.tau"], label="drive torque (pinion)")
-    ax[1].plot(t, -col["load.tau"] / train.ratios[2], label=f"load torque / {train.ratios[2]:.4f} (resisting)")
+    ax[1].plot(t, col["drive.tau"], label="drive torque drive.tau (on the pinion)")
+    ax[1].plot(t, -col["load.tau"] / train.ratios[2],
+               label=f"resisting load -load.tau / {train.ratios[2]:.4f} (referred to the pinion)")
     ax[1].set_ylabel("torque (N·m)")
     ax[2].plot(t, col["gear.F_mesh_1"] / 1e3, label="F_mesh_1")
     ax[2].plot(t, col["gear.F_mesh_2"] / 1e3, label="F_mesh_2")
@@ -369,6 +371,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stop", type=float, default=0.1, help="stop time, s (default 0.1)")
     ap.add_argument("--reject", action="store_true", help="reject steps with a large coupling defect (rollback)")
     ap.add_argument("--rtol", type=float, default=0.05, help="relative tolerance of the rejection test")
+    ap.add_argument("--max-halvings", type=int, default=6, metavar="N",
+                    help="with --reject: halve a rejected step at most N times, down to h/2**N (default 6)")
     ap.add_argument("--settle", type=float, default=0.03, help="end of the start-up transient for the summary, s")
     ap.add_argument("--set", nargs="*", metavar="COMP.NAME=VALUE", help="parameter values, e.g. drive.K_p=2")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -378,7 +382,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     names, data, master = simulate(args.fmu_dir, scheme=args.scheme, step=args.step, stop=args.stop,
-                                   reject=args.reject, rtol=args.rtol, parameters=params,
+                                   reject=args.reject, rtol=args.rtol, max_halvings=args.max_halvings, parameters=params,
                                    progress=not args.no_progress)
     cpu = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
@@ -402,6 +406,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    # skip the interpreter teardown, where pythonfmu 0.7.0 can abort after an FMU instance was freed
-    from fmpy_cli import exit_without_teardown  # examples/fmpy_cli.py, next to this script
-    exit_without_teardown(main())
+    sys.exit(main())

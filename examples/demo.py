@@ -30,14 +30,32 @@ OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega
            "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
 
+NEXT_STEPS = """
+Try next (first `. .venv/bin/activate`, or write .venv/bin/fmpy, .venv/bin/python, .venv/bin/fracgear):
+  fmpy simulate dist/GearTransmission.fmu --input-file examples/demo_input.csv \\
+      --start-values J_4 0.02 alpha_2 0.3 --output-file out/result.csv
+  fmpy simulate dist/GearTransmission_fmi3.fmu --start-values solver reference --show-plot
+  examples/gear_alone.sh                  # load impact on the output shaft, out/gear_alone.csv
+  python examples/cosim_master.py         # drive - gear - load, scripted master, out/cosim_master.png
+  python examples/cosim_libcosim.py       # the same system in libcosim, out/cosim_libcosim.png
+  fracgear modes                          # natural frequencies and mode shapes
+  fracgear figures --out out/figures      # the paper's Figures 2-7
+  make test                               # the test suite"""
+
+
 def run_fmpy(fmu: Path, input_file: Path, result: Path, start_values: list[str]) -> None:
     args = ["simulate", str(fmu), "--input-file", str(input_file),
             "--output-file", str(result), "--output-variables", *OUTPUTS]
     if start_values:
         args += ["--start-values", *start_values]
     print("$ fmpy " + " ".join(args))
-    # fmpy's command line via examples/fmpy_cli.py: the same code, with a clean exit status
-    subprocess.run([sys.executable, str(HERE / "fmpy_cli.py"), *args], check=True, env=single_threaded_blas())
+    subprocess.run([fmpy_command(), *args], check=True, env=single_threaded_blas())
+
+
+def fmpy_command() -> str:
+    """The `fmpy` command of the Python running this script (.venv/bin/fmpy), else the one on PATH."""
+    here = Path(sys.executable).with_name("fmpy")
+    return str(here) if here.exists() else "fmpy"
 
 
 def single_threaded_blas() -> dict:
@@ -63,7 +81,6 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def quasi_static(input_file: Path, start_values: list[str]):
     """Quasi-static mesh deflections and forces for the final torques (library, for comparison)."""
-    sys.path.insert(0, str(ROOT / "fmu_src"))
     from fracgear import GearTrain
     from fracgear.train import PARAMETER_BY_NAME
 
@@ -151,6 +168,7 @@ def main(argv=None) -> int:
     png = args.out / "demo.png"
     plot(res, png)
     print(f"wrote {result} and {png}")
+    print(NEXT_STEPS)
     return 0
 
 

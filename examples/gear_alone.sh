@@ -15,6 +15,8 @@ FMU="${1:-$ROOT/dist/GearTransmission.fmu}"
 OUT="${2:-$ROOT/out}"
 PY="${PYTHON:-$ROOT/.venv/bin/python}"
 [ -x "$PY" ] || PY=python3
+FMPY=("$(dirname "$PY")/fmpy")               # the fmpy command of that Python (.venv/bin/fmpy) ...
+[ -x "${FMPY[0]}" ] || FMPY=("$PY" -m fmpy.cli)   # ... or the same code through the Python
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 mkdir -p "$OUT"
 
@@ -23,8 +25,7 @@ W_MID=$("$PY" -c "print(repr($W_IN * 51 / 72))")          # z_1/z_2
 W_OUT=$("$PY" -c "print(repr($W_IN * 51 / 72 * 19 / 73))") # and z_3/z_4
 
 set -x
-# `fmpy simulate ...`; fmpy_cli.py runs fmpy's own command line and exits cleanly (docs/reliability.md)
-"$PY" "$HERE/fmpy_cli.py" simulate "$FMU" \
+"${FMPY[@]}" simulate "$FMU" \
     --input-file "$HERE/gear_alone_input.csv" \
     --stop-time 0.01 --output-interval 1e-5 \
     --start-values start_quasi_static true omega_in_0 "$W_IN" omega_mid_0 "$W_MID" omega_out_0 "$W_OUT" \

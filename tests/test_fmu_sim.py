@@ -128,14 +128,13 @@ def test_results_do_not_depend_on_the_communication_steps(fmu2, open_fmu):
 
 
 def test_fmpy_command_line_with_input_file_and_start_values(fmu2, tmp_path):
-    """`fmpy simulate X.fmu --input-file in.csv --start-values ...` in a fresh Python process
-    (fmpy's command line through examples/fmpy_cli.py, which only skips the interpreter teardown)."""
+    """`fmpy simulate X.fmu --input-file in.csv --start-values ...`: the plain fmpy command."""
     t_event = 2.0 ** -12
     inp = tmp_path / "in.csv"
     inp.write_text('"time","tau_in","tau_mid","tau_out"\n'
                    f"0,0,0,0\n{t_event!r},0,0,0\n{t_event!r},100,0,-258.4\n1,100,0,-258.4\n")
     out = tmp_path / "out.csv"
-    cmd = [sys.executable, str(ROOT / "examples" / "fmpy_cli.py"), "simulate", str(fmu2), "--input-file", str(inp), "--output-file", str(out),
+    cmd = [str(Path(sys.executable).with_name("fmpy")), "simulate", str(fmu2), "--input-file", str(inp), "--output-file", str(out),
            "--stop-time", repr(N * H), "--output-interval", repr(H), "--start-values", "J_4", "0.02", "solver", "memory",
            "--output-variables", *OUTPUTS]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path,
@@ -158,9 +157,6 @@ def test_fresh_process_uses_the_bundled_package(fmu_path, tmp_path):
                          start_values={{"tau_in": 100.0, "tau_out": -542.4}})
         print(sys.modules["fracgear"].__file__)
         print(float(r["F_mesh_1"][-1]))
-        sys.stdout.flush()
-        import os
-        os._exit(0)  # skip interpreter teardown: pythonfmu 0.7.0 can crash there (docs/reliability.md)
     """)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path,
                           env=SUBPROCESS_ENV)
