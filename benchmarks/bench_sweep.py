@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """A 64-run sweep of 10 ms runs on a 2-worker Dask LocalCluster against the same runs in one process
-(and, in the full mode, the same with 100 ms runs).
+(and, in the full mode, the same in batches of 8 runs per Dask task, and with 100 ms runs).
 
     python benchmarks/bench_sweep.py [--quick | --smoke] [--workers 2] [--scheduler ADDRESS] [--out DIR]
 
 The runs: α_1 × cα_1 on an 8 × 8 grid (each run builds its own fractional kernel, as in a real study),
 t_end = 10 ms at h = 1e-5 (1000 steps), tau_in = 100 N·m, the memory solver. Serial (`workers=0`)
 and Dask sweeps alternate, `repeats` times each, on one cluster started once (its start-up time is
-reported separately); figures are medians. Reported:
+reported separately; one client connection serves all sweeps); figures are medians. Reported:
 
 - speed-up = serial wall time / Dask wall time of the whole sweep (cluster already up);
 - Dask overhead per run = (workers × Dask wall time − Σ run times on the workers) / runs: the
@@ -40,8 +40,9 @@ def main(argv=None) -> int:
 
     import fracgear
     side, repeats = (2, 1) if args.smoke else (8, 1 if args.quick else 3)
-    # the issue's case (10 ms per run) and, in the full mode, 10 times longer runs for the trend
-    t_ends = (1e-3,) if args.smoke else (1e-2,) if args.quick else (1e-2, 1e-1)
+    # (t_end, runs per Dask task): the issue's case (10 ms runs, one per task) and, in the full mode,
+    # the same in batches of 8 and 10 times longer runs
+    cases_spec = ((1e-3, 1),) if args.smoke else ((1e-2, 1),) if args.quick else ((1e-2, 1), (1e-2, 8), (1e-1, 1))
     runs = side * side
 
     from dask.distributed import Client, LocalCluster
@@ -54,13 +55,13 @@ def main(argv=None) -> int:
     else:
         address = args.scheduler
     start_s = time.perf_counter() - t0
-    with Client(address) as client:
-        n_workers = len(client.scheduler_info()["workers"])
+    client = Client(address)
+    n_workers = len(client.scheduler_info()["workers"])
     med = statistics.median
     cases = []
     try:
-        fracgear.sweep({"alpha_1": [0.5]}, t_end=1e-4, scheduler=address)   # warm the workers' imports
-        for t_end in t_ends:
+        fracgear.sweep({"alpha_1": [0.5]}, t_end=1e-4, scheduler=client)   # warm the workers' imports
+        for t_end, batch in cases_spec:
             spec = dict(grid={"alpha_1": np.linspace(0.2, 0.9, side), "c_alpha_1": np.linspace(1e6, 4e6, side)},
                         t_end=t_end, step=1e-5, tau_in=100.0)
             serial_s, dask_s, busy_s, run_serial, run_dask = [], [], [], [], []
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
                 t, serial = C.timed(fracgear.sweep, **spec, workers=0)
                 serial_s.append(t)
                 run_serial.append(serial["wall_time"].median())
-                t, dask = C.timed(fracgear.sweep, **spec, scheduler=address)
+                t, dask = C.timed(fracgear.sweep, **spec, scheduler=client, batch=batch)
                 dask_s.append(t)
                 busy_s.append(dask["wall_time"].sum())
                 run_dask.append(dask["wall_time"].median())
@@ -79,12 +80,13 @@ def main(argv=None) -> int:
                                                   check_exact=True)
                 except AssertionError:
                     identical = False
-            cases.append({"t_end_s": t_end, "serial_s": serial_s, "dask_s": dask_s, "dask_busy_s": busy_s,
+            cases.append({"t_end_s": t_end, "batch": batch, "serial_s": serial_s, "dask_s": dask_s, "dask_busy_s": busy_s,
                           "run_median_serial_s": med(run_serial), "run_median_dask_s": med(run_dask),
                           "speedup": med(serial_s) / med(dask_s),
                           "overhead_per_run_s": (n_workers * med(dask_s) - med(busy_s)) / runs,
                           "identical": identical})
     finally:
+        client.close()
         if cluster is not None:
             cluster.close()
 
@@ -94,10 +96,11 @@ def main(argv=None) -> int:
     path = C.save(name, data, args.out)
     C.log(f"{runs} runs, Dask: {n_workers} workers (cluster start {start_s:.1f} s, not included), "
           f"median of {repeats}, load average at start {data['machine'].get('loadavg_start')}\n"
-          "| run length (simulated) | sweep, one process | sweep, Dask | speed-up | median run, one process "
-          "| median run, Dask | Dask overhead per run | identical |\n|---|---|---|---|---|---|---|---|")
+          "| run length (simulated) | runs per task | sweep, one process | sweep, Dask | speed-up "
+          "| median run, one process | median run, Dask | Dask overhead per run | identical |\n"
+          "|---|---|---|---|---|---|---|---|---|")
     for c in cases:
-        C.log(f"| {1e3 * c['t_end_s']:g} ms | {med(c['serial_s']):.2f} s | {med(c['dask_s']):.2f} s "
+        C.log(f"| {1e3 * c['t_end_s']:g} ms | {c['batch']} | {med(c['serial_s']):.2f} s | {med(c['dask_s']):.2f} s "
               f"| {c['speedup']:.2f} | {1e3 * c['run_median_serial_s']:.1f} ms | {1e3 * c['run_median_dask_s']:.1f} ms "
               f"| {1e3 * c['overhead_per_run_s']:.1f} ms | {'yes' if c['identical'] else 'NO'} |")
     C.log(f"wrote {path}")

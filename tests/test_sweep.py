@@ -33,8 +33,8 @@ ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 @pytest.fixture(scope="module")
 def scheduler():
     """Address of a 2-process LocalCluster. For the lost-worker test a task whose worker dies is not
-    retried (Dask's default: on 3 more workers) and a worker holds one task at a time, so that only
-    the killing task is lost."""
+    retried (Dask's default: on 3 more workers) and a worker holds one queued task at a time, so
+    that only the killing task is lost."""
     import dask
     from dask.distributed import LocalCluster
 
@@ -133,6 +133,7 @@ def test_same_table_whatever_executes_it(scheduler):
     assert len(serial) == 8 and (serial["error"] == "").all()
     assert_same_table(serial, fracgear.sweep(**kw, scheduler=scheduler))
     assert_same_table(serial, fracgear.sweep(**kw, workers=1))
+    assert_same_table(serial, fracgear.sweep(**kw, scheduler=scheduler, batch=3))   # 3 + 3 + 2 runs per task
     # balanced: no rigid acceleration, tau_out = -tau_in·i with i = (r_2/r_1)(r_4/r_3) = (z_2/z_1)(z_4/z_3)
     assert np.allclose(serial["tau_out"], -TAU_IN * (72 / 51) * (73 / 19), rtol=1e-12, atol=0)
 
@@ -177,9 +178,12 @@ def test_lost_worker_is_a_row_and_the_others_go_on(scheduler):
             os._exit(1)
         return {}
 
-    df = fracgear.sweep({"alpha_1": [0.3, 0.5, 0.7]}, t_end=1e-4, scheduler=scheduler, metrics=die_at_half)
-    assert df.loc[1, "error"].startswith("lost worker: KilledWorker")
-    assert list(df["error"][[0, 2]]) == ["", ""] and df["delta_1"][[0, 2]].notna().all()
+    # 6 tasks > 2 × (2 threads): Dask queues them on the scheduler, a worker holds one at a time
+    df = fracgear.sweep({"alpha_1": [0.3, 0.4, 0.5, 0.6, 0.7, 0.8]}, t_end=1e-4, scheduler=scheduler,
+                        metrics=die_at_half)
+    assert df.loc[2, "error"].startswith("lost worker: KilledWorker")
+    others = df.drop(index=2)
+    assert (others["error"] == "").all() and others["delta_1"].notna().all()
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -97,7 +97,8 @@ def _cmd_sweep(parser, args):
         table = sweep(grid, sample, runs=args.runs, seed=args.seed, fixed=fixed, t_end=args.t_end,
                       step=args.step, tau_in=100.0 if args.tau_in is None else args.tau_in,
                       tau_mid=args.tau_mid or 0.0, tau_out=args.tau_out or 0.0, balanced=args.balanced,
-                      solver=args.solver, workers=args.workers, scheduler=args.scheduler, fmu=args.fmu,
+                      solver=args.solver, workers=args.workers, scheduler=args.scheduler, batch=args.batch,
+                      fmu=args.fmu,
                       out=args.out, resume=args.resume, progress=not args.no_progress)
     except ValueError as exc:
         parser.error(str(exc))
@@ -187,6 +188,9 @@ def build_parser():
                             "in this process without Dask)")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="address of a running Dask scheduler (e.g. tcp://host:8786) instead of a local cluster")
+    p.add_argument("--batch", type=int, default=1, metavar="B",
+                   help="runs per Dask task (default 1); larger batches cut Dask's overhead per run when runs "
+                        "take only milliseconds (a lost worker then fails its whole batch)")
     p.add_argument("--fmu", default=None, metavar="PATH",
                    help="run this GearTransmission FMU through fmpy instead of the library")
     p.add_argument("--out", required=True, metavar="CSV", help="output table (CSV, one row per run)")

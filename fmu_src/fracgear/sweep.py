@@ -255,16 +255,17 @@ def run_one(run: dict, settings: _Settings) -> dict:
     return row
 
 
-def _run_on_worker(run: dict, settings: _Settings) -> dict:
+def _run_batch_on_worker(batch: list[dict], settings: _Settings) -> list[dict]:
     _one_blas_thread()
-    return run_one(run, settings)
+    return [run_one(run, settings) for run in batch]
 
 
 # ------------------------------------------------------------------------------------------------
 # execution
 # ------------------------------------------------------------------------------------------------
-def _execute(todo: list[dict], settings: _Settings, workers, scheduler, progress: bool, on_row) -> None:
-    """Run the plan serially (workers=0) or on Dask, calling on_row(row) as each run finishes."""
+def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: int, progress: bool, on_row) -> None:
+    """Run the plan serially (workers=0) or on Dask, `batch` runs per task, calling on_row(row) as
+    each run finishes."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), desc="fracgear sweep", unit="run", disable=not progress)
@@ -280,29 +281,33 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, progress
         from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = None
+        own_client = not isinstance(scheduler, Client)
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=":0")   # any free port: no clash with others
             client = Client(cluster)
         else:
-            client = Client(scheduler)
+            client = Client(scheduler) if own_client else scheduler
         try:
-            futures = client.map(_run_on_worker, todo, settings=settings, pure=False)
-            run_of = {f.key: run for f, run in zip(futures, todo)}
+            batches = [todo[k:k + batch] for k in range(0, len(todo), batch)]
+            futures = client.map(_run_batch_on_worker, batches, settings=settings, pure=False)
+            runs_of = {f.key: runs for f, runs in zip(futures, batches)}
             try:
                 for fut in as_completed(futures):
                     if fut.status == "finished":
-                        row = fut.result()
+                        rows = fut.result()
                     else:   # the task never returned: its worker died (KilledWorker) or it was lost
                         exc = fut.exception()
-                        row = {**run_of[fut.key], "wall_time": math.nan,
-                               "error": f"lost worker: {type(exc).__name__}: {exc}"}
-                    on_row(row)
-                    bar.update()
+                        rows = [{**run, "wall_time": math.nan, "error": f"lost worker: {type(exc).__name__}: {exc}"}
+                                for run in runs_of[fut.key]]
+                    for row in rows:
+                        on_row(row)
+                    bar.update(len(rows))
             finally:
                 client.cancel(futures)
         finally:
-            client.close()
+            if own_client:
+                client.close()
             if cluster is not None:
                 cluster.close()
     finally:
@@ -360,8 +365,8 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
           seed: Optional[int] = None, fixed: Optional[Mapping] = None, t_end: float,
           step: float = DEFAULT_STEP, tau_in: float = DEFAULT_TAU_IN, tau_mid: float = 0.0,
           tau_out: float = 0.0, balanced: bool = False, solver: str = "memory",
-          workers: Optional[int] = None, scheduler=None, fmu=None, out=None, resume: bool = False,
-          progress: bool = False, metrics: Optional[Callable] = None):
+          workers: Optional[int] = None, scheduler=None, batch: int = 1, fmu=None, out=None,
+          resume: bool = False, progress: bool = False, metrics: Optional[Callable] = None):
     """Run a parameter study and return one row per run as a pandas DataFrame (see the module doc).
 
     grid: {name: values} (a sequence, or the text 'START:STOP:COUNT' / 'v1,v2,...'; a key
@@ -372,8 +377,10 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
     Not given: Table 1. balanced: tau_out = the load that balances tau_in, tau_mid (no rigid
     acceleration). workers: processes of a LocalCluster (None: Dask's default, one per core; 0:
     serially in this process, no Dask); scheduler: address of a running Dask scheduler (or a
-    `distributed.Client`) instead. fmu: run that FMU through fmpy instead of the library. out: CSV
-    written when the sweep ends or is interrupted (and a journal `out.partial` while it runs);
+    `distributed.Client`) instead. batch: runs per Dask task (default 1; more cuts Dask's overhead
+    per run for runs of a few ms, see docs/performance.md; a lost worker fails its whole batch).
+    fmu: run that FMU through fmpy instead of the library. out: CSV written when the sweep ends
+    or is interrupted (and a journal `out.partial` while it runs);
     resume: keep the good rows already in `out` (or its journal) and run only the others.
     metrics(train, result) -> {column: float}: extra columns computed on the worker from the
     run's `GearTrain` and `Result`. Raises ValueError for an invalid specification; a run that
@@ -395,6 +402,8 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
         raise ValueError(f"solver = {solver!r} is not one of {', '.join(SWEEP_SOLVERS)}")
     if workers is not None and not (isinstance(workers, int) and workers >= 0):
         raise ValueError(f"workers = {workers!r} is out of range; valid range integer >= 0")
+    if not (isinstance(batch, int) and batch >= 1):
+        raise ValueError(f"batch = {batch!r} is out of range; valid range integer >= 1")
     if workers is not None and scheduler is not None:
         raise ValueError("give either workers (a local cluster) or scheduler (an existing one), not both")
     if balanced and "tau_out" in {*(n for k in grid for n in grid_names(k)), *sample, *fixed}:
@@ -440,7 +449,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
             if not resume and journal.exists():
                 journal.unlink()
             log = open(journal, "a")
-        _execute(todo, settings, workers, scheduler, progress, on_row)
+        _execute(todo, settings, workers, scheduler, batch, progress, on_row)
         complete = True
     finally:
         if log is not None:
