@@ -24,6 +24,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import numbers
 import os
 import re
 import time
@@ -78,7 +79,7 @@ def parse_values(name: str, text: str) -> list[float]:
             raise ValueError(f"{what}: a range must be START:STOP:COUNT")
         start, stop = (_number(p, what) for p in parts[:2])
         count = _number(parts[2], what)
-        if not (count >= 1 and count == int(count)):
+        if not (count >= 1 and count.is_integer()):
             raise ValueError(f"{what}: COUNT = {parts[2]!r} must be an integer >= 1")
         return np.linspace(start, stop, int(count)).tolist()
     if not text.strip():
@@ -396,7 +397,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
     fixed = {_check_name(n, "--set"): _number(v, f"--set {n}={v}") if isinstance(v, str) else float(v)
              for n, v in (fixed or {}).items()}
     for name, value in (("t_end", t_end), ("step", step)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r} is out of range; valid range (0, inf) s")
     if solver not in SWEEP_SOLVERS:
         raise ValueError(f"solver = {solver!r} is not one of {', '.join(SWEEP_SOLVERS)}")
