@@ -239,26 +239,25 @@ def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Pat
                    cc: Optional[list[str]] = None) -> Path:
     """Compile the staged `sources` into the shared library `out` for `platform`."""
     files = [str(sources / n) for n in (*MODEL_SOURCES, LAYER[fmi_version])]
-    if platform.zig is None:
-        command = [*(cc or [os.environ.get("CC", "cc")]), *CFLAGS, "-fPIC", "-shared", "-I", str(sources),
-                   "-I", str(INCLUDE_DIR), *files, "-o", str(out), "-lm"]
-    else:
-        zig = zig_command()
-        if zig is None:
-            raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
-        command = [*zig, "cc", "-target", platform.zig, *CFLAGS, "-shared", "-I", str(sources),
-                   "-I", str(INCLUDE_DIR), *files, "-o", str(out)]
-        if platform.suffix == ".so":
-            command += ["-fPIC", "-lm"]
-    out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="gear_native_cc_") as tmp:
+        built = Path(tmp) / out.name      # zig also writes an import library and debug files: keep the binary
+        if platform.zig is None:
+            command = [*(cc or [os.environ.get("CC", "cc")]), *CFLAGS, "-fPIC", "-shared", "-I", str(sources),
+                       "-isystem", str(INCLUDE_DIR), *files, "-o", str(built), "-lm"]
+        else:
+            zig = zig_command()
+            if zig is None:
+                raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
+            command = [*zig, "cc", "-target", platform.zig, *CFLAGS, "-s", "-shared", "-I", str(sources),
+                       "-isystem", str(INCLUDE_DIR), *files, "-o", str(built)]
+            if platform.suffix == ".so":
+                command += ["-fPIC", "-lm"]
         proc = subprocess.run(command, capture_output=True, text=True, cwd=tmp, timeout=900)
-    if proc.returncode != 0 or not out.exists() or (proc.stderr.strip() and platform.zig is None):
-        raise NativeBuildError(f"compiling {out.name} for {platform.fmi3} failed:\n  {' '.join(command)}\n"
-                               + (proc.stdout + proc.stderr).strip())
-    for junk in out.parent.glob(out.stem + ".*"):    # zig's import library / debug files (.lib, .pdb)
-        if junk != out:
-            junk.unlink()
+        if proc.returncode != 0 or not built.exists() or proc.stderr.strip():
+            raise NativeBuildError(f"compiling {out.name} for {platform.fmi3} failed:\n  {' '.join(command)}\n"
+                                   + (proc.stdout + proc.stderr).strip())
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(built, out)
     return out
 
 

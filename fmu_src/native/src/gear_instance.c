@@ -391,11 +391,10 @@ GearStatus gear_set_string(GearInstance *inst, int index, const char *value)
 
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size)
 {
-    char t[64], h[64];
+    char t[64], h[64];   /* the step's time and size, formatted for messages only */
     double tau[3];
     int i, rc;
-    format_double(t, sizeof t, current_time);
-    format_double(h, sizeof h, step_size);
+#define FORMAT_STEP() (format_double(t, sizeof t, current_time), format_double(h, sizeof h, step_size))
     if (inst->mode != GEAR_STEPPING) {
         gear_log(inst, GEAR_ERROR, "doStep called %s", inst->mode == GEAR_TERMINATED ? "after terminate"
                  : "before initialisation");
@@ -406,6 +405,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         return GEAR_ERROR;
     }
     if (!(step_size > 0.0 && step_size < HUGE_VAL)) {
+        FORMAT_STEP();
         gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: step size h = %s is "
                  "out of range; valid range (0, inf) s", t, h, h);
         return GEAR_DISCARD;
@@ -413,6 +413,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
     if (!inst->t_free && !(fabs(current_time - inst->t_comm)
                            <= 1e-6 * step_size + 16.0 * (nextafter(fabs(inst->t_comm), HUGE_VAL) - fabs(inst->t_comm)))) {
         char now[64];
+        FORMAT_STEP();
         format_double(now, sizeof now, inst->t_comm);
         gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the FMU is at t = %s "
                  "(a step must start where the previous one ended, or at the time of a restored FMU state)",
@@ -424,6 +425,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
             tau[gear_variables[i].index] = inst->values[i];
     if (!(isfinite(tau[0]) && isfinite(tau[1]) && isfinite(tau[2]))) {
         char a[64], b[64], c[64];
+        FORMAT_STEP();
         format_double(a, sizeof a, tau[0]);
         format_double(b, sizeof b, tau[1]);
         format_double(c, sizeof c, tau[2]);
@@ -432,6 +434,9 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         return GEAR_DISCARD;
     }
     rc = gear_system_step(inst->sys, step_size, tau);
+    if (rc != 0)
+        FORMAT_STEP();
+#undef FORMAT_STEP
     if (rc == 1) {
         gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the outputs would not "
                  "be finite (torques, step size or state too large for this parameter set)", t, h);

@@ -306,6 +306,7 @@ static GearMap *find_map(GearSystem *g, double key)
         if (!victim || mp->used < victim->used)
             victim = mp;
     }
+    g->last = NULL;   /* the victim may be the last map */
     if (!victim->PT && map_alloc(victim, g->ne, g->N) != 0) {
         map_free(victim);
         return NULL;
@@ -319,13 +320,23 @@ static GearMap *find_map(GearSystem *g, double key)
     return victim;
 }
 
-/* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous, vectorisable axpy updates with
- * one fixed summation order per element (the same result with or without SIMD). */
+/* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous axpy updates, four columns per
+ * pass (y is loaded and stored once per four columns), vectorised by the compiler (restrict, unit
+ * stride); the summation order of every element is fixed, so SIMD or not gives the same result. */
 static void axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
                         double *restrict y)
 {
-    int i, j;
-    for (j = 0; j < cols; j++) {
+    int i, j = 0;
+    for (; j + 4 <= cols; j += 4) {
+        const double x0 = x[j], x1 = x[j + 1], x2 = x[j + 2], x3 = x[j + 3];
+        const double *restrict a0 = AT + (size_t)j * rows;
+        const double *restrict a1 = a0 + rows;
+        const double *restrict a2 = a1 + rows;
+        const double *restrict a3 = a2 + rows;
+        for (i = 0; i < rows; i++)
+            y[i] = y[i] + a0[i] * x0 + a1[i] * x1 + a2[i] * x2 + a3[i] * x3;
+    }
+    for (; j < cols; j++) {
         const double xj = x[j];
         const double *restrict a = AT + (size_t)j * rows;
         for (i = 0; i < rows; i++)
@@ -336,12 +347,20 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
 int gear_system_step(GearSystem *g, double h, const double tau[3])
 {
     const int ne = g->ne, N = g->N;
-    const double key = gear_step_key(h);
-    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp;
-    GearMap *mp = find_map(g, key);
+    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp, key;
+    GearMap *mp;
     int i;
-    if (!mp)
-        return -1;
+    if (g->last && h == g->last_h) {   /* hot path: the step size of the previous step */
+        mp = g->last;
+        key = mp->key;
+    } else {
+        key = gear_step_key(h);
+        mp = find_map(g, key);
+        if (!mp)
+            return -1;
+        g->last = mp;
+        g->last_h = h;
+    }
     g->s[ne] = tau[0];
     g->s[ne + 1] = tau[1];
     g->s[ne + 2] = tau[2];

@@ -75,6 +75,8 @@ typedef struct {
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
     GearMap cache[GEAR_CACHE_SIZE];
     unsigned long clock;
+    GearMap *last;     /* the map of the previous step and its exact step size (no lookup) */
+    double last_h;
     double *work;      /* N: scratch for the next state */
     double *corr;      /* ne: scratch for the step-size correction */
     /* the dynamic state */
