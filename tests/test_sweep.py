@@ -11,8 +11,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +172,32 @@ def test_resume_runs_only_missing_and_failed_rows(tmp_path, scheduler):
     # a file from another sweep is refused
     res = cli(*args[:3], 3e-4, *args[4:], "--resume", cwd=tmp_path)
     assert res.returncode == 2 and "belongs to another sweep" in res.stderr
+
+
+def test_interrupt_then_resume(tmp_path, scheduler):
+    """Ctrl-C (SIGINT) in the middle: the finished rows are in the CSV; --resume runs only the others."""
+    args = [FRACGEAR, "sweep", "--param", "alpha_1=0.1:0.9:24", "--t-end", "0.03", "--scheduler", scheduler,
+            "--out", "r.csv", "--no-progress"]
+    proc = subprocess.Popen(args, cwd=tmp_path, env=ENV, stderr=subprocess.PIPE, text=True)
+    journal = tmp_path / "r.csv.partial"
+    deadline = time.monotonic() + 120
+    while not (journal.exists() and journal.read_text().count("\n") >= 2) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "add --resume" in err, err
+    first = read(tmp_path / "r.csv")
+    assert 2 <= len(first) < 24 and (first["error"] == "").all()
+    res = subprocess.run([*args, "--resume"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    full = read(tmp_path / "r.csv")
+    assert list(full["run"]) == list(range(24)) and (full["error"] == "").all()
+    kept = full.set_index("run").loc[first["run"]]
+    assert np.array_equal(kept["wall_time"], first["wall_time"])          # not run again
+    for k in sorted(set(range(24)) - set(first["run"]))[:2]:               # newly run rows: the library's numbers
+        with threadpool_limits(1, user_api="blas"):
+            res = simulate(GearTrain(alpha_1=full.loc[k, "alpha_1"]), 0.03, STEP, tau_in=TAU_IN)
+        assert full.loc[k, "delta_1"] == res.delta[-1, 0]
 
 
 def test_lost_worker_is_a_row_and_the_others_go_on(scheduler):

@@ -102,6 +102,10 @@ def _cmd_sweep(parser, args):
                       out=args.out, resume=args.resume, progress=not args.no_progress)
     except ValueError as exc:
         parser.error(str(exc))
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the finished runs are in {args.out}; add --resume to run the others",
+              file=sys.stderr)
+        return 130
     failed = table[table["error"] != ""]
     print(f"{args.out}: {len(table)} runs, {len(failed)} failed", file=sys.stderr)
     for _, row in failed.iterrows():
