@@ -270,3 +270,13 @@ def test_benchmark_smoke(tmp_path, scheduler):
     assert res.returncode == 0, res.stdout + res.stderr
     data = json.loads((tmp_path / "sweep_smoke.json").read_text())
     assert data["runs"] == 4 and data["cases"][0]["identical"] is True
+
+
+def test_solver_error_is_a_row():
+    """--solver modal needs proportional coupling: α_2 = 0.3 against α_1 = 0.5 fails, α_2 = 0.5 runs
+    and agrees with the memory solver within its 1e-6 relative accuracy."""
+    modal = fracgear.sweep({"alpha_2": [0.5, 0.3]}, t_end=5e-4, solver="modal", workers=0)
+    assert modal.loc[0, "error"] == "" and "needs proportional coupling" in modal.loc[1, "error"]
+    memory = fracgear.sweep({"alpha_2": [0.5]}, t_end=5e-4, workers=0)
+    for col in ("delta_1", "delta_2", "peak_F_mesh_1", "peak_F_mesh_2"):
+        assert modal.loc[0, col] == pytest.approx(memory.loc[0, col], rel=1e-6), col
