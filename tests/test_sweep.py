@@ -48,14 +48,14 @@ def scheduler():
 
 
 @pytest.fixture(scope="module")
-def gear_fmu(tmp_path_factory) -> Path:
-    """The FMI 2.0 GearTransmission.fmu, built here alone (the other targets are not needed)."""
+def gear_fmus(tmp_path_factory) -> Path:
+    """Folder with the gear FMUs (FMI 2.0, 3.0), built here alone (the machine FMUs are not needed)."""
     dest = tmp_path_factory.mktemp("fmu")
     root = Path(__file__).resolve().parents[1]
-    res = subprocess.run([sys.executable, str(root / "build_fmu.py"), "--dest", str(dest), "--only", "fmi2",
+    res = subprocess.run([sys.executable, str(root / "build_fmu.py"), "--dest", str(dest), "--only", "fmi2", "fmi3",
                           "--no-validate"], capture_output=True, text=True, cwd=root, timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
-    return dest / "GearTransmission.fmu"
+    return dest
 
 
 def cli(*argv, cwd):
@@ -230,9 +230,10 @@ def test_bad_input_exit_2(tmp_path, argv, message):
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_fmu_gives_the_library_numbers(tmp_path, scheduler, gear_fmu):
+@pytest.mark.parametrize("fmu", ["GearTransmission.fmu", "GearTransmission_fmi3.fmu"])
+def test_fmu_gives_the_library_numbers(tmp_path, scheduler, gear_fmus, fmu):
     grid = ["--param", "alpha_1=0.3,0.9", "--param", "c_alpha_2=1e6,5e6", "--t-end", 5e-4]
-    assert cli(*grid, "--scheduler", scheduler, "--fmu", gear_fmu, "--out", "fmu.csv", cwd=tmp_path).returncode == 0
+    assert cli(*grid, "--scheduler", scheduler, "--fmu", gear_fmus / fmu, "--out", "fmu.csv", cwd=tmp_path).returncode == 0
     assert cli(*grid, "--workers", 0, "--out", "lib.csv", cwd=tmp_path).returncode == 0
     fmu, lib = (read(tmp_path / f) for f in ("fmu.csv", "lib.csv"))
     assert len(fmu) == 4 and (fmu["error"] == "").all()
