@@ -6,7 +6,7 @@
 1. Step cost: setReal(3 torques) + doStep + getReal(10 outputs) under fmpy's FMU2Slave, for the
    GearTransmission FMU (memory solver, Table 1, balanced load, h = 1e-5 s) and for a trivial
    pythonfmu FMU with the same 3 inputs and 10 outputs whose do_step does nothing, built here with
-   pythonfmu from a generated script. Both FMUs live in this process and are stepped in
+   pythonfmu from benchmarks/FracgearBenchTrivial.py. Both FMUs live in this process and are stepped in
    alternating blocks; the cost per step is the median over the blocks, the ratio is that of the
    medians (the median of the per-round ratios is reported too). The same is done for the bare
    calls (doStep alone, setReal alone, getReal alone) and for the library stepper's step() alone,
@@ -17,7 +17,8 @@
    machine load), (b) fmpy.simulate_fmu with the same step and output interval.
 
 This script must not import fracgear before the FMU is loaded: the FMU runs its bundled copy of
-the library (pythonfmu puts its resources/ first on sys.path and all FMUs share sys.modules).
+the library (pythonfmu puts its resources/ first on sys.path and all FMUs share sys.modules). So
+the fmpy driver, fracgear/fmpy_driver.py, is loaded by its path (it imports nothing of fracgear).
 """
 from __future__ import annotations
 
@@ -27,7 +28,6 @@ import shutil
 import statistics
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
@@ -47,24 +47,6 @@ MODES = {"full": dict(block=4000, rounds=15, one_second_repeats=3, simulate_fmu=
          "quick": dict(block=2000, rounds=7, one_second_repeats=1, simulate_fmu=True),
          "smoke": dict(block=200, rounds=2, one_second_repeats=0, simulate_fmu=False)}
 
-TRIVIAL_SCRIPT = f'''\
-"""Trivial FMI 2.0 slave for the benchmark: the GearTransmission inputs and outputs, no work."""
-from pythonfmu import Fmi2Causality, Fmi2Slave, Real
-
-
-class {TRIVIAL_NAME}(Fmi2Slave):
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        for name in {INPUTS!r}:
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input))
-        for name in {OUTPUTS!r}:
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.output))
-
-    def do_step(self, current_time, step_size):
-        return True
-'''
 
 
 def log(msg):
@@ -72,48 +54,41 @@ def log(msg):
 
 
 def build_trivial(dest: Path) -> Path:
-    """Build the trivial FMU with pythonfmu from a generated slave script."""
+    """Build the trivial FMU (benchmarks/FracgearBenchTrivial.py) with pythonfmu."""
     from pythonfmu.builder import FmuBuilder
     with tempfile.TemporaryDirectory(prefix="trivial_fmu_") as tmp:
-        script = Path(tmp) / f"{TRIVIAL_NAME}.py"
-        script.write_text(TRIVIAL_SCRIPT, encoding="utf-8")
-        built = FmuBuilder.build_FMU(script, dest=tmp)
+        built = FmuBuilder.build_FMU(HERE / f"{TRIVIAL_NAME}.py", dest=tmp)
         dest.mkdir(parents=True, exist_ok=True)
         target = dest / built.name
         shutil.move(str(built), str(target))
     return target
 
 
+def fmpy_driver():
+    """fracgear/fmpy_driver.py as a module of its own (importing it from the package would import
+    fracgear, and the FMU would then run the working tree's copy instead of its bundled one)."""
+    import importlib.util
+    if "fmpy_driver" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("fmpy_driver", ROOT / "fmu_src" / "fracgear" / "fmpy_driver.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules["fmpy_driver"] = module
+    return sys.modules["fmpy_driver"]
+
+
 class Slave:
-    """An FMU2Slave, initialised, with the value references of the inputs and outputs."""
+    """A GearTransmission-like FMU through fracgear.fmpy_driver, initialised, with the value references
+    of the inputs and outputs; the timed loops call fmpy's FMU2Slave (``fmu``) directly."""
 
     def __init__(self, path: Path, name: str, start_values: dict | None = None):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-        md = read_model_description(str(path))
-        self.unzipdir = extract(str(path))
-        vrs = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        for k, v in (start_values or {}).items():
-            if isinstance(v, str):
-                self.fmu.setString([vrs[k]], [v])
-            else:
-                self.fmu.setReal([vrs[k]], [float(v)])
-        self.fmu.exitInitializationMode()
-        self.inputs = [vrs[n] for n in INPUTS]
-        self.outputs = [vrs[n] for n in OUTPUTS]
+        self.instance = fmpy_driver().Instance(path, logging=False, name=name).initialize(**(start_values or {}))
+        self.fmu = self.instance.fmu
+        self.inputs = [self.instance.vr[n] for n in INPUTS]
+        self.outputs = [self.instance.vr[n] for n in OUTPUTS]
         self.t = 0.0
 
     def close(self):
-        try:
-            self.fmu.terminate()
-            self.fmu.freeInstance()
-        finally:
-            shutil.rmtree(self.unzipdir, ignore_errors=True)
+        self.instance.close()
 
     # one block of k communication steps of each kind; returns seconds per step
     def full_steps(self, k, tau=TAU, h=H):
@@ -266,7 +241,6 @@ def main(argv=None) -> int:
             log(f"  {key:32s} {m[key]:8.2f} us")
         log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
             f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
-        sys.path.insert(0, str(HERE))
         from _common import machine_info, save
         results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
                    "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
@@ -284,10 +258,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    rc = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # Skip the interpreter teardown: with pythonfmu 0.7.0 FMUs loaded, the process sometimes aborts
-    # at exit ("corrupted double-linked list"; valgrind: use after free in the FMU library's
-    # finalizePythonInterpreter), after all results are written.
-    os._exit(rc)
+    sys.exit(main())

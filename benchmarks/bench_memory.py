@@ -42,7 +42,6 @@ TAU = (100.0, 0.0, -100.0 * (72 / 51) * (73 / 19))
 samples = []
 every = max(1, n // 10)
 if case in ("library", "simulate"):
-    sys.path.insert(0, os.path.join(root, "fmu_src"))
     import numpy as np
     from fracgear import GearTrain, make_stepper, simulate
     train = GearTrain()
@@ -121,7 +120,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     n = MODES[mode]
-    sys.path.insert(0, str(HERE))
     from _common import log, machine_info, save
     t_start = time.perf_counter()
     results = {"mode": mode, "machine": machine_info(), "steps": n, "h": H, "cases": {}}

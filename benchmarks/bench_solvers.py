@@ -41,7 +41,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-import _common  # noqa: F401  (sets BLAS threads, sys.path)
+import _common  # noqa: F401  (sets BLAS threads)
 from _common import load_exact, log, machine_info, save, timed
 
 import numpy as np

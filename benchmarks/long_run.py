@@ -55,13 +55,13 @@ def torques(k: int) -> tuple[float, float, float]:
 
 # --- drivers: each returns (step(k), state_cycle(serialise), close(), last outputs())
 def driver_slave():
-    sys.path.insert(0, str(ROOT / "fmu_src"))
-    from GearTransmission import GearTransmission
-    from fracgear.fmi import VARIABLE_BY_NAME, state_from_bytes, state_to_bytes
+    from GearTransmission import GearTransmission      # the FMI 2.0 slave class (fmu_src/, installed)
 
-    g = GearTransmission(instance_name="long-run")
-    vr_tau = [list(VARIABLE_BY_NAME).index(n) for n in ("tau_in", "tau_mid", "tau_out")]
-    vr_out = [list(VARIABLE_BY_NAME).index(n) for n in OUTPUTS]
+    from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
+
+    g = GearTransmission(instance_name="long-run", resources=None)
+    vr_tau = [g.value_reference(n) for n in ("tau_in", "tau_mid", "tau_out")]
+    vr_out = [g.value_reference(n) for n in OUTPUTS]
     g.setup_experiment(0.0)
     g.enter_initialization_mode()
     g.exit_initialization_mode()
@@ -76,10 +76,10 @@ def driver_slave():
         return g.get_real(vr_out)
 
     def state_cycle(serialise):
-        s = g._get_fmu_state()
+        s = g.get_fmu_state()
         if serialise:
             s = state_from_bytes(state_to_bytes(s))
-        g._set_fmu_state(s)
+        g.set_fmu_state(s)
         del g.log_queue[:]      # in-process there is no C++ side that drains the queue
 
     return step, state_cycle, lambda: None

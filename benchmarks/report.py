@@ -17,8 +17,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-from _common import RESULTS, load  # noqa: E402
+from _common import RESULTS, load  # noqa: E402  (benchmarks/ is the script's folder)
 
 LABELS = {"memory": "memory (tol 1e-6)", "memory_tol1e-9": "memory (tol 1e-9)", "modal": "modal",
           "reference": "reference", "pycaputo_PECE": "pycaputo PECE", "pycaputo_Trapezoidal": "pycaputo Trapezoidal"}

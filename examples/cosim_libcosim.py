@@ -32,10 +32,6 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-try:
-    import fracgear  # noqa: F401
-except ImportError:
-    sys.path.insert(0, str(ROOT / "fmu_src"))
 from fracgear import GearTrain  # noqa: E402
 from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
 from fracgear.system import COMPONENTS, STEP_SIZE, fmpy_parameter_set, read_parameters  # noqa: E402

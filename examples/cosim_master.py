@@ -45,62 +45,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-try:
-    import fracgear  # noqa: F401
-except ImportError:   # running from a checkout without `pip install -e .`
-    sys.path.insert(0, str(ROOT / "fmu_src"))
 from fracgear import GearTrain  # noqa: E402
+from fracgear.fmpy_driver import Instance  # noqa: E402
 from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
 from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO  # noqa: E402
 
 ATOL_BY_UNIT = {"N.m": 1.0, "rad/s": 0.1}   # absolute part of the step-rejection test
-
-
-class Component:
-    """One FMI 2.0 co-simulation FMU through fmpy's FMU2Slave."""
-
-    def __init__(self, name: str, path: Path):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-
-        self.name = name
-        self.md = read_model_description(str(path))
-        self.unzip = extract(str(path))
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=False)
-
-    def vr(self, name):
-        return self.vars[name].valueReference
-
-    def initialize(self, start_time: float, parameters: dict):
-        f = self.fmu
-        f.setupExperiment(startTime=start_time)
-        f.enterInitializationMode()
-        for name, value in parameters.items():
-            v = self.vars[name]
-            if v.type == "Real":
-                f.setReal([v.valueReference], [float(value)])
-            elif v.type == "Integer":
-                f.setInteger([v.valueReference], [int(value)])
-            elif v.type == "Boolean":
-                f.setBoolean([v.valueReference], [bool(value)])
-            else:
-                f.setString([v.valueReference], [str(value)])
-        f.exitInitializationMode()
-
-    def get(self, name) -> float:
-        return self.fmu.getReal([self.vr(name)])[0]
-
-    def set(self, name, value: float):
-        self.fmu.setReal([self.vr(name)], [value])
-
-    def close(self):
-        try:
-            self.fmu.terminate()
-        finally:
-            self.fmu.freeInstance()
 
 
 class Master:
@@ -117,8 +67,8 @@ class Master:
         self.reject, self.rtol, self.max_halvings = reject, rtol, max_halvings
         # per component: connected outputs (read in one call) and inputs with their sources
         self.out_names = {n: sorted({ya for a, ya, b, ub in self.connections if a == n}) for n in components}
-        self.out_vrs = {n: [components[n].vr(y) for y in self.out_names[n]] for n in components}
-        self.in_links = {n: [(a, ya, ub, components[n].vr(ub)) for a, ya, b, ub in self.connections if b == n]
+        self.out_vrs = {n: [components[n].vr[y] for y in self.out_names[n]] for n in components}
+        self.in_links = {n: [(a, ya, ub, components[n].vr[ub]) for a, ya, b, ub in self.connections if b == n]
                          for n in components}
         # components whose connected outputs depend directly on their inputs (modelDescription)
         self.feedthrough = set()
@@ -126,7 +76,7 @@ class Master:
             for u in comp.md.outputs:
                 if u.variable.name in self.out_names[n] and (u.dependencies is None or u.dependencies):
                     self.feedthrough.add(n)
-        self.atol = {(b, ub): ATOL_BY_UNIT.get(components[a].vars[ya].unit, 0.0)
+        self.atol = {(b, ub): ATOL_BY_UNIT.get(components[a].variables[ya].unit, 0.0)
                      for a, ya, b, ub in self.connections}
         self.out = {}           # (component, output) -> latest value
         self.held = {}          # (component, input) -> value currently set
@@ -275,10 +225,10 @@ def simulate(fmu_dir: Path, *, scheme="gauss-seidel", step=1e-5, stop=0.1, rejec
             path = Path(fmu_dir) / fmu
             if not path.exists():
                 raise SystemExit(f"{path} not found: build the FMUs first (python build_fmu.py)")
-            comps[name] = Component(name, path)
-            comps[name].initialize(0.0, params[name])
+            comps[name] = Instance(path, logging=False, name=name)
+            comps[name].initialize(0.0, **params[name])
         master = Master(comps, CONNECTIONS, scheme=scheme, reject=reject, rtol=rtol, max_halvings=max_halvings)
-        gear_vrs = [comps["gear"].vr(n) for n in OUTPUT_NAMES]
+        gear_vrs = [comps["gear"].vr[n] for n in OUTPUT_NAMES]
         rows = []
 
         def record(t, h):

@@ -1,27 +1,21 @@
-"""DriveMotor: FMI 2.0 co-simulation slave (pythonfmu) of the electric drive in ``fracgear.machines``.
+"""DriveMotor: the electric drive (fracgear.machines.ElectricDrive) as an FMI 2.0 co-simulation FMU (pythonfmu).
 
-A thin adapter: the variable table, checks, stepping, logging and FMU state handling live in
-``fracgear.fmi_machines`` (shared with ``LoadMachine``); the physics in ``fracgear.machines``.
-Input the shaft speed ``omega`` (rad/s), output the drive torque ``tau`` (N.m). Built by
-``python build_fmu.py``.
+All behaviour is the shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec
+``fracgear.fmi.models.DRIVE``: input the shaft speed ``omega`` (rad/s), output the torque ``tau``
+(N.m) on that shaft. Built by ``python build_fmu.py``.
 """
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Status
 
-from fracgear.fmi_machines import DRIVE_SPEC, MachineSlaveMixin, finish_model_description
+from fracgear.fmi import DRIVE, FMI2
+from fracgear.fmi.slave import Slave
 from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
-class DriveMotor(MachineSlaveMixin, Fmi2Slave):
+class DriveMotor(Slave, Fmi2Slave):
     """Electric drive: Kloss or DC characteristic, optional PI speed control (FMI 2.0 co-simulation)."""
 
-    _spec = DRIVE_SPEC
-    _status = Fmi2Status
+    spec, binding = DRIVE, FMI2
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
-        self._setup_machine()
-
-    def to_xml(self, model_options=dict()):
-        return finish_model_description(super().to_xml(model_options), self._spec)

@@ -11,13 +11,14 @@ of them into dist/) to test prebuilt files instead.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from fracgear.fmpy_driver import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_FILES = {"fmi2": "GearTransmission.fmu", "fmi3": "GearTransmission_fmi3.fmu"}
@@ -27,7 +28,7 @@ BUILT_FILES = (*FMU_FILES.values(), *MACHINE_FILES.values(), *SYSTEM_FILES.value
 
 
 @contextlib.contextmanager
-def _exclusive(lock_path: Path):
+def exclusive(lock_path: Path):
     try:
         import fcntl
     except ImportError:  # no fcntl (Windows): workers build in turn is not guaranteed; fine for CI on Linux
@@ -61,7 +62,7 @@ def fmu_dir(tmp_path_factory) -> Path:
         _build(dest)
         return dest
     shared = tmp_path_factory.getbasetemp().parent / f"fmus-{run_id}"
-    with _exclusive(shared.parent / f"fmus-{run_id}.lock"):
+    with exclusive(shared.parent / f"fmus-{run_id}.lock"):
         if not (shared / ".complete").exists():
             shared.mkdir(exist_ok=True)
             _build(shared)
@@ -118,15 +119,6 @@ def fmu_path(request, fmu_dir) -> Path:
     return fmu_dir / FMU_FILES[request.param]
 
 
-# --- a thin low-level driver over fmpy's FMU2Slave / FMU3Slave --------------------------------
-_EXTRACTED: dict[str, str] = {}
-_COUNTER = itertools.count()
-# fmpy's native logger proxy (needed for the FMI 2.0 varargs) keeps one Python logger for the
-# process, so all FMI 2.0 instances share one callback that dispatches on the instance name.
-_FMI2_SINKS: dict[str, list] = {}
-_FMI2_CALLBACKS = []
-
-
 def libcosim_initial_values(ex, idx, variables, values: dict) -> None:
     """Set start values of slave `idx` of a libcosim execution by name, with the setter of each
     value's type (variables: name -> libcosim variable description)."""
@@ -142,173 +134,13 @@ def libcosim_initial_values(ex, idx, variables, values: dict) -> None:
             ex.real_initial_value(idx, ref, value)
 
 
-def _fmi2_callbacks():
-    if not _FMI2_CALLBACKS:
-        from ctypes import byref
-
-        from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
-        from fmpy.logging import addLoggerProxy
-
-        def log2(env, instance, status, category, message):
-            sink = _FMI2_SINKS.get(instance.decode("utf-8") if instance else "")
-            if sink is not None:
-                sink.append((int(status), message.decode("utf-8")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log2)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(cb))
-        _FMI2_CALLBACKS.append((cb, log2))
-    return _FMI2_CALLBACKS[0][0]
-
-
-class FMUInstance:
-    """One FMU instance through fmpy's low-level API, with the log messages collected.
-
-    Same calls for FMI 2.0 and 3.0: initialize(**start values), step(h, **inputs), get(*names),
-    outputs(), state()/restore()/serialize()/deserialize(), close(). `messages` holds
-    (status, message) tuples received through the logger callback.
-    """
-
-    def __init__(self, path: Path, *, logging: bool = True, name: str = "gear"):
-        from fmpy import extract, read_model_description
-
-        self.path = Path(path)
-        self.md = read_model_description(str(path))
-        key = str(self.path)
-        if key not in _EXTRACTED:
-            _EXTRACTED[key] = extract(str(path))
-        unzip = _EXTRACTED[key]
-        self.fmi3 = self.md.fmiVersion.startswith("3")
-        self.variables = {v.name: v for v in self.md.modelVariables}
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.output_names = [v.name for v in self.md.modelVariables if v.causality == "output"]
-        self.output_vrs = [self.vr[n] for n in self.output_names]
-        self.messages: list[tuple[int, str]] = []
-        self.time = 0.0
-        name = f"{name}-{next(_COUNTER)}"
-        self.name = name
-        args = dict(guid=self.md.guid, unzipDirectory=unzip,
-                    modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        if self.fmi3:
-            from fmpy.fmi3 import FMU3Slave
-
-            def log3(env, status, category, message):
-                self.messages.append((int(status), message.decode("utf-8")))
-
-            self.fmu = FMU3Slave(**args)
-            self.fmu.instantiate(loggingOn=logging, logMessage=log3)
-        else:
-            from fmpy.fmi2 import FMU2Slave
-
-            _FMI2_SINKS[name] = self.messages
-            self.fmu = FMU2Slave(**args)
-            self.fmu.instantiate(callbacks=_fmi2_callbacks(), loggingOn=logging)
-        self._open = True
-
-    # values
-    def _typed(self, name):
-        v = self.variables[name]
-        return v.type, v.valueReference
-
-    def set(self, **values):
-        f = self.fmu
-        for name, value in values.items():
-            t, vr = self._typed(name)
-            if t in ("Real", "Float64"):
-                (f.setFloat64 if self.fmi3 else f.setReal)([vr], [float(value)])
-            elif t in ("Integer", "Int32"):
-                (f.setInt32 if self.fmi3 else f.setInteger)([vr], [int(value)])
-            elif t == "Boolean":
-                f.setBoolean([vr], [bool(value)])
-            elif t == "String":
-                f.setString([vr], [str(value)])
-            else:
-                raise TypeError(t)
-
-    def get(self, name):
-        f = self.fmu
-        t, vr = self._typed(name)
-        if t in ("Real", "Float64"):
-            return (f.getFloat64 if self.fmi3 else f.getReal)([vr])[0]
-        if t in ("Integer", "Int32"):
-            return (f.getInt32 if self.fmi3 else f.getInteger)([vr])[0]
-        if t == "Boolean":
-            return bool(f.getBoolean([vr])[0])
-        if t == "String":
-            s = f.getString([vr])[0]
-            return s.decode() if isinstance(s, bytes) else s
-        raise TypeError(t)
-
-    def outputs(self):
-        import numpy as np
-        f = self.fmu
-        return np.array((f.getFloat64 if self.fmi3 else f.getReal)(self.output_vrs))
-
-    # life cycle
-    def initialize(self, start_time: float = 0.0, **values):
-        f = self.fmu
-        if self.fmi3:
-            f.enterInitializationMode(startTime=start_time)
-        else:
-            f.setupExperiment(startTime=start_time)
-            f.enterInitializationMode()
-        self.set(**values)
-        f.exitInitializationMode()
-        self.time = start_time
-        return self
-
-    def step(self, h: float, **inputs):
-        if inputs:
-            self.set(**inputs)
-        self.fmu.doStep(self.time, h)
-        self.time += h
-        return self.outputs()
-
-    def run(self, steps, **inputs):
-        """Steps of the given sizes; returns the outputs after each step (array (n, 10))."""
-        import numpy as np
-        if inputs:
-            self.set(**inputs)
-        return np.array([self.step(h) for h in steps])
-
-    # state
-    def state(self):
-        return self.fmu.getFMUState()
-
-    def restore(self, state, time=None):
-        self.fmu.setFMUState(state)
-        if time is not None:
-            self.time = time
-
-    def serialize(self, state) -> bytes:
-        return self.fmu.serializeFMUState(state)
-
-    def deserialize(self, data: bytes):
-        return self.fmu.deserializeFMUState(data) if self.fmi3 else self.fmu.deSerializeFMUstate(data)
-
-    def free_state(self, state):
-        self.fmu.freeFMUState(state)
-
-    def close(self):
-        if self._open:
-            self._open = False
-            try:
-                self.fmu.terminate()
-            finally:
-                self.fmu.freeInstance()
-                _FMI2_SINKS.pop(self.name, None)
-
-
 @pytest.fixture
 def open_fmu():
-    """Factory: open_fmu(path, logging=True, name=...) -> FMUInstance; all closed at teardown."""
-    opened: list[FMUInstance] = []
+    """Factory: open_fmu(path, logging=True, name=...) -> fracgear.fmpy_driver.Instance; all closed at teardown."""
+    opened: list[Instance] = []
 
-    def factory(path, **kwargs) -> FMUInstance:
-        inst = FMUInstance(path, **kwargs)
+    def factory(path, *, logging: bool = True, name: str = "gear") -> Instance:
+        inst = Instance(path, logging=logging, name=name)
         opened.append(inst)
         return inst
 

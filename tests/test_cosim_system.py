@@ -23,7 +23,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from conftest import _exclusive
+from conftest import exclusive
 from fracgear import GearTrain
 from fracgear.steppers import OUTPUT_NAMES
 from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO, fmpy_parameter_set, read_parameters
@@ -79,7 +79,7 @@ def _cached(tmp_path_factory, name, compute):
     run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")
     base = tmp_path_factory.getbasetemp().parent if run_id else tmp_path_factory.getbasetemp()
     path = base / f"cosim-{run_id or 'single'}-{name}.npz"
-    with _exclusive(path.with_name(path.name + ".lock")):
+    with exclusive(path.with_name(path.name + ".lock")):
         if not path.exists():
             data = compute()
             tmp = path.with_name(path.name + ".part.npz")

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from fracgear import PARAMETERS
-from fracgear.fmi import BASE_UNITS, DEFAULT_STEP_SIZE, DEFAULT_STOP_TIME
+from fracgear.fmi import GEAR
+from fracgear.fmi.variables import BASE_UNITS
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUTS = ("tau_in", "tau_mid", "tau_out")
@@ -71,8 +72,8 @@ def test_capabilities_and_default_experiment(fmu_path):
     assert cs.get("modelIdentifier") == ("GearTransmission_fmi3" if fmi3 else "GearTransmission")
     de = root.find("DefaultExperiment")
     assert float(de.get("startTime")) == 0.0
-    assert float(de.get("stopTime")) == DEFAULT_STOP_TIME
-    assert float(de.get("stepSize")) == DEFAULT_STEP_SIZE
+    assert float(de.get("stopTime")) == GEAR.stop_time
+    assert float(de.get("stepSize")) == GEAR.step_size
     assert root.get("description") and root.get("version")
 
 
@@ -147,9 +148,10 @@ def test_resources_bundle_the_package_and_requirements(fmu_path):
         req = z.read("resources/requirements.txt").decode()
     expected_module = "GearTransmission_fmi3" if "fmi3" in fmu_path.name else "GearTransmission"
     assert module == expected_module and f"resources/{module}.py" in names
-    for f in ("__init__.py", "fmi.py", "train.py", "steppers.py", "simulate.py", "kernels.py"):
+    for f in ("__init__.py", "fmi/slave.py", "fmi/models.py", "train.py", "steppers.py", "simulate.py", "kernels.py"):
         assert f"resources/fracgear/{f}" in names
     assert not any("__pycache__" in n for n in names)
+    assert "resources/fracgear/fmpy_driver.py" not in names      # drives FMUs from outside
     pkgs = {line.split(">")[0].split("=")[0].strip() for line in req.splitlines() if line and not line.startswith("#")}
     assert {"numpy", "scipy"} <= pkgs
 
@@ -189,7 +191,6 @@ def test_fmutool_failure_is_detected(fmu2, tmp_path):
 
 
 def test_docs_list_every_variable():
-    from fracgear.fmi import VARIABLES
     text = (ROOT / "docs" / "fmu.md").read_text(encoding="utf-8")
-    missing = [v.name for v in VARIABLES if f"`{v.name}`" not in text]
+    missing = [v.name for v in GEAR.variables if f"`{v.name}`" not in text]
     assert not missing, f"docs/fmu.md does not mention {missing}"

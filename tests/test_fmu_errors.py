@@ -1,17 +1,23 @@
-"""Bad parameters, bad inputs and bad calls: error status and log messages, never a dead instance.
+"""Bad parameters, bad inputs and bad calls: error status and log messages, never a dead instance
+(the error contract of docs/fmu.md).
 
-pythonfmu turns any exception in a callback into Fatal and releases the instance, and its only
-failure status is the one returned by doStep. So an invalid parameter set is reported (logged
-with status Error) when initialisation ends, and every doStep then fails: fmi2Discard (the only
-failure pythonfmu's FMI 2.0 doStep can return) or fmi3Error. The instance stays usable.
+An invalid parameter set is logged with status Error when initialisation ends. Under FMI 2.0
+exitInitializationMode then fails (fmi2Fatal: pythonfmu 0.7.0's doStep can only return Discard,
+which importers take for the end of the simulation) and the message also goes to stderr; under
+FMI 3.0 every doStep fails with fmi3Error. Either way the instance stays usable (values readable,
+a valid FMU state can be restored). The plain ``fmpy simulate`` command exits non-zero and prints
+the message in both versions.
 """
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-DISCARD, ERROR = 2, 3
+DISCARD, ERROR, FATAL = 2, 3, 4
 
 
 def failed_status(g, kind):
@@ -20,7 +26,20 @@ def failed_status(g, kind):
 
 
 def errors(g):
-    return [m for s, m in g.messages if s >= 2]
+    """Messages of status Discard or worse, without pythonfmu's own Fatal note of the exception that
+    reports an invalid FMI 2.0 parameter set (it carries no text: pythonfmu 0.7.0 loses it)."""
+    return [m for s, m in g.messages if s >= 2 and not m.startswith("Fatal py exception encountered")]
+
+
+def initialize_invalid(g, **values):
+    """Initialise with an invalid parameter set: FMI 2.0 fails exitInitializationMode (Fatal)."""
+    if g.fmi3:
+        g.initialize(**values)
+        return
+    with pytest.raises(FMICallException) as e:
+        g.initialize(**values)
+    assert e.value.status == FATAL and "fmi2ExitInitializationMode" in str(e.value)
+    g.time = 0.0
 
 
 @pytest.mark.parametrize("name, value, words", [
@@ -35,7 +54,7 @@ def errors(g):
 ])
 def test_invalid_parameter_is_reported_and_steps_fail(fmu_path, open_fmu, name, value, words):
     g = open_fmu(fmu_path)
-    g.initialize(**{name: value})
+    initialize_invalid(g, **{name: value})
     msgs = errors(g)
     assert msgs and all(w in msgs[-1] for w in words), g.messages
     assert "invalid parameters" in msgs[-1]
@@ -58,7 +77,7 @@ def test_warning_when_an_invalid_value_is_set(fmu2, open_fmu):
 
 def test_modal_solver_needs_proportional_coupling(fmu_path, open_fmu):
     g = open_fmu(fmu_path)
-    g.initialize(solver="modal", c_alpha_1=1e6)
+    initialize_invalid(g, solver="modal", c_alpha_1=1e6)
     assert "proportional" in errors(g)[-1] and "memory" in errors(g)[-1]
     with pytest.raises(FMICallException):
         g.step(1e-5)
@@ -68,7 +87,7 @@ def test_logging_off(fmu_path, open_fmu):
     """With logging off the failure is the same; FMI 2.0 (pythonfmu) then passes no messages,
     FMI 3.0 (pythonfmu3) still passes warnings and errors to the logMessage callback."""
     g = open_fmu(fmu_path, logging=False)
-    g.initialize(J_1=-1.0)
+    initialize_invalid(g, J_1=-1.0)
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
     assert e.value.status == failed_status(g, "error")
@@ -139,5 +158,30 @@ def test_type_mismatch_in_get_is_logged_not_fatal(fmu2, open_fmu):
 
 def test_percent_signs_in_messages_survive(fmu2, open_fmu):
     g = open_fmu(fmu2)
-    g.initialize(solver="100%d")
+    initialize_invalid(g, solver="100%d")
     assert "'100%d'" in errors(g)[-1]
+
+
+PLAIN_FMPY_CASES = [          # (start values, words the printed message must contain)
+    (["alpha_1", "1.5"], ["alpha_1 = 1.5", "valid range [0, 1]"]),
+    (["J_1", "-1"], ["J_1 = -1.0", "valid range (0, inf) kg.m2"]),
+    (["solver", "foo"], ["solver = 'foo'", "memory, modal, reference"]),
+    (["tolerance", "0"], ["tolerance = 0.0", "valid range [1e-12, 0.01]"]),
+    (["alpha_1", "nan"], ["alpha_1 = nan", "valid range [0, 1]"]),
+    (["solver", "modal", "c_alpha_1", "1e6"], ["solver = 'modal' needs proportional coupling", "c_alpha_1/c_1"]),
+]
+
+
+@pytest.mark.parametrize("start, words", PLAIN_FMPY_CASES, ids=lambda x: "-".join(x) if isinstance(x[0], str) else "")
+def test_plain_fmpy_simulate_with_an_invalid_parameter(fmu_path, tmp_path, start, words):
+    """What a user gets from the plain command line: a non-zero exit and the message naming the
+    parameter, the value and the valid range (FMI 2.0 on stderr, FMI 3.0 through fmpy's logger)."""
+    fmpy = str(Path(sys.executable).with_name("fmpy"))
+    proc = subprocess.run([fmpy, "simulate", str(fmu_path), "--start-values", *start,
+                           "--output-file", str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
+    lines = [x for x in (proc.stdout + proc.stderr).splitlines() if "invalid parameters:" in x]
+    assert lines and all(w in lines[0] for w in words), proc.stdout[-2000:] + proc.stderr[-2000:]
+    failing = "fmi3DoStep failed with status 3" if "fmi3" in fmu_path.name else "fmi2ExitInitializationMode failed"
+    assert failing in proc.stderr
+    assert not (tmp_path / "out.csv").exists()       # no result that looks like a simulation

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from fracgear.fmi import state_from_bytes, state_to_bytes
+from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
 
 SOLVER_SETTINGS = {
     "memory": {},

@@ -8,10 +8,12 @@ the fracgear copy bundled in them), runs the case and exits; the zygote reports 
 
 Each child process runs one case against both FMUs (FMI 2.0 and 3.0; libcosim: FMI 2.0 only),
 prints one JSON line with the FMI statuses it saw, the log messages and the outputs, and must exit
-normally. The parent checks: the failure is reported with the expected status (pythonfmu can
-only fail doStep: FMI 2.0 Discard, FMI 3.0 Error resp. Discard), one log line names the
-parameter, the value and the valid range, nothing is Fatal, the outputs stay finite, and the
-instance is still alive (its values can be read, it terminates and frees cleanly).
+normally. The parent checks the error contract of docs/fmu.md: the failure is reported with the
+expected status (an invalid parameter set: FMI 2.0 exitInitializationMode fails with Fatal, the
+only failure pythonfmu 0.7.0 can report there, then doStep Discards; FMI 3.0 doStep Error; a bad
+input or call: Discard resp. Error), one log line names the parameter, the value and the valid
+range, nothing else is Fatal, the outputs stay finite, and the instance is still alive (its values
+can be read, it terminates and frees cleanly).
 
 Run a single case by hand in a fresh interpreter: python tests/test_reliability_battery.py '<json spec>'
 (see the spawn fixture for the spec).
@@ -41,9 +43,8 @@ NAN, INF = math.nan, math.inf
 # the child side
 # =================================================================================================
 def _open(path, unzip, name, logging=True):
-    import conftest  # tests/conftest.py: the low-level fmpy driver (FMUInstance)
-    conftest._EXTRACTED[str(Path(path))] = unzip
-    return conftest.FMUInstance(path, logging=logging, name=name)
+    from fracgear.fmpy_driver import Instance
+    return Instance(path, logging=logging, name=name, unzip_dir=unzip)
 
 
 def _try(fn, *args, **kwargs):
@@ -62,7 +63,6 @@ def _finite(values) -> bool:
 def _close(g, r):
     st, _ = _try(g.fmu.terminate)
     r["terminate"] = st
-    g._open = False
     g.fmu.freeInstance()
     r["freed"] = True
 
@@ -139,7 +139,7 @@ def child_call(spec, kind, path, unzip):
         r["call"], _ = _try(f.doStep, g.time - 1e-5, 1e-5)
         r["time_step"] = r["call"]
     elif what in ("garbage_state", "truncated_state", "foreign_state", "tampered_state"):
-        from fracgear.fmi import state_from_bytes, state_to_bytes
+        from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
         data = g.serialize(saved)
         if what == "garbage_state":
             data = b"\x00garbage" * 10
@@ -190,7 +190,7 @@ def child_libcosim(spec):
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    import conftest  # tests/conftest.py
+    from conftest import libcosim_initial_values
 
     log_output_level(CosimLogLevel.WARNING)
     outputs = ["omega_in", "omega_out", "F_mesh_1", "F_mesh_2"]
@@ -199,7 +199,7 @@ def child_libcosim(spec):
         ex = CosimExecution.from_step_size(step_size=10_000)
         idx = ex.add_local_slave(CosimLocalSlave(fmu_path=spec["path"], instance_name="gear"))
         v = {x.name.decode(): x for x in ex.slave_variables(idx)}
-        conftest.libcosim_initial_values(ex, idx, v, values)
+        libcosim_initial_values(ex, idx, v, values)
         obs = CosimObserver.create_last_value()
         ex.add_observer(obs)
         return ex, idx, v, obs
@@ -228,7 +228,6 @@ def child_libcosim(spec):
 
 
 def child_main(spec):
-    sys.path.insert(0, str(HERE))
     out = {}
     if spec["case"] == "libcosim":
         out["fmi2"] = child_libcosim(spec)
@@ -245,10 +244,9 @@ def child_main(spec):
 
 
 def _end_child():
-    # Skip the interpreter teardown: after an FMI 2.0 instance was freed, pythonfmu 0.7.0 processes
-    # that imported numpy/scipy abort at exit now and then ("corrupted double-linked list", also
-    # with a trivial pythonfmu FMU; see docs/reliability.md). The result is already printed and
-    # terminate/freeInstance have been checked.
+    # A forked child ends with os._exit: the exit handlers and buffers it shares with the zygote
+    # (and the zygote's pytest parent) must not run twice. The result is printed, terminate and
+    # freeInstance have been checked.
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
@@ -267,8 +265,8 @@ def zygote():
     import numpy  # noqa: F401
     import scipy.linalg  # noqa: F401
     import scipy.special  # noqa: F401
-    sys.path.insert(0, str(HERE))
-    import conftest  # noqa: F401
+
+    import fracgear.fmpy_driver  # noqa: F401
     for line in sys.stdin:
         spec = json.loads(line)
         pid = os.fork()
@@ -320,10 +318,11 @@ def forker():
 
 @pytest.fixture
 def spawn(forker, fmu2, fmu3, unzipped, tmp_path):
-    """spawn(spec) -> (result dict per FMI version, log text of the case's process)."""
+    """spawn(spec) -> (result dict per FMI version, log text of the case's process); with
+    aborts=True the case's process must die of SIGABRT instead: (None, log text)."""
     counter = iter(range(1000))
 
-    def run(spec, timeout=240):
+    def run(spec, timeout=240, aborts=False):
         log = tmp_path / f"case{next(counter)}.log"
         spec = dict(spec, fmus={"fmi2": str(fmu2), "fmi3": str(fmu3)}, unzip=unzipped,
                     kinds=spec.get("kinds", ["fmi2", "fmi3"]), log=str(log), timeout=timeout)
@@ -335,6 +334,9 @@ def spawn(forker, fmu2, fmu3, unzipped, tmp_path):
         answer = json.loads(forker.stdout.readline())
         text = log.read_text(errors="replace") if log.exists() else ""
         lines = [x for x in text.splitlines() if x.startswith(MARK)]
+        if aborts:
+            assert answer["exit"] == -6 and not lines, (answer, text[-4000:])
+            return None, text
         assert answer["exit"] == 0 and lines, f"case process failed (exit {answer['exit']}):\n{text[-4000:]}"
         result = json.loads(lines[-1][len(MARK):])
         for kind, r in result.items():
@@ -348,16 +350,30 @@ def _fmt(value):
 
 
 def _range_words(name):
-    from fracgear.train import PARAMETER_BY_NAME
-    if name in PARAMETER_BY_NAME:
-        return [f"valid range {PARAMETER_BY_NAME[name].range_text()}"]
-    return {"solver": ["valid values: memory, modal, reference"], "tolerance": ["valid range [1e-12, 0.01]"]}.get(
-        name, ["valid range: finite numbers"])
+    from fracgear.fmi import GEAR
+    meta = next(v.meta for v in GEAR.variables if v.name == name)
+    if name == "solver":
+        return ["valid values: memory, modal, reference"]
+    return [f"valid range {meta.range_text()}"]
 
 
-def _no_fatal(r):
-    assert all(s < FATAL for s, _ in r["messages"]), r["messages"]
+def _no_fatal(r, kind=None):
+    """Nothing Fatal (but the failed exitInitializationMode of an invalid FMI 2.0 parameter set,
+    kind == "fmi2"); the instance terminates and frees cleanly."""
+    fatal = [m for s, m in r["messages"] if s >= FATAL]
+    if kind == "fmi2":
+        fatal = [m for m in fatal if not m.startswith("Fatal py exception encountered: [exitInitializationMode]")]
+    assert not fatal, r["messages"]
     assert r["terminate"] == OK and r["freed"]
+
+
+def _invalid_set_statuses(kind, r):
+    """The statuses of an invalid parameter set: FMI 2.0 Fatal from exitInitializationMode, then
+    Discard; FMI 3.0 initialises, then Error."""
+    if kind == "fmi2":
+        assert r["init"] == FATAL and r["steps"] == [DISCARD, DISCARD], (kind, r)
+    else:
+        assert r["init"] == OK and r["steps"] == [ERROR, ERROR], (kind, r)
 
 
 # --- bad parameters ------------------------------------------------------------------------------
@@ -402,9 +418,7 @@ def test_bad_parameter_is_rejected_cleanly(case, spawn):
     values = PARAMETER_CASES[case]
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        assert r["init"] == OK                      # pythonfmu cannot fail exitInitializationMode ...
-        expected = DISCARD if kind == "fmi2" else ERROR
-        assert r["steps"] == [expected, expected], (kind, r)   # ... so every doStep fails
+        _invalid_set_statuses(kind, r)
         errors = [m for s, m in r["messages"] if s >= ERROR]
         assert errors, (kind, r["messages"])
         line = next((m for m in errors if m.startswith("invalid parameters:")), None)
@@ -417,7 +431,7 @@ def test_bad_parameter_is_rejected_cleanly(case, spawn):
         for name, value in values.items():      # the instance is alive: the value reads back
             got = r["readback"][name]
             assert got == value or (isinstance(value, float) and math.isnan(value) and math.isnan(got))
-        _no_fatal(r)
+        _no_fatal(r, kind)
 
 
 MODAL_CASES = {
@@ -431,25 +445,24 @@ def test_modal_solver_with_non_proportional_coupling(case, spawn):
     values = MODAL_CASES[case]
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        expected = DISCARD if kind == "fmi2" else ERROR
-        assert r["steps"] == [expected, expected]
+        _invalid_set_statuses(kind, r)
         line = next(m for s, m in r["messages"] if s >= ERROR and m.startswith("invalid parameters:"))
         for word in ["solver = 'modal'", "proportional coupling", "alpha_1 == alpha_2",
                      "c_alpha_1/c_1 == c_alpha_2/c_2", "got alpha_1 = 0.5", "solver = 'memory'"]:
             assert word in line, (kind, word, line)
         name, value = [(k, v) for k, v in values.items() if k != "solver"][0]
         assert f"{name} = {value!r}" in line or f"{name}/c_1 = " in line
-        _no_fatal(r)
+        _no_fatal(r, kind)
 
 
 def test_quasi_static_start_with_non_finite_initial_torque(spawn):
     values = {"start_quasi_static": True, "tau_in": NAN}
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        assert r["steps"] == [DISCARD if kind == "fmi2" else ERROR] * 2
+        _invalid_set_statuses(kind, r)
         line = next(m for s, m in r["messages"] if s >= ERROR and m.startswith("invalid parameters:"))
         assert "start_quasi_static" in line and "tau_in = nan" in line
-        _no_fatal(r)
+        _no_fatal(r, kind)
 
 
 @pytest.mark.parametrize("values", [{"J_1": 1e-300}, {"c_1": 1e300, "c_2": 1e300}, {"m_12": 1e150, "m_34": 1e150}],
@@ -459,12 +472,14 @@ def test_numerically_unusable_parameter_set_is_rejected_cleanly(spawn, values):
     step (error state), never a non-finite output."""
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        expected = DISCARD if kind == "fmi2" else ERROR
-        assert r["steps"] == [expected, expected], (kind, r)
-        assert r["outputs_finite"]
         line = next(m for s, m in r["messages"] if s >= ERROR)
-        assert "numerically unusable" in line or "numerically usable range" in line, line
-        _no_fatal(r)
+        if "numerically unusable" in line:            # at initialisation
+            _invalid_set_statuses(kind, r)
+        else:                                         # at the first step: the error state
+            assert "numerically usable range" in line, line
+            assert r["init"] == OK and r["steps"] == [DISCARD if kind == "fmi2" else ERROR] * 2, (kind, r)
+        assert r["outputs_finite"]
+        _no_fatal(r, kind)
 
 
 # --- bad inputs ----------------------------------------------------------------------------------
@@ -552,6 +567,14 @@ LIBCOSIM_CASES = {
 @pytest.mark.parametrize("case", sorted(LIBCOSIM_CASES))
 def test_libcosim_bad_parameter_or_input(case, spawn):
     spec = dict(LIBCOSIM_CASES[case], case="libcosim")
+    if "values" in spec:
+        # exitInitializationMode fails (fmi2Fatal, docs/fmu.md); libcosim does not catch the model
+        # error it raises for that and the process aborts (SIGABRT), with the reason printed
+        result, log = spawn(spec, aborts=True)
+        line = next((x for x in log.splitlines() if x.startswith("GearTransmission (gear): invalid parameters:")), "")
+        assert spec["name"] in line, log[-2000:]
+        assert "Model error: Fatal py exception encountered: [exitInitializationMode]" in log
+        return
     result, log = spawn(spec)
     r = result["fmi2"]
     assert r["outputs_finite"]
@@ -561,12 +584,7 @@ def test_libcosim_bad_parameter_or_input(case, spawn):
         return
     assert r["step"] is False                       # libcosim's step() reports the failure
     assert "Fatal" not in log and "status=fatal" not in log
-    if "values" in spec:
-        name = spec["name"]
-        line = next((x for x in log.splitlines() if "invalid parameters:" in x), "")
-        assert name in line and "status=error" in line, log[-2000:]
-    else:
-        assert r["good"] and r["unchanged"]
+    assert r["good"] and r["unchanged"]
 
 
 if __name__ == "__main__":

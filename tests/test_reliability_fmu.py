@@ -10,12 +10,12 @@ import os
 import random
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
+from fmu_runs import CONFIGS, N_STEPS, torque
 
 HERE = Path(__file__).resolve().parent
 ENV = {**os.environ, **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
@@ -24,47 +24,10 @@ OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega
            "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
 
-def torque(k, seed):
-    """A torque history that changes every step (so the solver memory matters)."""
-    return 100.0 + 30.0 * math.sin(0.7 * k + seed) + 5.0 * math.cos(3.1 * k * (seed + 1))
-
-
-# Five configurations: FMI 2.0 and 3.0, all solvers, different parameters and step sizes.
-CONFIGS = [
-    dict(kind="fmi2", values={}, h=1e-5, seed=0),
-    dict(kind="fmi2", values={"J_1": 0.003, "alpha_1": 0.3, "tolerance": 1e-8}, h=1e-5, seed=1),
-    dict(kind="fmi2", values={"solver": "reference", "alpha_2": 0.7}, h=1e-5, seed=2),
-    dict(kind="fmi3", values={"solver": "modal", "c_alpha_1": 1e6, "c_alpha_2": 1e6}, h=1e-5, seed=3),
-    dict(kind="fmi3", values={"start_quasi_static": True, "tau_in": 80.0, "z_4": 70}, h=2e-5, seed=4),
-]
-N_STEPS = 40
-
-# A separate run of each configuration, one after the other in a fresh process (each instance
-# freed before the next is created). Prints one JSON line: a list of output histories.
-SEPARATE = textwrap.dedent("""
-    import json, math, os, sys
-    sys.path.insert(0, sys.argv[1])
-    import conftest
-    from test_reliability_fmu import CONFIGS, N_STEPS, torque
-    paths = json.loads(sys.argv[2])
-    out = []
-    for c in CONFIGS:
-        g = conftest.FMUInstance(paths[c["kind"]], name="separate")
-        g.initialize(**c["values"])
-        rows = []
-        for k in range(N_STEPS):
-            g.set(tau_in=torque(k, c["seed"]), tau_out=-258.4)
-            rows.append([float(x) for x in g.step(c["h"])])
-        g.close()
-        out.append(rows)
-    print("@@" + json.dumps(out), flush=True)
-    os._exit(0)   # skip the interpreter teardown (see docs/reliability.md: pythonfmu 0.7.0 at exit)
-""")
-
-
-def run_python(code, *args, timeout=300):
-    proc = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=ENV, cwd=str(HERE))
+def run_helper(*args, timeout=300):
+    """tests/fmu_runs.py in a fresh process (it must also exit cleanly); its JSON result."""
+    proc = subprocess.run([sys.executable, str(HERE / "fmu_runs.py"), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, env=ENV, cwd=str(HERE))
     lines = [x for x in proc.stdout.splitlines() if x.startswith("@@")]
     assert proc.returncode == 0 and lines, proc.stdout[-3000:] + proc.stderr[-3000:]
     return json.loads(lines[-1][2:])
@@ -72,7 +35,7 @@ def run_python(code, *args, timeout=300):
 
 def test_interleaved_instances_match_separate_runs(fmu2, fmu3, open_fmu):
     paths = {"fmi2": fmu2, "fmi3": fmu3}
-    separate = run_python(SEPARATE, HERE, json.dumps({k: str(v) for k, v in paths.items()}))
+    separate = run_helper("separate", json.dumps({k: str(v) for k, v in paths.items()}))
     inst = [open_fmu(paths[c["kind"]], name=f"inter{i}") for i, c in enumerate(CONFIGS)]
     for g, c in zip(inst, CONFIGS):
         g.initialize(**c["values"])
@@ -184,30 +147,6 @@ def test_rollback_to_any_of_many_saved_states_is_exact(fmu_path, open_fmu, solve
     assert not [m for m in g.messages if m[0] > 1], g.messages
 
 
-CONTINUE = textwrap.dedent("""
-    import json, math, os, sys
-    sys.path.insert(0, sys.argv[1])
-    import conftest
-    from test_reliability_fmu import torque
-    jobs = json.loads(open(sys.argv[2]).read())
-    out = []
-    for job in jobs:
-        g = conftest.FMUInstance(job["path"], name="fresh")
-        if job["init"] is not None:         # an instance initialised with other parameters
-            g.initialize(**job["init"])
-        g.restore(g.deserialize(bytes.fromhex(job["state"])), time=job["time"])
-        rows = []
-        for k in range(job["k0"], job["k0"] + job["n"]):
-            g.set(tau_in=torque(k, 1), tau_out=-258.4)
-            rows.append([float(x) for x in g.step(job["h"])])
-        bad = [m for m in g.messages if m[0] > 1]
-        g.close()
-        out.append({"rows": rows, "bad": bad})
-    print("@@" + json.dumps(out), flush=True)
-    os._exit(0)
-""")
-
-
 def test_serialised_state_continues_exactly_in_a_fresh_process(fmu2, fmu3, open_fmu, tmp_path):
     jobs, expected = [], []
     for path in (fmu2, fmu3):
@@ -228,7 +167,7 @@ def test_serialised_state_continues_exactly_in_a_fresh_process(fmu2, fmu3, open_
                              "n": 15, "h": 1e-5})
                 expected.append(np.array(rows))
     (tmp_path / "jobs.json").write_text(json.dumps(jobs))
-    got = run_python(CONTINUE, HERE, tmp_path / "jobs.json")
+    got = run_helper("continue", tmp_path / "jobs.json")
     for job, exp, res in zip(jobs, expected, got):
         assert not res["bad"], res["bad"]
         assert np.array_equal(np.array(res["rows"]), exp), (job["path"], job["init"])
@@ -251,14 +190,14 @@ def test_error_state_with_logging_off(fmu_path, open_fmu):
 
 
 def test_fmpy_simulate_fmu_with_an_invalid_parameter(fmu2, fmu3):
-    """What fmpy's high-level simulate_fmu makes of the failure (documented in reliability.md):
-    FMI 3.0 raises; FMI 2.0 takes the Discard as the end of the simulation and returns the
-    result up to the start time, without an exception."""
+    """What fmpy's high-level simulate_fmu makes of a failure (docs/reliability.md): an invalid
+    parameter raises in both versions (FMI 2.0 from exitInitializationMode, FMI 3.0 from doStep);
+    a failed step ends an FMI 2.0 result there (pythonfmu's Discard reads as "terminated"), FMI
+    3.0 raises."""
     from fmpy import simulate_fmu
-    with pytest.raises(FMICallException):
-        simulate_fmu(str(fmu3), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": -1.0})
-    r = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": -1.0})
-    assert float(r["time"][-1]) == 0.0 and len(r) <= 2
+    for path, call in ((fmu3, "fmi3DoStep"), (fmu2, "fmi2ExitInitializationMode")):
+        with pytest.raises(FMICallException, match=call):
+            simulate_fmu(str(path), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": -1.0})
     ok = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": 0.002})
     assert abs(float(ok["time"][-1]) - 1e-4) < 1e-12
     # a NaN torque from t = 50 µs: FMI 2.0 ends the result there, FMI 3.0 raises

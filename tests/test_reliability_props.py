@@ -18,22 +18,21 @@ from __future__ import annotations
 
 import math
 import os
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from GearTransmission import GearTransmission           # the FMI 2.0 slave class (fmu_src/, installed)
+from GearTransmission_fmi3 import GearTransmission_fmi3
+
 import fracgear
-from fracgear.fmi import VARIABLE_BY_NAME, state_from_bytes, state_to_bytes
+from fracgear.fmi import GEAR
+from fracgear.fmi.slave import InvalidParameters, Lifecycle
+from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
 from fracgear.steppers import OUTPUT_NAMES, make_stepper
 from fracgear.train import PARAMETER_BY_NAME, PARAMETERS
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fmu_src"))
-from GearTransmission import GearTransmission  # noqa: E402  (the FMI 2.0 slave class)
-from GearTransmission_fmi3 import GearTransmission_fmi3  # noqa: E402
 
 RANDOM = bool(os.environ.get("FRACGEAR_HYPOTHESIS_RANDOM"))
 EXAMPLES = int(os.environ.get("FRACGEAR_HYPOTHESIS_EXAMPLES", "0"))
@@ -162,25 +161,22 @@ class Slave:
     """Drive a slave class directly, like the pythonfmu bridge does (names instead of vrs)."""
 
     def __init__(self, kind, **values):
-        self.g = g = SLAVES[kind](instance_name="prop")
-        self.off = g._vr_offset
+        self.g = g = SLAVES[kind](instance_name="prop", resources=None)
         self.kind = kind
         self.t = 0.0
         g.setup_experiment(0.0)
         g.enter_initialization_mode()
         self.set(**values)
-        g.exit_initialization_mode()
-
-    def vr(self, name):
-        return list(VARIABLE_BY_NAME).index(name) + self.off
+        try:
+            g.exit_initialization_mode()
+        except InvalidParameters:         # FMI 2.0: pythonfmu reports it as fmi2Fatal
+            assert kind == "fmi2" and g.lifecycle is Lifecycle.INVALID
 
     def set(self, **values):
-        for name, x in values.items():
-            kind = VARIABLE_BY_NAME[name].kind
-            self.g._set_values([self.vr(name)], [x], kind)
+        self.g.set_values(**values)
 
     def outputs(self):
-        return np.array(self.g._get_values([self.vr(n) for n in OUTPUT_NAMES], self.g._real_vrs, "real", math.nan))
+        return np.array(self.g.values(OUTPUT_NAMES))
 
     def step(self, h, tau=None):
         if tau is not None:
@@ -215,9 +211,9 @@ def test_split_run_equals_unsplit_run_through_serialised_fmu_state(kind, data):
     whole = Slave(kind, **values).run(history)
     a = Slave(kind, **values)
     first = a.run(history[:cut])
-    data_bytes = state_to_bytes(a.g._get_fmu_state())
+    data_bytes = state_to_bytes(a.g.get_fmu_state())
     b = Slave(kind)                                    # a fresh instance with the default parameters
-    b.g._set_fmu_state(state_from_bytes(data_bytes))
+    b.g.set_fmu_state(state_from_bytes(data_bytes))
     b.t = a.t
     assert not b.messages(), b.messages()
     assert np.array_equal(np.vstack([first, b.run(history[cut:])]), whole)
@@ -262,7 +258,7 @@ def test_any_torque_runs_finite_or_is_rejected_with_the_state_unchanged(kind, pa
         assert np.all(np.isfinite(out)), (tau, out)
         if not ok:
             assert np.array_equal(out, before)
-            assert s.g._fault is None, s.messages()          # a rejected step, not the error state
+            assert s.g.lifecycle is Lifecycle.STEPPING, s.messages()   # a rejected step, not the error state
         else:
             assert all(math.isfinite(x) for x in tau)
         del s.g.log_queue[:]
@@ -270,7 +266,7 @@ def test_any_torque_runs_finite_or_is_rejected_with_the_state_unchanged(kind, pa
     # state unchanged: the importer must roll back)
     before = s.outputs()
     if not s.step(1e-5, (100.0, 0.0, -258.4)):
-        assert s.g._fault is None and np.array_equal(s.outputs(), before)
+        assert s.g.lifecycle is Lifecycle.STEPPING and np.array_equal(s.outputs(), before)
         assert np.max(np.abs(before)) > 1e90, before
 
 
@@ -296,21 +292,22 @@ def test_a_step_that_breaks_the_solver_keeps_the_last_good_outputs(kind, monkeyp
     for x in (s, twin):
         x.step(1e-5, (100.0, 0.0, -258.4))
     good = twin.outputs()
-    st_ = s.g._stepper
+    st_ = s.g.model_state
 
     def broken(h, tau):
         st_.outputs[:] = math.nan
     monkeypatch.setattr(st_, "_advance", broken)
     assert not s.step(1e-5)
     assert np.array_equal(s.outputs(), good)
-    assert s.g._fault is not None and "non-finite outputs" in s.g._fault
+    assert s.g.lifecycle is Lifecycle.ERROR and "non-finite outputs" in s.g.reason
     assert not s.step(1e-5)                           # error state
     assert np.array_equal(s.outputs(), good)
 
 
 def test_parameter_metadata_matches_the_fmu_table():
+    table = {v.name: v for v in GEAR.variables}
     for p in PARAMETERS:
-        v = VARIABLE_BY_NAME[p.name]
+        v = table[p.name]
         assert (v.minimum, v.maximum) == (p.minimum if math.isfinite(p.minimum) else None,
                                           p.maximum if math.isfinite(p.maximum) else None)
         assert PARAMETER_BY_NAME[p.name] is p

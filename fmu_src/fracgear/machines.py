@@ -1,14 +1,14 @@
 """Drive and driven machines for the gear train: an electric drive and a load machine.
 
 Plain physics, no FMI (the companion FMUs ``DriveMotor.fmu`` and ``LoadMachine.fmu`` are thin
-adapters over these classes, see ``fracgear.fmi_machines``). Both machines are *torque sources
+adapters over these classes, see the model specs ``DRIVE`` and ``LOAD`` in ``fracgear.fmi.models``). Both machines are *torque sources
 driven by a shaft speed*: input ω (rad/s) of the shaft they sit on, output the torque τ (N·m)
 they put on that shaft, positive in the shaft's running direction (the sign convention of
 ``GearTrain``: a driving torque is positive, a resisting one negative). Their rotor inertias are
 not part of these models: add them to the inertia of the shaft they drive (``J_1`` for the
 motor, ``J_4`` for the load) so that the gear model carries every inertia once.
 
-:class:`DriveMotor` (parameters :data:`DRIVE_PARAMETERS`)
+:class:`ElectricDrive` (parameters :data:`DRIVE_PARAMETERS`)
     Steady-state torque–speed characteristic, ``characteristic`` = 1 for an induction motor on
     a fixed supply (Kloss's formula) or 2 for a DC shunt motor at constant voltage (a straight
     line), optionally replaced by a PI speed controller (``speed_control``; an inverter-fed or
@@ -24,10 +24,10 @@ motor, ``J_4`` for the load) so that the gear model carries every inertia once.
 
     With the shaft speed held over a step (co-simulation), the characteristic demand is constant
     and the PI demand piecewise linear in time (at most three pieces: at the limit, linear, at
-    the limit), so :meth:`DriveStepper.step` advances the lag and the integrator *exactly*; the
+    the limit), so :meth:`DriveState.advance` advances the lag and the integrator *exactly*; the
     result does not depend on how a step is subdivided.
 
-:class:`LoadMachine` (parameters :data:`LOAD_PARAMETERS`)
+:class:`LoadTorque` (parameters :data:`LOAD_PARAMETERS`)
     A resisting torque with a constant part, a speed-dependent part and a periodic fluctuation:
 
     τ(t, ω) = −[(T_mean + T_fl(t))·sat(ω/ω_s) + k_lin·ω + k_quad·ω·|ω|]
@@ -45,15 +45,16 @@ switch ``speed_control`` has its own small :class:`Switch` record.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import ClassVar
 
-from .train import Parameter
+from .train import Parameter, with_parameter_fields
 
-__all__ = ["Switch", "DRIVE_PARAMETERS", "LOAD_PARAMETERS", "DriveMotor", "DriveStepper", "LoadMachine",
-           "LoadStepper", "KLOSS", "DC_SHUNT", "NO_FLUCTUATION", "SINE", "IMPACTS"]
+__all__ = ["Switch", "DRIVE_PARAMETERS", "LOAD_PARAMETERS", "ElectricDrive", "DriveState", "LoadTorque",
+           "LoadState", "KLOSS", "DC_SHUNT", "NO_FLUCTUATION", "SINE", "IMPACTS"]
 
-KLOSS, DC_SHUNT = 1, 2                 # DriveMotor.characteristic
-NO_FLUCTUATION, SINE, IMPACTS = 0, 1, 2   # LoadMachine.fluctuation
+KLOSS, DC_SHUNT = 1, 2                 # ElectricDrive.characteristic
+NO_FLUCTUATION, SINE, IMPACTS = 0, 1, 2   # LoadTorque.fluctuation
 
 _INF = math.inf
 
@@ -66,6 +67,8 @@ class Switch:
     default: bool
     description: str
     unit: str = ""
+    display_unit: str = ""
+    annotation = bool
 
     def range_text(self) -> str:
         return "true or false"
@@ -84,7 +87,8 @@ def _real(name, default, unit, description, minimum=-_INF, maximum=_INF, min_inc
     if minimum == -_INF:
         min_inclusive = False            # "(-inf, inf)": any finite number
     return Parameter(name, default, unit, description, minimum=minimum, maximum=maximum,
-                     min_inclusive=min_inclusive, max_inclusive=max_inclusive)
+                     min_inclusive=min_inclusive, max_inclusive=max_inclusive,
+                     display_unit="rpm" if unit == "rad/s" else "")
 
 
 _POS = dict(minimum=0.0, min_inclusive=False)
@@ -95,7 +99,7 @@ _NONNEG = dict(minimum=0.0, min_inclusive=True)
 # (equivalent inertia on the pinion ≈ 4.4e-3 kg·m²: crossover K_p/J ≈ 340 rad/s, integral corner
 # K_i/K_p ≈ 170 rad/s; a start from rest to 150 rad/s against the default load settles in ~30 ms).
 DRIVE_PARAMETERS: tuple = (
-    Parameter("characteristic", KLOSS, "1",
+    Parameter("characteristic", KLOSS, "",
               "torque-speed characteristic without speed control: 1 = induction motor on a fixed supply "
               "(Kloss formula), 2 = DC shunt motor at constant voltage (straight line)",
               minimum=1, maximum=2, min_inclusive=True, integer=True),
@@ -131,7 +135,7 @@ LOAD_PARAMETERS: tuple = (
           "square of the speed (fan or pump part)", **_NONNEG),
     _real("omega_smooth", 1.0, "rad/s", "speed below which the constant and fluctuating parts fade out "
           "linearly (regularised sign of the speed at standstill)", **_POS),
-    Parameter("fluctuation", IMPACTS, "1", "periodic fluctuation of the resisting torque: 0 = none, "
+    Parameter("fluctuation", IMPACTS, "", "periodic fluctuation of the resisting torque: 0 = none, "
               "1 = sine, 2 = half-sine impacts (crusher bites)", minimum=0, maximum=2, min_inclusive=True,
               integer=True),
     _real("T_fluct", 100.0, "N.m", "amplitude of the sine or height of the impacts", **_NONNEG),
@@ -140,20 +144,27 @@ LOAD_PARAMETERS: tuple = (
     _real("t_fluct_start", 0.0, "s", "time at which the fluctuation starts (phase origin)", **_NONNEG),
 )
 
-DRIVE_PARAMETER_BY_NAME = {p.name: p for p in DRIVE_PARAMETERS}
-LOAD_PARAMETER_BY_NAME = {p.name: p for p in LOAD_PARAMETERS}
+class _Machine:
+    """Validation, ``from_dict`` and ``as_dict`` over the class's parameter metadata ``parameters``."""
 
+    parameters: ClassVar[tuple] = ()
 
-def _validated(obj, by_name):
-    for f in fields(obj):
-        object.__setattr__(obj, f.name, by_name[f.name].check(getattr(obj, f.name)))
+    def __post_init__(self):
+        for p in self.parameters:
+            object.__setattr__(self, p.name, p.check(getattr(self, p.name)))
 
+    @classmethod
+    def from_dict(cls, values: dict):
+        """Build from a mapping of parameter names (unknown names raise ValueError)."""
+        known = [p.name for p in cls.parameters]
+        unknown = set(values) - set(known)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} parameter(s): {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(known)}")
+        return cls(**values)
 
-def _unknown(cls, values, by_name):
-    unknown = set(values) - set(by_name)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} parameter(s): {', '.join(sorted(unknown))}; "
-                         f"known: {', '.join(by_name)}")
+    def as_dict(self) -> dict:
+        return {p.name: getattr(self, p.name) for p in self.parameters}
 
 
 def _finite(name, x, unit):
@@ -171,36 +182,15 @@ def _clip(x, lim):
 # the drive
 # =================================================================================================
 @dataclass(frozen=True)
-class DriveMotor:
+@with_parameter_fields(DRIVE_PARAMETERS)
+class ElectricDrive(_Machine):
     """Electric drive: torque–speed characteristic or PI speed control, current limit, torque lag.
 
-    Immutable and validated like ``GearTrain``; ``stepper()`` gives the time-stepping state.
+    One field per entry of :data:`DRIVE_PARAMETERS`; immutable and validated like ``GearTrain``.
+    ``start()`` gives the time-stepping state.
     """
 
-    characteristic: int = KLOSS
-    omega_0: float = 2 * math.pi * 50 / 2
-    T_breakdown: float = 250.0
-    s_breakdown: float = 0.12
-    T_stall: float = 2200.0
-    T_max: float = 250.0
-    speed_control: bool = False
-    omega_ref: float = 150.0
-    K_p: float = 1.5
-    K_i: float = 250.0
-    T_e: float = 1e-3
-    tau_0: float = 0.0
-    tau_i_0: float = 0.0
-
-    def __post_init__(self):
-        _validated(self, DRIVE_PARAMETER_BY_NAME)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "DriveMotor":
-        _unknown(cls, values, DRIVE_PARAMETER_BY_NAME)
-        return cls(**values)
-
-    def as_dict(self) -> dict:
-        return {p.name: getattr(self, p.name) for p in DRIVE_PARAMETERS}
+    parameters = DRIVE_PARAMETERS
 
     # --- steady-state laws --------------------------------------------------------------------
     def characteristic_torque(self, omega: float) -> float:
@@ -223,22 +213,22 @@ class DriveMotor:
         s = self.s_breakdown * (q - math.sqrt(q * q - 1.0))
         return self.omega_0 * (1.0 - s)
 
-    def stepper(self) -> "DriveStepper":
+    def start(self) -> "DriveState":
         """Time-stepping state at t = 0: torque tau_0, controller integral tau_i_0."""
-        return DriveStepper(self)
+        return DriveState(self)
 
 
-class DriveStepper:
-    """State of a DriveMotor: torque τ (lag state), controller integral z, time.
+class DriveState:
+    """State of an ElectricDrive: torque τ (lag state), controller integral z, time.
 
-    ``step(h, omega)`` advances by h with the shaft speed held at omega (exact for that hold);
+    ``advance(h, omega)`` advances by h with the shaft speed held at omega (exact for that hold);
     ``torque(omega)`` is the output at the current time for the current speed (it depends on the
     speed only through the demand when ``T_e`` = 0, i.e. direct feed-through).
     """
 
-    def __init__(self, drive: DriveMotor):
-        if not isinstance(drive, DriveMotor):
-            raise TypeError("drive must be a fracgear.machines.DriveMotor")
+    def __init__(self, drive: ElectricDrive):
+        if not isinstance(drive, ElectricDrive):
+            raise TypeError("drive must be a fracgear.machines.ElectricDrive")
         self.drive = drive
         self.time = 0.0
         self.tau = float(drive.tau_0)        # lag state (N.m)
@@ -288,7 +278,7 @@ class DriveStepper:
         pieces.append((rem - t2, edge, 0.0))                   # reached the limit: held there
         return pieces, z
 
-    def step(self, h: float, omega: float) -> None:
+    def advance(self, h: float, omega: float) -> None:
         """Advance by h (s) with the shaft speed held at omega (rad/s); ValueError leaves the state."""
         h = float(h)
         if not 0.0 < h < math.inf:
@@ -313,7 +303,7 @@ class DriveStepper:
 
     def set_state(self, state: dict) -> None:
         if state.get("parameters") != self.drive.as_dict():
-            raise ValueError("the state was saved by a DriveMotor with different parameters")
+            raise ValueError("the state was saved by an ElectricDrive with different parameters")
         time, tau, z = float(state["time"]), float(state["tau"]), float(state["z"])
         self.time, self.tau, self.z = time, tau, z
 
@@ -322,32 +312,20 @@ class DriveStepper:
 # the load
 # =================================================================================================
 @dataclass(frozen=True)
-class LoadMachine:
-    """Driven machine: constant + speed-dependent resisting torque with a periodic fluctuation."""
+@with_parameter_fields(LOAD_PARAMETERS)
+class LoadTorque(_Machine):
+    """Driven machine: constant + speed-dependent resisting torque with a periodic fluctuation.
 
-    T_mean: float = 300.0
-    k_linear: float = 0.0
-    k_quadratic: float = 0.25
-    omega_smooth: float = 1.0
-    fluctuation: int = IMPACTS
-    T_fluct: float = 100.0
-    f_fluct: float = 20.0
-    impact_duration: float = 5e-3
-    t_fluct_start: float = 0.0
+    One field per entry of :data:`LOAD_PARAMETERS`; ``start()`` gives the time keeping state.
+    """
+
+    parameters = LOAD_PARAMETERS
 
     def __post_init__(self):
-        _validated(self, LOAD_PARAMETER_BY_NAME)
+        super().__post_init__()
         if self.fluctuation == IMPACTS and self.impact_duration * self.f_fluct > 1.0 + 1e-12:
             raise ValueError(f"impact_duration = {self.impact_duration!r} is out of range; valid range "
                              f"(0, 1/f_fluct] = (0, {1.0 / self.f_fluct:g}] s (impacts may not overlap)")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "LoadMachine":
-        _unknown(cls, values, LOAD_PARAMETER_BY_NAME)
-        return cls(**values)
-
-    def as_dict(self) -> dict:
-        return {p.name: getattr(self, p.name) for p in LOAD_PARAMETERS}
 
     def fluctuation_torque(self, t: float) -> float:
         """T_fl(t) (N·m, resisting when positive)."""
@@ -380,23 +358,24 @@ class LoadMachine:
         sat = max(-1.0, min(1.0, omega / self.omega_smooth))
         return (self.T_mean + mean_fl) * sat + self.k_linear * omega + self.k_quadratic * omega * abs(omega)
 
-    def stepper(self) -> "LoadStepper":
-        return LoadStepper(self)
+    def start(self) -> "LoadState":
+        return LoadState(self)
 
 
-class LoadStepper:
-    """Time keeping for a LoadMachine (the load has no other state): step(h), torque(omega)."""
+class LoadState:
+    """Time keeping for a LoadTorque (the load has no other state): advance(h, omega), torque(omega)."""
 
-    def __init__(self, load: LoadMachine):
-        if not isinstance(load, LoadMachine):
-            raise TypeError("load must be a fracgear.machines.LoadMachine")
+    def __init__(self, load: LoadTorque):
+        if not isinstance(load, LoadTorque):
+            raise TypeError("load must be a fracgear.machines.LoadTorque")
         self.load = load
         self.time = 0.0
 
     def torque(self, omega: float) -> float:
         return self.load.torque(self.time, omega)
 
-    def step(self, h: float, omega: float) -> None:
+    def advance(self, h: float, omega: float) -> None:
+        """Advance by h (s); omega (rad/s) must be finite (the load has no state besides the time)."""
         h = float(h)
         if not 0.0 < h < math.inf:
             raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
@@ -408,5 +387,5 @@ class LoadStepper:
 
     def set_state(self, state: dict) -> None:
         if state.get("parameters") != self.load.as_dict():
-            raise ValueError("the state was saved by a LoadMachine with different parameters")
+            raise ValueError("the state was saved by a LoadTorque with different parameters")
         self.time = float(state["time"])

@@ -1,0 +1,88 @@
+"""What differs between FMI 2.0 and FMI 3.0, in one small object per version.
+
+A :class:`Binding` says how a model's variable table maps onto one FMI version and onto the
+pythonfmu package that exports it: the value-reference offset and the independent variable, the
+XML type names and the few modelDescription attributes that differ, the status enum used for
+logging, the result doStep returns, and where a failure can be reported (see docs/fmu.md,
+"Error contract"). pythonfmu is imported only when a slave runs, so the modelDescription writer
+works without it (the native FMU's builder uses it too).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Optional
+
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class Binding:
+    """One FMI version.
+
+    vr_offset: value reference of the first variable of the table; time_vr: value reference of the
+    independent variable ``time`` (None: FMI 2.0 lists none); types: XML element of each kind;
+    token: name of the root attribute holding the GUID; capabilities: the CoSimulation flags in
+    the order pythonfmu writes them; printf_logger: the importer's logger formats messages
+    printf-style (FMI 2.0: "%" must be escaped); fails_at_initialisation: an invalid parameter set
+    makes exitInitializationMode fail (FMI 2.0, see :data:`FMI2`) instead of the first doStep.
+    """
+
+    version: str
+    vr_offset: int
+    time_vr: Optional[int]
+    types: dict
+    token: str
+    capabilities: tuple[str, ...]
+    printf_logger: bool
+    fails_at_initialisation: bool
+    pythonfmu: str                      # the exporting package (status enum, step result, version)
+
+    def status(self, level: int) -> Any:
+        """pythonfmu's status enum member for `level` (OK ... FATAL)."""
+        enum = "Fmi2Status" if self.version == "2.0" else "Fmi3Status"
+        module = "pythonfmu.enums" if self.version == "2.0" else "pythonfmu3"
+        return getattr(importlib.import_module(module), enum)(level)
+
+    def step_result(self, level: int) -> Any:
+        """The value do_step returns for status `level` (OK, DISCARD or ERROR)."""
+        if self.version == "2.0":
+            return level == OK          # pythonfmu 0.7.0: True -> fmi2OK, False -> fmi2Discard
+        from pythonfmu3.fmi3slave import Fmi3StepResult
+        return Fmi3StepResult(status=self.status(level))
+
+    def generation_tool(self) -> str:
+        """The generationTool pythonfmu itself writes, e.g. "PythonFMU 0.7.0"."""
+        version = importlib.import_module(f"{self.pythonfmu}._version").__version__
+        return f"{'PythonFMU' if self.version == '2.0' else 'PythonFMU3'} {version}"
+
+    @property
+    def failing_call(self) -> str:
+        """The call that fails when the parameter set is invalid (for messages)."""
+        return "exitInitializationMode" if self.fails_at_initialisation else "the first doStep"
+
+
+# FMI 2.0 through pythonfmu 0.7.0, whose doStep can only return OK or Discard and then answers
+# fmi2Terminated = true: an importer (fmpy) takes that for the normal end of the simulation. An
+# exception in exitInitializationMode is its only non-zero failure (fmi2Fatal; the instance stays
+# alive), so an invalid parameter set is reported there. The logger passes messages only with
+# debug logging on; the slave also writes Error messages to stderr (see Slave.log).
+FMI2 = Binding(
+    version="2.0", vr_offset=0, time_vr=None, token="guid", printf_logger=True, fails_at_initialisation=True,
+    types={"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"},
+    capabilities=("needsExecutionTool", "canHandleVariableCommunicationStepSize", "canInterpolateInputs",
+                  "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUstate", "canSerializeFMUstate",
+                  "modelIdentifier", "canNotUseMemoryManagementFunctions"),
+    pythonfmu="pythonfmu")
+
+# FMI 3.0 through pythonfmu3, which passes doStep's status through (fmi3Discard, fmi3Error) and
+# forwards Warning and Error messages to the importer also with debug logging off.
+FMI3 = Binding(
+    version="3.0", vr_offset=1, time_vr=0, token="instantiationToken", printf_logger=False,
+    fails_at_initialisation=False,
+    types={"real": "Float64", "integer": "Int32", "boolean": "Boolean", "string": "String"},
+    capabilities=("needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUState",
+                  "canSerializeFMUState", "modelIdentifier", "canHandleVariableCommunicationStepSize"),
+    pythonfmu="pythonfmu3")
+
+BINDINGS = {b.version: b for b in (FMI2, FMI3)}

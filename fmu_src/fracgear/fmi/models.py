@@ -1,0 +1,226 @@
+"""The model specs of the FMUs: what the shared slave needs to know about each model.
+
+A :class:`ModelSpec` holds a model's variable table (made from the library's parameter metadata),
+how to gather its settings into one frozen value, how to start, step and read the model, and
+whether its outputs depend directly on its inputs. :data:`GEAR` (GearTransmission, FMI 2.0 and
+3.0), :data:`DRIVE` (DriveMotor) and :data:`LOAD` (LoadMachine) are the three models; the FMI
+plumbing that serves all of them is :class:`fracgear.fmi.slave.Slave`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ..machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque, Switch
+from ..steppers import OUTPUT_NAMES, SOLVERS, make_stepper
+from ..train import PARAMETERS, GearTrain, Parameter
+from .variables import Choice, Var, check_table, parameter_variable
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a model is started from: ``model`` (what the stepper is built for: parameters,
+    solver, tolerance; a stepper state can only be restored into an equal one) and ``initial``
+    (initial conditions)."""
+
+    model: tuple
+    initial: tuple = ()
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model behind an FMU.
+
+    ``settings(values)`` -> :class:`Settings` from the parameter values (a dict by name) and the
+    inputs (``values["inputs"]``, a tuple); ``start(settings, t0)`` -> the model's time-stepping
+    state object (ValueError when the settings are unusable), which has ``get_state()`` /
+    ``set_state()``; ``step(state, t, h, inputs)`` advances it from t by h (ValueError: rejected,
+    state unchanged); ``outputs(state, inputs)`` -> list of output values.
+    """
+
+    name: str
+    description: str
+    variables: tuple[Var, ...]
+    settings: Callable[[dict], Settings]
+    start: Callable[[Settings, float], Any]
+    step: Callable[[Any, float, float, list], None]
+    outputs: Callable[[Any, list], list]
+    feedthrough: bool                  # outputs depend directly on the current inputs
+    stop_time: float
+    step_size: float
+    start_time: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "variables", check_table(self.variables))
+
+    def role(self, role: str) -> tuple[Var, ...]:
+        return tuple(v for v in self.variables if v.role == role)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.role("parameter"))
+
+
+# =================================================================================================
+# the gear
+# =================================================================================================
+GEAR_DESCRIPTION = ("Two-stage spur gear transmission with fractional Kelvin-Voigt tooth coupling "
+                    "(Hedrih & Nikolic-Stanojevic 2010, corrected): torque inputs, angle/speed/"
+                    "mesh deflection/tooth force outputs")
+SOLVER_TEXT = {
+    "memory": "exact stepping of a sum-of-exponentials kernel, any step",
+    "modal": "the paper's modal series, needs proportional coupling",
+    "reference": "full-history Newmark scheme, constant step",
+}
+TOLERANCE = Parameter("tolerance", 1e-6, "1", "target relative accuracy of the memory solver's fractional kernel",
+                      minimum=1e-12, maximum=1e-2, min_inclusive=True)
+QUASI_STATIC = Switch("start_quasi_static", False,
+                      "start in the quasi-static state of the initial torques (mesh deflections balancing "
+                      "them, no start-up transient) on top of the initial angles")
+SHAFTS = (("in", "pinion shaft (gear 1)"), ("mid", "intermediate shaft (gears 2 and 3)"),
+          ("out", "output shaft (gear 4)"))
+INITIAL_ANGLES = tuple(
+    Parameter(f"theta_{key}_0", 0.0, "rad", f"initial angle of the {shaft}, positive in its running direction",
+              minimum=-math.inf) for key, shaft in SHAFTS)
+INITIAL_SPEEDS = tuple(
+    Parameter(f"omega_{key}_0", 0.0, "rad/s", f"initial angular speed of the {shaft}, positive in its running "
+              "direction", minimum=-math.inf, display_unit="rpm") for key, shaft in SHAFTS)
+TORQUES = (
+    Var("tau_in", "real", "input", "driving torque on the pinion shaft, positive in its running direction",
+        unit="N.m", start=0.0, index=0),
+    Var("tau_mid", "real", "input", "external torque on the intermediate shaft (normally 0), positive in its "
+        "running direction", unit="N.m", start=0.0, index=1),
+    Var("tau_out", "real", "input", "external torque on the output shaft, positive in its running direction "
+        "(a resisting load is negative)", unit="N.m", start=0.0, index=2),
+)
+_GEAR_OUTPUTS = {
+    "theta_in": ("angle of the pinion shaft, positive in its running direction", "rad", None),
+    "theta_mid": ("angle of the intermediate shaft, positive in its running direction", "rad", None),
+    "theta_out": ("angle of the output shaft, positive in its running direction", "rad", None),
+    "omega_in": ("angular speed of the pinion shaft", "rad/s", "rpm"),
+    "omega_mid": ("angular speed of the intermediate shaft", "rad/s", "rpm"),
+    "omega_out": ("angular speed of the output shaft", "rad/s", "rpm"),
+    "delta_1": ("stage 1 mesh deflection along the line of action, r_1*theta_in - r_2*theta_mid "
+                "(positive when the pinion leads)", "m", None),
+    "delta_2": ("stage 2 mesh deflection along the line of action, r_3*theta_mid - r_4*theta_out "
+                "(positive when the intermediate shaft leads)", "m", None),
+    "F_mesh_1": ("stage 1 tooth force c_1*delta_1 + c_alpha_1*D^alpha_1 delta_1 "
+                 "(positive when it resists the pinion and drives the intermediate shaft)", "N", None),
+    "F_mesh_2": ("stage 2 tooth force c_2*delta_2 + c_alpha_2*D^alpha_2 delta_2 "
+                 "(positive when it resists the intermediate shaft and drives the output shaft)", "N", None),
+}
+
+
+def solver_choice(solvers=SOLVERS) -> Choice:
+    """The ``solver`` setting offering `solvers` (a native FMU may offer only "memory")."""
+    unknown = set(solvers) - set(SOLVERS)
+    if unknown or not solvers:
+        raise ValueError(f"solvers {solvers!r}: valid values are {', '.join(SOLVERS)}")
+    text = "; ".join(f"{s!r}: {SOLVER_TEXT[s]}" for s in solvers)
+    return Choice("solver", solvers[0], tuple(solvers),
+                  f"solver: {', '.join(repr(s) for s in solvers)} ({text})")
+
+
+def gear_variables(solvers=SOLVERS) -> tuple[Var, ...]:
+    """The gear's variable table, in value-reference order: the gear parameters, the settings
+    (solver, tolerance, initial angles and speeds, quasi-static start), the torque inputs and the
+    outputs."""
+    settings = (*PARAMETERS, solver_choice(solvers), TOLERANCE, *INITIAL_ANGLES, *INITIAL_SPEEDS, QUASI_STATIC)
+    outputs = tuple(Var(name, "real", "output", d, unit=unit, display_unit=du, index=i)
+                    for i, (name, (d, unit, du)) in enumerate((n, _GEAR_OUTPUTS[n]) for n in OUTPUT_NAMES))
+    return check_table((*map(parameter_variable, settings), *TORQUES, *outputs))
+
+
+def _gear_settings(values: dict) -> Settings:
+    inputs = values["inputs"]
+    qs = bool(values["start_quasi_static"])
+    model = (tuple(values[p.name] for p in PARAMETERS), values["solver"], values["tolerance"])
+    initial = (tuple(values[p.name] for p in INITIAL_ANGLES), tuple(values[p.name] for p in INITIAL_SPEEDS),
+               tuple(inputs) if qs else None)
+    return Settings(model, initial)
+
+
+def _gear_start(settings: Settings, t0: float):
+    gear, solver, tolerance = settings.model
+    theta0, omega0, qs_tau = settings.initial
+    if qs_tau is not None and not all(map(math.isfinite, qs_tau)):
+        raise ValueError("start_quasi_static = true needs finite initial torques; got "
+                         + ", ".join(f"{v.name} = {float(t)!r}" for v, t in zip(TORQUES, qs_tau)))
+    try:   # every value is in range (checked before): a failure here is numerical
+        train = GearTrain(**dict(zip((p.name for p in PARAMETERS), gear)))
+    except ValueError as e:
+        raise ValueError(f"the parameter set is numerically unusable ({e}); check the magnitudes "
+                         "of J_*, m_*, c_* and c_alpha_*") from None
+    if not (np.all(np.isfinite(train.modal_omega2)) and np.all(np.isfinite(train.mode_shapes))):
+        raise ValueError("the parameter set is numerically unusable (natural frequencies "
+                         f"{train.natural_frequencies().tolist()!r} Hz)")
+    if solver == "modal" and not train.is_proportional:
+        k = train.c_alphas / train.stiffnesses
+        raise ValueError(
+            "solver = 'modal' needs proportional coupling (alpha_1 == alpha_2 and c_alpha_1/c_1 == "
+            f"c_alpha_2/c_2), got alpha_1 = {train.alpha_1!r}, alpha_2 = {train.alpha_2!r}, c_alpha_1/c_1 = "
+            f"{k[0]:.6g}, c_alpha_2/c_2 = {k[1]:.6g}; use solver = 'memory' for this parameter set")
+    stepper = make_stepper(train, solver, tolerance=tolerance, theta0=theta0, omega0=omega0,
+                           quasi_static_tau=None if qs_tau is None else np.array(qs_tau))
+    if not np.all(np.isfinite(stepper.outputs)):
+        raise ValueError("the initial state is not finite (initial conditions too large for this parameter set)")
+    return stepper
+
+
+def _gear_step(stepper, t: float, h: float, inputs: list) -> None:
+    stepper.step(h, inputs)
+
+
+GEAR = ModelSpec(
+    name="GearTransmission", description=GEAR_DESCRIPTION, variables=gear_variables(),
+    settings=_gear_settings, start=_gear_start, step=_gear_step,
+    outputs=lambda stepper, inputs: stepper.outputs.tolist(),
+    feedthrough=False,                 # the outputs are states of the train
+    stop_time=0.01,                    # s: a load step at 1 ms has rung out (modes at 5.6 and 10.5 kHz)
+    step_size=1e-5,                    # s: ~10 samples per period of the fastest mode
+)
+
+
+# =================================================================================================
+# the machines: one input (the shaft speed), one output (the torque on that shaft)
+# =================================================================================================
+OMEGA = Var("omega", "real", "input", "angular speed of the shaft the machine sits on, positive in its "
+            "running direction", unit="rad/s", start=0.0, display_unit="rpm", index=0)
+
+
+def _machine_spec(name: str, description: str, cls, tau_text: str) -> ModelSpec:
+    names = tuple(p.name for p in cls.parameters)
+
+    def start(settings: Settings, t0: float):
+        state = cls(**dict(zip(names, settings.model))).start()
+        state.time = t0
+        return state
+
+    def step(state, t: float, h: float, inputs: list) -> None:
+        state.advance(h, inputs[0])
+        state.time = t + h             # the importer's clock, exactly
+
+    return ModelSpec(
+        name=name, description=description,
+        variables=(*map(parameter_variable, cls.parameters), OMEGA,
+                   Var("tau", "real", "output", tau_text, unit="N.m", index=0)),
+        settings=lambda values: Settings(tuple(values[n] for n in names)),
+        start=start, step=step, outputs=lambda state, inputs: [state.torque(inputs[0])],
+        feedthrough=True, stop_time=0.1, step_size=1e-5)
+
+
+DRIVE = _machine_spec(
+    "DriveMotor",
+    "Electric drive for the gear train: induction motor (Kloss characteristic) or DC shunt motor, optional PI "
+    "speed controller, torque limit and torque lag; input shaft speed, output shaft torque",
+    ElectricDrive, "torque of the drive on its shaft, positive in the running direction (driving)")
+LOAD = _machine_spec(
+    "LoadMachine",
+    "Driven machine for the gear train: constant, linear and quadratic speed-dependent resisting torque with a "
+    "sine or impact (crusher) fluctuation; input shaft speed, output shaft torque (negative when resisting)",
+    LoadTorque, "torque of the load on its shaft, positive in the running direction (a resisting load is negative)")
+
+MODELS = {spec.name: spec for spec in (GEAR, DRIVE, LOAD)}

@@ -1,0 +1,72 @@
+"""Runs of the built FMUs in a fresh process, for tests/test_reliability_fmu.py.
+
+    python tests/fmu_runs.py separate '{"fmi2": "X.fmu", "fmi3": "Y.fmu"}'
+    python tests/fmu_runs.py continue jobs.json
+
+``separate``: each configuration of :data:`CONFIGS` one after the other (each instance freed
+before the next is created); ``continue``: each job restores a serialised FMU state into a fresh
+instance and continues. Prints one line "@@" + JSON and exits normally.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+def torque(k, seed):
+    """A torque history that changes every step (so the solver memory matters)."""
+    return 100.0 + 30.0 * math.sin(0.7 * k + seed) + 5.0 * math.cos(3.1 * k * (seed + 1))
+
+
+# Five configurations: FMI 2.0 and 3.0, all solvers, different parameters and step sizes.
+CONFIGS = [
+    dict(kind="fmi2", values={}, h=1e-5, seed=0),
+    dict(kind="fmi2", values={"J_1": 0.003, "alpha_1": 0.3, "tolerance": 1e-8}, h=1e-5, seed=1),
+    dict(kind="fmi2", values={"solver": "reference", "alpha_2": 0.7}, h=1e-5, seed=2),
+    dict(kind="fmi3", values={"solver": "modal", "c_alpha_1": 1e6, "c_alpha_2": 1e6}, h=1e-5, seed=3),
+    dict(kind="fmi3", values={"start_quasi_static": True, "tau_in": 80.0, "z_4": 70}, h=2e-5, seed=4),
+]
+N_STEPS = 40
+
+
+def separate(paths: dict) -> list:
+    from fracgear.fmpy_driver import Instance
+    out = []
+    for c in CONFIGS:
+        g = Instance(paths[c["kind"]], name="separate")
+        g.initialize(**c["values"])
+        rows = []
+        for k in range(N_STEPS):
+            g.set(tau_in=torque(k, c["seed"]), tau_out=-258.4)
+            rows.append([float(x) for x in g.step(c["h"])])
+        g.close()
+        out.append(rows)
+    return out
+
+
+def continue_jobs(jobs: list) -> list:
+    from fracgear.fmpy_driver import Instance
+    out = []
+    for job in jobs:
+        g = Instance(job["path"], name="fresh")
+        if job["init"] is not None:         # an instance initialised with other parameters
+            g.initialize(**job["init"])
+        g.restore(g.deserialize(bytes.fromhex(job["state"])), time=job["time"])
+        rows = []
+        for k in range(job["k0"], job["k0"] + job["n"]):
+            g.set(tau_in=torque(k, 1), tau_out=-258.4)
+            rows.append([float(x) for x in g.step(job["h"])])
+        bad = [m for m in g.messages if m[0] > 1]
+        g.close()
+        out.append({"rows": rows, "bad": bad})
+    return out
+
+
+if __name__ == "__main__":
+    what, arg = sys.argv[1:3]
+    if what == "separate":
+        result = separate(json.loads(arg))
+    else:
+        with open(arg, encoding="utf-8") as f:
+            result = continue_jobs(json.load(f))
+    print("@@" + json.dumps(result), flush=True)
