@@ -21,14 +21,16 @@ writes the CSV exactly (shortest round-trip floats), and groups/pivots/plots swe
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
 import numbers
 import os
 import re
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Mapping, Optional, Sequence
 
@@ -256,8 +258,20 @@ def run_one(run: dict, settings: _Settings) -> dict:
     return row
 
 
-def _run_batch_on_worker(batch: list[dict], settings: _Settings) -> list[dict]:
+def _local_fmu(data: bytes) -> str:
+    """The FMU sent to this worker, as a file in its temporary folder (written once per content)."""
+    path = Path(tempfile.gettempdir()) / f"fracgear-sweep-{hashlib.sha256(data).hexdigest()[:16]}.fmu"
+    if not path.exists():
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    return str(path)
+
+
+def _run_batch_on_worker(batch: list[dict], settings: _Settings, fmu_data: Optional[bytes] = None) -> list[dict]:
     _one_blas_thread()
+    if fmu_data is not None:
+        settings = replace(settings, fmu=_local_fmu(fmu_data))
     return [run_one(run, settings) for run in batch]
 
 
@@ -291,7 +305,9 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
             client = Client(scheduler) if own_client else scheduler
         try:
             batches = [todo[k:k + batch] for k in range(0, len(todo), batch)]
-            futures = client.map(_run_batch_on_worker, batches, settings=settings, pure=False)
+            # the FMU goes to every worker once (no shared file system needed), not with each task
+            fmu_data = client.scatter(Path(settings.fmu).read_bytes(), broadcast=True) if settings.fmu else None
+            futures = client.map(_run_batch_on_worker, batches, settings=settings, fmu_data=fmu_data, pure=False)
             runs_of = {f.key: runs for f, runs in zip(futures, batches)}
             try:
                 for fut in as_completed(futures):
