@@ -1,0 +1,315 @@
+/* A minimal FMI co-simulation importer for the tests and the benchmark (no Python in its process).
+ *
+ *   native_host run   2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
+ *   native_host state 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
+ *   native_host bench 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
+ *
+ * dlopens BINARY, instantiates it (FMI 2.0 or 3.0 co-simulation), sets the Real/Float64 parameters
+ * VR=VALUE, initialises and makes N communication steps as fmpy's simulate_fmu does: t_k = k DT,
+ * step t_{k+1} - t_k, the torques (value references VR_TAU0 .. VR_TAU0 + 2) set before every step.
+ * run:   prints t and the 10 outputs (value references VR_OUT0 ..) after every step, %.17g.
+ * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, restores the
+ *        state in a fresh instance and replays; prints "identical" when the replay is bit for bit.
+ * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out).
+ * Exit status 0 on success; FMI errors print the failing call and exit 1.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "fmi2Functions.h"
+#include "fmi3Functions.h"
+
+#define MAX_PARAMS 64
+
+typedef struct {
+    int version;
+    void *lib;
+    void *inst;
+    const char *token;
+    /* FMI 2.0 */
+    fmi2InstantiateTYPE *i2;
+    fmi2FreeInstanceTYPE *free2;
+    fmi2SetupExperimentTYPE *setup2;
+    fmi2EnterInitializationModeTYPE *enter2;
+    fmi2ExitInitializationModeTYPE *exit2;
+    fmi2SetRealTYPE *set2;
+    fmi2GetRealTYPE *get2;
+    fmi2DoStepTYPE *step2;
+    fmi2GetFMUstateTYPE *gets2;
+    fmi2SetFMUstateTYPE *sets2;
+    fmi2FreeFMUstateTYPE *frees2;
+    fmi2SerializedFMUstateSizeTYPE *size2;
+    fmi2SerializeFMUstateTYPE *ser2;
+    fmi2DeSerializeFMUstateTYPE *deser2;
+    fmi2TerminateTYPE *term2;
+    /* FMI 3.0 */
+    fmi3InstantiateCoSimulationTYPE *i3;
+    fmi3FreeInstanceTYPE *free3;
+    fmi3EnterInitializationModeTYPE *enter3;
+    fmi3ExitInitializationModeTYPE *exit3;
+    fmi3SetFloat64TYPE *set3;
+    fmi3GetFloat64TYPE *get3;
+    fmi3DoStepTYPE *step3;
+    fmi3GetFMUStateTYPE *gets3;
+    fmi3SetFMUStateTYPE *sets3;
+    fmi3FreeFMUStateTYPE *frees3;
+    fmi3SerializedFMUStateSizeTYPE *size3;
+    fmi3SerializeFMUStateTYPE *ser3;
+    fmi3DeserializeFMUStateTYPE *deser3;
+    fmi3TerminateTYPE *term3;
+} Fmu;
+
+static void die(const char *what)
+{
+    fprintf(stderr, "native_host: %s failed\n", what);
+    exit(1);
+}
+
+static void *sym(void *lib, const char *name)
+{
+    void *p = dlsym(lib, name);
+    if (!p) {
+        fprintf(stderr, "native_host: symbol %s missing\n", name);
+        exit(1);
+    }
+    return p;
+}
+
+static void logger2(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                    fmi2String message, ...)
+{
+    (void)env;
+    fprintf(stderr, "[%s %d %s] %s\n", name, (int)status, category, message);
+}
+
+static void logger3(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
+{
+    (void)env;
+    fprintf(stderr, "[%d %s] %s\n", (int)status, category, message);
+}
+
+static const fmi2CallbackFunctions callbacks2 = {logger2, calloc, free, NULL, NULL};
+
+static void load(Fmu *f, int version, const char *path, const char *token)
+{
+    memset(f, 0, sizeof *f);
+    f->version = version;
+    f->token = token;
+    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!f->lib) {
+        fprintf(stderr, "native_host: %s\n", dlerror());
+        exit(1);
+    }
+#define S(field, name) *(void **)(&f->field) = sym(f->lib, name)
+    if (version == 2) {
+        S(i2, "fmi2Instantiate"); S(free2, "fmi2FreeInstance"); S(setup2, "fmi2SetupExperiment");
+        S(enter2, "fmi2EnterInitializationMode"); S(exit2, "fmi2ExitInitializationMode");
+        S(set2, "fmi2SetReal"); S(get2, "fmi2GetReal"); S(step2, "fmi2DoStep");
+        S(gets2, "fmi2GetFMUstate"); S(sets2, "fmi2SetFMUstate"); S(frees2, "fmi2FreeFMUstate");
+        S(size2, "fmi2SerializedFMUstateSize"); S(ser2, "fmi2SerializeFMUstate");
+        S(deser2, "fmi2DeSerializeFMUstate"); S(term2, "fmi2Terminate");
+    } else {
+        S(i3, "fmi3InstantiateCoSimulation"); S(free3, "fmi3FreeInstance");
+        S(enter3, "fmi3EnterInitializationMode"); S(exit3, "fmi3ExitInitializationMode");
+        S(set3, "fmi3SetFloat64"); S(get3, "fmi3GetFloat64"); S(step3, "fmi3DoStep");
+        S(gets3, "fmi3GetFMUState"); S(sets3, "fmi3SetFMUState"); S(frees3, "fmi3FreeFMUState");
+        S(size3, "fmi3SerializedFMUStateSize"); S(ser3, "fmi3SerializeFMUState");
+        S(deser3, "fmi3DeserializeFMUState"); S(term3, "fmi3Terminate");
+    }
+#undef S
+}
+
+static void instantiate(Fmu *f)
+{
+    if (f->version == 2)
+        f->inst = f->i2("gear", fmi2CoSimulation, f->token, "", &callbacks2, fmi2False, fmi2False);
+    else
+        f->inst = f->i3("gear", f->token, "", fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger3, NULL);
+    if (!f->inst)
+        die("instantiate");
+}
+
+static void set_real(Fmu *f, unsigned vr, double x)
+{
+    int bad = f->version == 2 ? f->set2(f->inst, &vr, 1, &x) != fmi2OK : f->set3(f->inst, &vr, 1, &x, 1) != fmi3OK;
+    if (bad)
+        die("setReal");
+}
+
+static void initialise(Fmu *f, int np, const unsigned *pvr, const double *pval, const double *tau, unsigned vr_tau)
+{
+    int i;
+    if (f->version == 2 && (f->setup2(f->inst, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK
+                            || f->enter2(f->inst) != fmi2OK))
+        die("enterInitializationMode");
+    if (f->version == 3 && f->enter3(f->inst, fmi3False, 0.0, 0.0, fmi3False, 0.0) != fmi3OK)
+        die("enterInitializationMode");
+    for (i = 0; i < np; i++)
+        set_real(f, pvr[i], pval[i]);
+    for (i = 0; i < 3; i++)
+        set_real(f, vr_tau + (unsigned)i, tau[i]);
+    if (f->version == 2 ? f->exit2(f->inst) != fmi2OK : f->exit3(f->inst) != fmi3OK)
+        die("exitInitializationMode");
+}
+
+/* one set + doStep + get */
+static void step(Fmu *f, double t, double h, unsigned vr_tau, const double *tau, unsigned vr_out, double *out)
+{
+    static const unsigned off[10] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9};
+    unsigned vin[3], vout[10];
+    int i;
+    fmi3Boolean ev, term, early;
+    fmi3Float64 last;
+    for (i = 0; i < 3; i++)
+        vin[i] = vr_tau + (unsigned)i;
+    for (i = 0; i < 10; i++)
+        vout[i] = vr_out + off[i];
+    if (f->version == 2) {
+        if (f->set2(f->inst, vin, 3, tau) != fmi2OK || f->step2(f->inst, t, h, fmi2True) != fmi2OK
+            || f->get2(f->inst, vout, 10, out) != fmi2OK)
+            die("set/doStep/get");
+    } else {
+        if (f->set3(f->inst, vin, 3, tau, 3) != fmi3OK
+            || f->step3(f->inst, t, h, fmi3True, &ev, &term, &early, &last) != fmi3OK
+            || f->get3(f->inst, vout, 10, out, 10) != fmi3OK)
+            die("set/doStep/get");
+    }
+}
+
+static void release(Fmu *f)
+{
+    if (f->version == 2) {
+        f->term2(f->inst);
+        f->free2(f->inst);
+    } else {
+        f->term3(f->inst);
+        f->free3(f->inst);
+    }
+    f->inst = NULL;
+}
+
+/* serialise the current FMU state into a malloc'ed buffer */
+static unsigned char *save(Fmu *f, size_t *size)
+{
+    unsigned char *buf;
+    if (f->version == 2) {
+        fmi2FMUstate s = NULL;
+        if (f->gets2(f->inst, &s) != fmi2OK || f->size2(f->inst, s, size) != fmi2OK)
+            die("getFMUstate");
+        buf = (unsigned char *)malloc(*size);
+        if (!buf || f->ser2(f->inst, s, (fmi2Byte *)buf, *size) != fmi2OK)
+            die("serializeFMUstate");
+        f->frees2(f->inst, &s);
+    } else {
+        fmi3FMUState s = NULL;
+        if (f->gets3(f->inst, &s) != fmi3OK || f->size3(f->inst, s, size) != fmi3OK)
+            die("getFMUState");
+        buf = (unsigned char *)malloc(*size);
+        if (!buf || f->ser3(f->inst, s, buf, *size) != fmi3OK)
+            die("serializeFMUState");
+        f->frees3(f->inst, &s);
+    }
+    return buf;
+}
+
+static void restore(Fmu *f, const unsigned char *buf, size_t size)
+{
+    if (f->version == 2) {
+        fmi2FMUstate s = NULL;
+        if (f->deser2(f->inst, (const fmi2Byte *)buf, size, &s) != fmi2OK || f->sets2(f->inst, s) != fmi2OK)
+            die("setFMUstate");
+        f->frees2(f->inst, &s);
+    } else {
+        fmi3FMUState s = NULL;
+        if (f->deser3(f->inst, buf, size, &s) != fmi3OK || f->sets3(f->inst, s) != fmi3OK)
+            die("setFMUState");
+        f->frees3(f->inst, &s);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    Fmu f;
+    unsigned pvr[MAX_PARAMS], vr_tau, vr_out;
+    double pval[MAX_PARAMS], tau[3], dt, out[10];
+    int np = 0, n, k, i;
+    const char *mode;
+    if (argc < 12) {
+        fprintf(stderr, "usage: native_host run|state|bench 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]\n");
+        return 2;
+    }
+    mode = argv[1];
+    n = atoi(argv[5]);
+    dt = strtod(argv[6], NULL);
+    vr_tau = (unsigned)atoi(argv[7]);
+    vr_out = (unsigned)atoi(argv[8]);
+    for (i = 0; i < 3; i++)
+        tau[i] = strtod(argv[9 + i], NULL);
+    for (i = 12; i < argc && np < MAX_PARAMS; i++) {
+        char *eq = strchr(argv[i], '=');
+        if (!eq)
+            return 2;
+        pvr[np] = (unsigned)atoi(argv[i]);
+        pval[np++] = strtod(eq + 1, NULL);
+    }
+    load(&f, atoi(argv[2]), argv[3], argv[4]);
+    instantiate(&f);
+    initialise(&f, np, pvr, pval, tau, vr_tau);
+    if (strcmp(mode, "run") == 0) {
+        for (k = 0; k < n; k++) {
+            double t = k * dt, t1 = (k + 1) * dt;
+            step(&f, t, t1 - t, vr_tau, tau, vr_out, out);
+            printf("%.17g", t1);
+            for (i = 0; i < 10; i++)
+                printf(",%.17g", out[i]);
+            printf("\n");
+        }
+    } else if (strcmp(mode, "state") == 0) {
+        static double first[100000][10];
+        unsigned char *buf;
+        size_t size;
+        int half = n / 2, same = 1;
+        if (n > 100000)
+            return 2;
+        for (k = 0; k < half; k++)
+            step(&f, k * dt, (k + 1) * dt - k * dt, vr_tau, tau, vr_out, out);
+        buf = save(&f, &size);
+        for (k = half; k < n; k++)
+            step(&f, k * dt, (k + 1) * dt - k * dt, vr_tau, tau, vr_out, first[k]);
+        release(&f);
+        instantiate(&f);
+        restore(&f, buf, size);
+        for (k = half; k < n; k++) {
+            step(&f, k * dt, (k + 1) * dt - k * dt, vr_tau, tau, vr_out, out);
+            same &= memcmp(out, first[k], sizeof out) == 0;
+        }
+        free(buf);
+        printf("%s %lu bytes\n", same ? "identical" : "DIFFERENT", (unsigned long)size);
+        if (!same)
+            return 1;
+    } else if (strcmp(mode, "bench") == 0) {
+        struct timespec a, b;
+        double tsum = 0.0, t = 0.0;
+        for (k = 0; k < 100; k++, t += dt)   /* warm up: the propagator of the step size is computed once */
+            step(&f, t, dt, vr_tau, tau, vr_out, out);
+        clock_gettime(CLOCK_MONOTONIC, &a);
+        for (k = 0; k < n; k++, t += dt) {
+            tau[0] = 100.0 + (k & 1);    /* the inputs change every step */
+            step(&f, t, dt, vr_tau, tau, vr_out, out);
+            tsum += out[9];
+        }
+        clock_gettime(CLOCK_MONOTONIC, &b);
+        printf("%.1f ns per set+doStep+get (checksum %.6g)\n",
+               ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / n, tsum);
+    } else {
+        return 2;
+    }
+    release(&f);
+    dlclose(f.lib);
+    return 0;
+}

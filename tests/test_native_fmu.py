@@ -1,0 +1,489 @@
+"""The native GearTransmissionNative FMUs (issue 11): built from fmu_src/native by
+fracgear.native_build, run by fmpy and by a small C importer (tests/native_host.c, compiled here
+with the system cc and the FMI headers fmpy ships) in a process with an empty environment.
+
+Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
+relative at the default tolerance, ≤ 2e-12 at 1e-9, see RTOL_PYTHON) and against the exact
+solutions of tests/exact.py with the bounds of tests/test_solvers_exact.py (1e-6 at the default
+tolerance, 1e-9 at tolerance 1e-9). Error measure: max over the grid of |FMU − reference| divided
+by the largest |reference| of each quantity (θ, ω, δ, F).
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fmpy
+from fmpy import read_model_description, simulate_fmu
+from fracgear import GearTrain, simulate
+from fracgear import native_build
+from fracgear.fmi.bindings import FMI2, FMI3
+from fracgear.fmi.models import GEAR
+from fracgear.steppers import make_stepper
+from test_solvers_exact import CASES, QUANTITIES, TORQUE, exact_response
+
+HERE = Path(__file__).resolve().parent
+FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+VERSIONS = ("2.0", "3.0")
+N_STEPS, DT = 200, 1e-5
+GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
+# C (balanced Pade expm, Higham 2005) against scipy.linalg.expm (Al-Mohy & Higham 2009, unbalanced)
+# in the Python solver: both round differently; measured max 1.1e-13 at 1e-6 and 1.1e-12 at 1e-9.
+RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 2e-12}
+EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # the Python solver's bounds (test_solvers_exact.py)
+
+
+# =================================================================================================
+# fixtures: the two FMUs (host binary only; tests/test_native_cross.py covers zig) and the C host
+# =================================================================================================
+@pytest.fixture(scope="session")
+def native_dir(tmp_path_factory) -> Path:
+    dest = tmp_path_factory.mktemp("native")
+    native_build.build_native(dest, cross=False, log=lambda *a: None)
+    return dest
+
+
+def fmu_path(native_dir: Path, version: str) -> Path:
+    return native_dir / native_build.FMU_NAMES[version]
+
+
+@pytest.fixture(scope="session")
+def unpacked(native_dir) -> dict:
+    out = {}
+    for v in VERSIONS:
+        d = native_dir / f"unpacked_{v[0]}"
+        with zipfile.ZipFile(fmu_path(native_dir, v)) as z:
+            z.extractall(d)
+        out[v] = d
+    return out
+
+
+def binary(unpacked_dir: Path, version: str) -> Path:
+    folder = native_build.HOST.fmi2 if version == "2.0" else native_build.HOST.fmi3
+    return unpacked_dir / "binaries" / folder / (native_build.MODEL_IDENTIFIER + native_build.HOST.suffix)
+
+
+def token(unpacked_dir: Path) -> str:
+    md = read_model_description(str(unpacked_dir))
+    return md.guid if md.fmiVersion == "2.0" else md.instantiationToken
+
+
+@pytest.fixture(scope="session")
+def host(tmp_path_factory) -> Path:
+    exe = tmp_path_factory.mktemp("host") / "native_host"
+    proc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-isystem",
+                           str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-o", str(exe)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def vr(version: str, name: str) -> int:
+    names = [v.name for v in native_build.variables()]
+    return names.index(name) + (FMI2 if version == "2.0" else FMI3).vr_offset
+
+
+def host_args(mode, version, lib, tok, n=N_STEPS, dt=DT, tau=TORQUE, params=None):
+    args = [mode, version[0], str(lib), tok, str(n), repr(dt), str(vr(version, "tau_in")),
+            str(vr(version, "theta_in")), *(repr(float(t)) for t in tau)]
+    return args + [f"{vr(version, k)}={float(x)!r}" for k, x in (params or {}).items()]
+
+
+def run_host(exe, *args, wrapper=(), check=True) -> subprocess.CompletedProcess:
+    """The host in a process with an empty environment (no Python, no PATH)."""
+    proc = subprocess.run([*wrapper, str(exe), *map(str, args)], capture_output=True, text=True, env={},
+                          timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def host_outputs(exe, *args, **kw) -> np.ndarray:
+    """(n, 11): t and the 10 outputs after each step."""
+    return np.loadtxt(run_host(exe, *args, **kw).stdout.splitlines(), delimiter=",", ndmin=2)
+
+
+def rel_errors(got: np.ndarray, ref: np.ndarray) -> dict:
+    return {q: float(np.abs(got[:, s] - ref[:, s]).max() / np.abs(ref[:, s]).max()) for q, s in GROUPS.items()}
+
+
+def python_outputs(train, tol, n=N_STEPS, dt=DT) -> np.ndarray:
+    r = simulate(train, n * dt, dt, *TORQUE, solver="memory", tolerance=tol)
+    return np.hstack([r.theta, r.omega, r.delta, r.force])[1:]
+
+
+# =================================================================================================
+# the binary and the modelDescription
+# =================================================================================================
+@pytest.mark.parametrize("version", VERSIONS)
+def test_binary_needs_no_python(unpacked, version):
+    lib = binary(unpacked[version], version)
+    ldd = subprocess.run(["ldd", str(lib)], capture_output=True, text=True).stdout
+    assert "python" not in ldd.lower(), ldd
+    undefined = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True).stdout
+    assert undefined.strip() and not re.search(r"\b_?Py", undefined), undefined
+    dynamic = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True).stdout
+    needed = set(re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", dynamic))
+    assert needed and {n.split(".so")[0] for n in needed} <= {"libm", "libc"}, needed
+    exported = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
+    functions = [line.split()[-1] for line in exported.splitlines() if len(line.split()) == 3]
+    prefix = "fmi2" if version == "2.0" else "fmi3"
+    assert functions and all(s.startswith(prefix) for s in functions), functions
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmpy_validate_and_fmutool(native_dir, version):
+    fmu = fmu_path(native_dir, version)
+    tools = Path(sys.executable).parent
+    proc = subprocess.run([str(tools / "fmpy"), "validate", str(fmu)], capture_output=True, text=True)
+    assert proc.returncode == 0 and "No problems found" in proc.stdout, proc.stdout + proc.stderr
+    proc = subprocess.run([str(tools / "fmutool"), "-input", str(fmu), "-check"], capture_output=True, text=True)
+    text = proc.stdout + proc.stderr
+    assert f"seems to be compliant with FMI-{version[0]}" in text and "No semantic error" in text, text
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_same_variables_as_the_python_fmu(unpacked, version):
+    """Names, causality, variability, units, display units, ranges, descriptions, start values and the
+    DefaultExperiment of GearTransmission.fmu (its modelDescription as the package writes it); only
+    the solver is restricted to "memory"."""
+    from fracgear.fmi.model_description import model_description, to_bytes
+    binding = FMI2 if version == "2.0" else FMI3
+    python_md = unpacked[version].parent / f"python_md_{version[0]}.xml"
+    python_md.write_bytes(to_bytes(model_description(GEAR, binding, guid="{0}", generation_tool="test")))
+    ref = read_model_description(str(python_md), validate=False)
+    md = read_model_description(str(unpacked[version]))
+    assert md.coSimulation.modelIdentifier == "GearTransmissionNative"
+    assert md.coSimulation.needsExecutionTool is False
+    assert md.coSimulation.canHandleVariableCommunicationStepSize is True
+    fields = ("name", "valueReference", "causality", "variability", "initial", "type", "unit", "displayUnit",
+              "min", "max", "start")
+    def table(m):
+        return [tuple(getattr(v, f, None) for f in fields) + (v.description,) for v in m.modelVariables]
+    got, want = table(md), table(ref)
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        if g[0] == "solver":
+            assert g[:-1] == w[:-1] and g[-1].startswith("solver: 'memory'") and "modal" not in g[-1], (g, w)
+        else:
+            assert g == w
+    de, rde = md.defaultExperiment, ref.defaultExperiment
+    assert (de.startTime, de.stopTime, de.stepSize) == (rde.startTime, rde.stopTime, rde.stepSize)
+    assert [u.name for u in md.unitDefinitions] == [u.name for u in ref.unitDefinitions]
+
+
+def test_generated_header_matches_the_table(unpacked):
+    """gear_variables.h/.c shipped in the FMU list every variable of the table with its value reference."""
+    header = (unpacked["2.0"] / "sources" / "gear_variables.h").read_text()
+    source = (unpacked["2.0"] / "sources" / "gear_variables.c").read_text()
+    for k, v in enumerate(native_build.variables()):
+        assert f"#define GEAR_VAR_{v.name} {k}\n" in header
+        assert f'{{"{v.name}", ' in source
+    assert f"#define GEAR_NVARS {len(native_build.variables())}" in header
+
+
+# =================================================================================================
+# FMI behaviour
+# =================================================================================================
+@pytest.mark.parametrize("version", VERSIONS)
+def test_invalid_parameter_fails_initialisation_under_plain_fmpy(native_dir, version, tmp_path):
+    proc = subprocess.run([str(Path(sys.executable).parent / "fmpy"), "simulate", str(fmu_path(native_dir, version)),
+                           "--start-values", "alpha_1", "1.5"], capture_output=True, text=True, cwd=tmp_path)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode != 0, text
+    assert "alpha_1 = 1.5 is out of range; valid range [0, 1]" in text, text
+    assert "ExitInitializationMode failed" in text, text
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_invalid_solver_and_tolerance_named(unpacked, host, version):
+    tok = token(unpacked[version])
+    lib = binary(unpacked[version], version)
+    proc = run_host(host, *host_args("run", version, lib, tok, n=1, params={"tolerance": 0.5}), check=False)
+    assert proc.returncode == 1
+    assert "tolerance = 0.5 is out of range; valid range [1e-12, 0.01]" in proc.stderr, proc.stderr
+    proc = run_host(host, *host_args("run", version, lib, tok, n=1, params={"J_1": -1.0, "c_2": 0.0}), check=False)
+    assert "J_1 = -1.0 is out of range; valid range (0, inf) kg.m2" in proc.stderr, proc.stderr
+    assert "c_2 = 0.0 is out of range; valid range (0, inf) N/m" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_host_equals_fmpy_bit_for_bit(native_dir, unpacked, host, version):
+    """The C host (bare environment) and fmpy's simulate_fmu make the same calls (t_k = k dt, steps
+    t_{k+1} − t_k, which vary in the last bits) and get the same numbers to the last bit."""
+    n = 300
+    got = host_outputs(host, *host_args("run", version, binary(unpacked[version], version), token(unpacked[version]), n=n))
+    r = simulate_fmu(str(fmu_path(native_dir, version)), stop_time=n * DT, output_interval=DT,
+                     start_values=dict(zip(("tau_in", "tau_mid", "tau_out"), TORQUE)))
+    names = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out", "delta_1", "delta_2",
+             "F_mesh_1", "F_mesh_2")
+    ref = np.column_stack([r["time"]] + [r[k] for k in names])[1:]
+    assert ref.shape == got.shape
+    assert np.array_equal(got, ref), np.abs(got - ref).max()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_state_replay_is_bit_identical(unpacked, host, version):
+    """Serialise at N/2, step on, restore into a fresh instance, replay: the same bits (C host)."""
+    proc = run_host(host, *host_args("state", version, binary(unpacked[version], version), token(unpacked[version]),
+                                     n=400, params={"alpha_2": 0.3}))
+    assert proc.stdout.startswith("identical"), proc.stdout
+
+
+_REPLAY = r"""
+import sys, numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+fmu, blob, n0, n1, dt = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+md = read_model_description(fmu)
+d = extract(fmu)
+vrs = {v.name: v.valueReference for v in md.modelVariables}
+cls = FMU2Slave if md.fmiVersion == "2.0" else FMU3Slave
+s = cls(guid=md.guid if md.fmiVersion == "2.0" else md.instantiationToken, unzipDirectory=d,
+        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="replay")
+s.instantiate()
+state = s.deserializeFMUState(open(blob, "rb").read()) if md.fmiVersion == "3.0" else s.deSerializeFMUstate(open(blob, "rb").read())
+(s.setFMUState if md.fmiVersion == "3.0" else s.setFMUstate)(state)
+out = []
+outs = [vrs[k] for k in ("theta_in", "omega_out", "delta_1", "F_mesh_1", "F_mesh_2")]
+get = s.getFloat64 if md.fmiVersion == "3.0" else s.getReal
+for k in range(n0, n1):
+    s.doStep(k * dt, (k + 1) * dt - k * dt)
+    out.append(get(outs))
+np.save(sys.argv[6], np.array(out))
+"""
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_state_restored_in_another_process(native_dir, version, tmp_path):
+    """fmpy: serialise after 150 steps, run to 300; another Python process restores the bytes into a
+    fresh instance and replays the same steps: bit-identical outputs."""
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+    fmu = fmu_path(native_dir, version)
+    md = read_model_description(str(fmu))
+    vrs = {v.name: v.valueReference for v in md.modelVariables}
+    three = version == "3.0"
+    cls = FMU3Slave if three else FMU2Slave
+    s = cls(guid=md.instantiationToken if three else md.guid, unzipDirectory=extract(str(fmu)),
+            modelIdentifier=md.coSimulation.modelIdentifier, instanceName="orig")
+    s.instantiate()
+    set_real, get_real = (s.setFloat64, s.getFloat64) if three else (s.setReal, s.getReal)
+    if three:
+        s.enterInitializationMode(startTime=0.0)
+    else:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+    set_real([vrs["tau_in"], vrs["tau_out"], vrs["alpha_1"]], [120.0, -400.0, 0.7])
+    s.exitInitializationMode()
+    dt, n0, n1 = 1e-5, 150, 300
+    for k in range(n0):
+        s.doStep(k * dt, (k + 1) * dt - k * dt)
+    state = s.getFMUState() if three else s.getFMUstate()
+    blob = s.serializeFMUState(state) if three else s.serializeFMUstate(state)
+    (tmp_path / "state.bin").write_bytes(bytes(blob))
+    outs = [vrs[k] for k in ("theta_in", "omega_out", "delta_1", "F_mesh_1", "F_mesh_2")]
+    ref = []
+    for k in range(n0, n1):
+        s.doStep(k * dt, (k + 1) * dt - k * dt)
+        ref.append(get_real(outs))
+    s.terminate()
+    s.freeInstance()
+    proc = subprocess.run([sys.executable, "-c", _REPLAY, str(fmu), str(tmp_path / "state.bin"), str(n0), str(n1),
+                           repr(dt), str(tmp_path / "replay.npy")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert np.array_equal(np.load(tmp_path / "replay.npy"), np.array(ref))
+
+
+def _slave(native_dir, version, name="gear"):
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+    fmu = fmu_path(native_dir, version)
+    md = read_model_description(str(fmu))
+    three = version == "3.0"
+    s = (FMU3Slave if three else FMU2Slave)(guid=md.instantiationToken if three else md.guid,
+                                            unzipDirectory=extract(str(fmu)),
+                                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    s.instantiate()
+    if three:
+        s.enterInitializationMode(startTime=0.0)
+    else:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+    return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
+    """Non-finite torques, non-finite, zero or negative step sizes, a step from the wrong time: doStep
+    refuses (Discard) and the next good step gives the result of a run without the refused ones."""
+    from fmpy.fmi1 import FMICallException
+    three = version == "3.0"
+    a, vrs = _slave(native_dir, version, "a")
+    b, _ = _slave(native_dir, version, "b")
+    tau = [vrs["tau_in"], vrs["tau_mid"], vrs["tau_out"]]
+    outs = [vrs[k] for k in ("theta_in", "omega_in", "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")]
+    for s in (a, b):
+        (s.setFloat64 if three else s.setReal)(tau, list(TORQUE))
+        s.exitInitializationMode()
+    set_a, get_a = (a.setFloat64, a.getFloat64) if three else (a.setReal, a.getReal)
+    get_b = b.getFloat64 if three else b.getReal
+    t = 0.0
+    for k in range(20):
+        a.doStep(t, DT)
+        b.doStep(t, DT)
+        t += DT
+    before = get_a(outs)
+    for bad_tau in (float("nan"), float("inf")):
+        set_a(tau, [bad_tau, 0.0, 0.0])
+        with pytest.raises(FMICallException, match="status 2"):
+            a.doStep(t, DT)
+        assert get_a(outs) == before
+    set_a(tau, list(TORQUE))
+    for bad_h in (float("nan"), float("inf"), 0.0, -DT):
+        with pytest.raises(FMICallException, match="status 2"):
+            a.doStep(t, bad_h)
+        assert get_a(outs) == before
+    with pytest.raises(FMICallException, match="status 2"):
+        a.doStep(t + 5 * DT, DT)
+    for k in range(20):
+        a.doStep(t, DT)
+        b.doStep(t, DT)
+        t += DT
+    assert get_a(outs) == get_b(outs)
+    for s in (a, b):
+        s.terminate()
+        s.freeInstance()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_variable_steps_and_reset(native_dir, version):
+    """Communication steps of changing size follow the Python memory solver stepped with the same
+    sizes (≤ 1e-12 relative); after reset and a new initialisation the instance repeats the run
+    bit for bit; two instances in one process stay independent."""
+    three = version == "3.0"
+    a, vrs = _slave(native_dir, version, "a")
+    other, _ = _slave(native_dir, version, "other")
+    set_a, get_a = (a.setFloat64, a.getFloat64) if three else (a.setReal, a.getReal)
+    set_o = other.setFloat64 if three else other.setReal
+    tau = [vrs["tau_in"], vrs["tau_mid"], vrs["tau_out"]]
+    names = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out", "delta_1", "delta_2",
+             "F_mesh_1", "F_mesh_2")
+    outs = [vrs[k] for k in names]
+    steps = [1e-5, 2.5e-6, 3e-5, 1e-5, 7.3e-6, 1e-5, 4e-5] * 6
+    torques = [(100.0 + 10 * k, 5.0, -300.0 + k) for k in range(len(steps))]
+    set_o(tau, [-50.0, 0.0, 80.0])
+    other.exitInitializationMode()
+
+    def run():
+        set_a([vrs["alpha_1"], vrs["c_alpha_2"]], [0.35, 4e5])
+        set_a(tau, list(torques[0]))
+        a.exitInitializationMode()
+        t, rows = 0.0, []
+        for h, tq in zip(steps, torques):
+            set_a(tau, list(tq))
+            a.doStep(t, h)
+            other.doStep(t, h)       # another instance stepping in between
+            t += h
+            rows.append(get_a(outs))
+        return np.array(rows)
+
+    first = run()
+    a.reset()
+    if three:
+        a.enterInitializationMode(startTime=0.0)
+    else:
+        a.setupExperiment(startTime=0.0)
+        a.enterInitializationMode()
+    other.reset()
+    other.enterInitializationMode(startTime=0.0) if three else (other.setupExperiment(startTime=0.0),
+                                                                 other.enterInitializationMode())
+    set_o(tau, [-50.0, 0.0, 80.0])
+    other.exitInitializationMode()
+    assert np.array_equal(run(), first)
+    st = make_stepper(GearTrain(alpha_1=0.35, c_alpha_2=4e5), "memory")
+    ref = []
+    for h, tq in zip(steps, torques):
+        st.step(h, np.array(tq))
+        ref.append(st.outputs.copy())
+    err = rel_errors(first, np.array(ref))
+    assert max(err.values()) <= RTOL_PYTHON[1e-6], err
+    for s in (a, other):
+        s.terminate()
+        s.freeInstance()
+
+
+# =================================================================================================
+# numbers: the Python memory solver and the exact solutions
+# =================================================================================================
+@pytest.fixture(scope="module")
+def references():
+    return {name: exact_response(GearTrain(**kw)) for name, kw in CASES.items()}
+
+
+@pytest.mark.parametrize("tol", sorted(RTOL_PYTHON))
+@pytest.mark.parametrize("case", CASES)
+def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, case, tol):
+    """C host (FMI 2.0 binary) vs fracgear.simulate(..., solver="memory") at the same tolerance, and
+    both vs the exact solution of tests/exact.py with the Python solver's bound."""
+    params = {**CASES[case], "tolerance": tol}
+    got = host_outputs(host, *host_args("run", "2.0", binary(unpacked["2.0"], "2.0"), token(unpacked["2.0"]),
+                                        params=params))[:, 1:]
+    train = GearTrain(**CASES[case])
+    err = rel_errors(got, python_outputs(train, tol))
+    assert max(err.values()) <= RTOL_PYTHON[tol], err
+    ref = references[case]
+    exact = np.hstack([ref[q] for q in QUANTITIES])[1:]
+    err_exact = rel_errors(got, exact)
+    assert max(err_exact.values()) <= EXACT_BOUND[tol], err_exact
+
+
+# =================================================================================================
+# the FMU's own sources; valgrind
+# =================================================================================================
+@pytest.mark.parametrize("version", VERSIONS)
+def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
+    """sources/ of the FMU (listed in <SourceFiles> / buildDescription.xml) and the standard FMI
+    headers are all it takes: the rebuilt binary gives the shipped binary's results bit for bit."""
+    src = unpacked[version] / "sources"
+    if version == "2.0":
+        files = re.findall(r'<File name="([^"]+)"', (unpacked[version] / "modelDescription.xml").read_text())
+    else:
+        files = re.findall(r'<SourceFile name="([^"]+)"', (src / "buildDescription.xml").read_text())
+    assert files and all((src / f).exists() for f in files)
+    lib = tmp_path / "rebuilt.so"
+    proc = subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", "-isystem", str(FMI_HEADERS),
+                           *(str(src / f) for f in files), "-o", str(lib), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    tok = token(unpacked[version])
+    args = dict(n=100, params={"alpha_1": 0.8, "c_1": 2e9})
+    a = run_host(host, *host_args("run", version, lib, tok, **args)).stdout
+    b = run_host(host, *host_args("run", version, binary(unpacked[version], version), tok, **args)).stdout
+    assert a == b
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+@pytest.mark.parametrize("version", VERSIONS)
+def test_valgrind_clean(unpacked, host, version):
+    """Run, FMU state round trip and an invalid parameter set under valgrind: no error, no leak."""
+    lib, tok = binary(unpacked[version], version), token(unpacked[version])
+    vg = ["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
+          "-q"]
+    env = {"PATH": os.environ.get("PATH", "")}
+    for args, rc in ((host_args("run", version, lib, tok, n=20), 0),
+                     (host_args("state", version, lib, tok, n=20, params={"alpha_1": 0.2}), 0),
+                     (host_args("run", version, lib, tok, n=1, params={"alpha_1": 1.5}), 1)):
+        proc = subprocess.run([*vg, str(host), *args], capture_output=True, text=True, env=env, timeout=600)
+        assert proc.returncode == rc, proc.stderr[-3000:]
+        assert "Invalid" not in proc.stderr and "definitely lost" not in proc.stderr, proc.stderr[-3000:]
