@@ -1,0 +1,79 @@
+"""Cross-compiled binaries of the native FMUs (zig from the ziglang package): every platform folder
+of FMI 2.0 and FMI 3.0 holds a binary of the right format and CPU; the aarch64 Linux binary, run
+under qemu-user (when installed, with the Debian package libc6-arm64-cross) by the test host
+cross-compiled the same way, gives the x86_64 results bit for bit (no FMA contraction, the same
+libm algorithms)."""
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fracgear import native_build
+from test_native_fmu import FMI_HEADERS, HERE, host, host_args, run_host, token  # noqa: F401 (host: fixture)
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(native_build.zig_command() is None, reason="ziglang not installed")]
+ARM_SYSROOT = Path("/usr/aarch64-linux-gnu")
+
+
+def _kind(data: bytes) -> str:
+    """Format and CPU of a binary from its header."""
+    if data[:4] == b"\x7fELF":
+        machine = struct.unpack_from("<H", data, 18)[0]
+        return {0x3E: "elf-x86_64", 0xB7: "elf-aarch64"}.get(machine, f"elf-{machine:#x}")
+    if data[:2] == b"MZ":
+        pe = struct.unpack_from("<I", data, 0x3C)[0]
+        machine = struct.unpack_from("<H", data, pe + 4)[0]
+        return {0x8664: "pe-x86_64"}.get(machine, f"pe-{machine:#x}")
+    if data[:4] == b"\xcf\xfa\xed\xfe":
+        cpu = struct.unpack_from("<I", data, 4)[0]
+        return {0x01000007: "macho-x86_64", 0x0100000C: "macho-arm64"}.get(cpu, f"macho-{cpu:#x}")
+    return "unknown"
+
+
+EXPECTED = {"linux64": "elf-x86_64", "x86_64-linux": "elf-x86_64", "aarch64-linux": "elf-aarch64",
+            "win64": "pe-x86_64", "x86_64-windows": "pe-x86_64", "darwin64": "macho-x86_64",
+            "x86_64-darwin": "macho-x86_64", "aarch64-darwin": "macho-arm64"}
+
+
+@pytest.fixture(scope="module")
+def cross_dir(tmp_path_factory) -> Path:
+    dest = tmp_path_factory.mktemp("native_cross")
+    native_build.build_native(dest, cross=True, require_cross=True, log=lambda *a: None)
+    return dest
+
+
+@pytest.mark.parametrize("version", ("2.0", "3.0"))
+def test_all_platforms_in_the_fmu(cross_dir, version):
+    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES[version]) as z:
+        found = {n.split("/")[1]: _kind(z.read(n)) for n in z.namelist()
+                 if n.startswith("binaries/") and not n.endswith("/")}
+    platforms = [native_build.HOST, *native_build.CROSS]
+    folders = [p.fmi2 if version == "2.0" else p.fmi3 for p in platforms]
+    assert sorted(found) == sorted(folders)
+    assert found == {f: EXPECTED[f] for f in folders}
+
+
+@pytest.mark.skipif(shutil.which("qemu-aarch64") is None or not (ARM_SYSROOT / "lib").is_dir(),
+                    reason="qemu-user and libc6-arm64-cross not installed")
+def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
+    arm_host = tmp_path / "native_host_aarch64"
+    proc = subprocess.run([*native_build.zig_command(), "cc", "-target", "aarch64-linux-gnu", "-std=c99", "-O2",
+                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-o", str(arm_host)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    unpacked = tmp_path / "fmu"
+    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES["2.0"]) as z:
+        z.extractall(unpacked)
+    tok = token(unpacked)
+    lib = "binaries/{}/GearTransmissionNative.so"
+    params = {"alpha_1": 0.3, "alpha_2": 0.8, "c_alpha_2": 4e5}
+    arm = run_host(arm_host, *host_args("run", "2.0", unpacked / lib.format("aarch64-linux"), tok, n=150,
+                                        params=params), wrapper=("qemu-aarch64", "-L", str(ARM_SYSROOT))).stdout
+    x86 = run_host(host, *host_args("run", "2.0", unpacked / lib.format("linux64"), tok, n=150, params=params)).stdout
+    assert arm and arm == x86
