@@ -12,7 +12,9 @@ Targets (``--only``, default all): ``fmi2`` GearTransmission.fmu (FMI 2.0), ``fm
 GearTransmission_fmi3.fmu (FMI 3.0), ``drive`` DriveMotor.fmu and ``load`` LoadMachine.fmu (FMI
 2.0), ``system`` DriveGearLoad.ssp (SSP 1.0: the three FMI 2.0 FMUs and SystemStructure.ssd) and
 OspSystemStructure.xml (libcosim; it references the FMUs next to it). ``system`` builds the FMUs
-it needs when they are not in the destination yet.
+it needs when they are not in the destination yet. ``native`` GearTransmissionNative.fmu and
+GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.native_build``: linux64 with
+cc, Windows/macOS/aarch64 with zig unless ``--no-cross``).
 
 Each Python FMU bundles its slave script, the ``fracgear`` package and ``requirements.txt`` (the
 package's runtime dependencies, for ``pythonfmu deploy``) in its ``resources/`` folder. The steps:
@@ -54,7 +56,8 @@ SLAVES = {       # target -> (slave script, FMU file, pythonfmu package)
 }
 SYSTEM = "system"                       # target: DriveGearLoad.ssp + OspSystemStructure.xml
 SYSTEM_NEEDS = ("fmi2", "drive", "load")
-TARGETS = (*SLAVES, SYSTEM)
+NATIVE = "native"                       # target: the C FMUs (fracgear.native_build)
+TARGETS = (*SLAVES, SYSTEM, NATIVE)
 
 
 class BuildError(RuntimeError):
@@ -226,6 +229,7 @@ def main(argv=None) -> int:
                     help=f"build these targets only ({', '.join(TARGETS)}; default: all)")
     ap.add_argument("--no-validate", action="store_true", help="build only (no validation, no smoke runs)")
     ap.add_argument("--no-smoke", action="store_true", help="validate the files, no smoke runs")
+    ap.add_argument("--no-cross", action="store_true", help="native FMUs: the host binary only (no zig)")
     args = ap.parse_args(argv)
     targets = list(dict.fromkeys(args.only)) if args.only else list(TARGETS)
     dest = args.dest.resolve()
@@ -234,6 +238,12 @@ def main(argv=None) -> int:
         if SYSTEM in targets:   # the system needs the FMI 2.0 FMUs: build those that are missing
             kinds += [k for k in SYSTEM_NEEDS if k not in kinds and not (dest / SLAVES[k][1]).exists()]
         fmus = build_fmus(dest, [k for k in SLAVES if k in kinds])
+        if NATIVE in targets:
+            from fracgear.native_build import NativeBuildError, build_native
+            try:
+                fmus += build_native(dest, cross=not args.no_cross)
+            except NativeBuildError as e:
+                raise BuildError(str(e)) from None
         system_files = build_system(dest) if SYSTEM in targets else []
         if args.no_validate:
             return 0
