@@ -11,7 +11,8 @@
  * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, restores the
  *        state in a fresh instance and replays; prints "identical" when the replay is bit for bit.
  * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out).
- * Exit status 0 on success; FMI errors print the failing call and exit 1.
+ * Exit status 0 on success; FMI errors print the failing call and exit 1. The resource location
+ * passed to instantiate is $FMU_RESOURCES (a file: URI; "" when unset: the native FMU needs none).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -126,10 +127,13 @@ static void load(Fmu *f, int version, const char *path, const char *token)
 
 static void instantiate(Fmu *f)
 {
+    const char *resources = getenv("FMU_RESOURCES");
+    if (!resources)
+        resources = "";
     if (f->version == 2)
-        f->inst = f->i2("gear", fmi2CoSimulation, f->token, "", &callbacks2, fmi2False, fmi2False);
+        f->inst = f->i2("gear", fmi2CoSimulation, f->token, resources, &callbacks2, fmi2False, fmi2False);
     else
-        f->inst = f->i3("gear", f->token, "", fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger3, NULL);
+        f->inst = f->i3("gear", f->token, resources, fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger3, NULL);
     if (!f->inst)
         die("instantiate");
 }

@@ -322,7 +322,12 @@ static GearMap *find_map(GearSystem *g, double key)
 
 /* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous axpy updates, four columns per
  * pass (y is loaded and stored once per four columns), vectorised by the compiler (restrict, unit
- * stride); the summation order of every element is fixed, so SIMD or not gives the same result. */
+ * stride); the summation order of every element is fixed and nothing is contracted into FMA, so
+ * any vector width gives the same result. On x86-64 Linux (ifunc) GCC also builds an AVX2 clone
+ * chosen at load time: the binary stays portable (no -march), AVX2 machines get 4-wide vectors. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(GEAR_NO_CLONES)
+__attribute__((target_clones("avx2", "default")))
+#endif
 static void axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
                         double *restrict y)
 {
