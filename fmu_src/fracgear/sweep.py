@@ -293,7 +293,9 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
                     on_row(run_one(run, settings))
                     bar.update()
             return
-        from dask.distributed import Client, LocalCluster, as_completed
+        from concurrent.futures import CancelledError
+
+        from dask.distributed import Client, KilledWorker, LocalCluster, as_completed
 
         cluster = None
         own_client = not isinstance(scheduler, Client)
@@ -305,18 +307,21 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
             client = Client(scheduler) if own_client else scheduler
         try:
             batches = [todo[k:k + batch] for k in range(0, len(todo), batch)]
-            # the FMU goes to every worker once (no shared file system needed), not with each task
-            fmu_data = client.scatter(Path(settings.fmu).read_bytes(), broadcast=True) if settings.fmu else None
+            # The FMU goes to each worker once (no shared file system needed), not with every task: as
+            # the result of a task that holds the bytes, so that Dask can recompute it when the workers
+            # holding it die (scattered data would be lost for good).
+            fmu_data = client.submit(bytes, Path(settings.fmu).read_bytes(), pure=False) if settings.fmu else None
             futures = client.map(_run_batch_on_worker, batches, settings=settings, fmu_data=fmu_data, pure=False)
             runs_of = {f.key: runs for f, runs in zip(futures, batches)}
             try:
                 for fut in as_completed(futures):
-                    if fut.status == "finished":
+                    try:
                         rows = fut.result()
-                    else:   # the task never returned: its worker died (KilledWorker) or it was lost
-                        exc = fut.exception()
-                        rows = [{**run, "wall_time": math.nan, "error": f"lost worker: {type(exc).__name__}: {exc}"}
-                                for run in runs_of[fut.key]]
+                    except Exception as exc:  # noqa: BLE001 - no result: the task's worker died
+                        # (KilledWorker after Dask's retries) or its result was lost with a worker (cancelled)
+                        lost = isinstance(exc, (KilledWorker, CancelledError))
+                        error = f"{'lost worker' if lost else 'task failed'}: {type(exc).__name__}: {exc}"
+                        rows = [{**run, "wall_time": math.nan, "error": error} for run in runs_of[fut.key]]
                     for row in rows:
                         on_row(row)
                     bar.update(len(rows))
