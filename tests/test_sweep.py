@@ -232,11 +232,13 @@ def test_bad_input_exit_2(tmp_path, argv, message):
 
 @pytest.mark.parametrize("fmu", ["GearTransmission.fmu", "GearTransmission_fmi3.fmu"])
 def test_fmu_gives_the_library_numbers(tmp_path, scheduler, gear_fmus, fmu):
-    grid = ["--param", "alpha_1=0.3,0.9", "--param", "c_alpha_2=1e6,5e6", "--t-end", 5e-4]
-    assert cli(*grid, "--scheduler", scheduler, "--fmu", gear_fmus / fmu, "--out", "fmu.csv", cwd=tmp_path).returncode == 0
-    assert cli(*grid, "--workers", 0, "--out", "lib.csv", cwd=tmp_path).returncode == 0
-    fmu, lib = (read(tmp_path / f) for f in ("fmu.csv", "lib.csv"))
+    res = cli("--param", "alpha_1=0.3,0.9", "--param", "c_alpha_2=1e6,5e6", "--t-end", 5e-4, "--scheduler", scheduler,
+              "--fmu", gear_fmus / fmu, "--out", "fmu.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    fmu = read(tmp_path / "fmu.csv")
+    lib = fracgear.sweep({"alpha_1": [0.3, 0.9], "c_alpha_2": [1e6, 5e6]}, t_end=5e-4, workers=0)
     assert len(fmu) == 4 and (fmu["error"] == "").all()
+    assert np.array_equal(fmu["alpha_1"], lib["alpha_1"]) and np.array_equal(fmu["c_alpha_2"], lib["c_alpha_2"])
     for col in RESULT_COLUMNS:
         scale = np.max(np.abs(lib[col]))
         assert np.max(np.abs(fmu[col] - lib[col])) <= 1e-10 * scale, col
