@@ -69,7 +69,7 @@ def build_all(tmp: Path) -> dict:
     _cc(["-std=c99", "-O2", "-fPIC", "-shared", "-isystem", str(headers), str(HERE / "null_fmu.c"),
          "-o", str(null_dir / "binaries" / "linux64" / f"{NULL_ID}.so")])
     host = tmp / "native_host"
-    _cc(["-std=c99", "-O2", "-isystem", str(headers), str(ROOT / "tests" / "native_host.c"), "-ldl", "-o", str(host)])
+    _cc(["-std=c99", "-O2", "-isystem", str(headers), str(ROOT / "tests" / "native_host.c"), "-ldl", "-pthread", "-o", str(host)])
     fmus = {}
     for key, fmu in (("native", native), ("pythonfmu", tmp / "py" / "GearTransmission.fmu")):
         d = tmp / f"unzipped_{key}"

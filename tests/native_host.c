@@ -3,6 +3,7 @@
  *   native_host run   2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *   native_host state 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *   native_host bench 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
+ *   native_host threads 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *
  * dlopens BINARY, instantiates it (FMI 2.0 or 3.0 co-simulation), sets the Real/Float64 parameters
  * VR=VALUE, initialises and makes N communication steps as fmpy's simulate_fmu does: t_k = k DT,
@@ -11,11 +12,14 @@
  * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, restores the
  *        state in a fresh instance and replays; prints "identical" when the replay is bit for bit.
  * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out).
+ * threads: four instances (torques scaled by 1, 2, 3, 4) run N steps in four threads at once, then
+ *        the same four runs one after the other; prints "identical" when every output matches.
  * Exit status 0 on success; FMI errors print the failing call and exit 1. The resource location
  * passed to instantiate is $FMU_RESOURCES (a file: URI; "" when unset: the native FMU needs none).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -236,6 +240,57 @@ static void restore(Fmu *f, const unsigned char *buf, size_t size)
     }
 }
 
+typedef struct {
+    Fmu fmu;
+    int np, n;
+    const unsigned *pvr;
+    const double *pval;
+    double tau[3], dt, out[10];
+    unsigned vr_tau, vr_out;
+} Job;
+
+/* one complete run (instantiate, initialise, N steps, free); the last outputs in job->out */
+static void *run_job(void *arg)
+{
+    Job *j = (Job *)arg;
+    int k;
+    instantiate(&j->fmu);
+    initialise(&j->fmu, j->np, j->pvr, j->pval, j->tau, j->vr_tau);
+    for (k = 0; k < j->n; k++)
+        step(&j->fmu, k * j->dt, (k + 1) * j->dt - k * j->dt, j->vr_tau, j->tau, j->vr_out, j->out);
+    release(&j->fmu);
+    return NULL;
+}
+
+static int threads_mode(const Fmu *f, int np, const unsigned *pvr, const double *pval, const double *tau,
+                        double dt, int n, unsigned vr_tau, unsigned vr_out)
+{
+    Job par[4], seq[4];
+    pthread_t th[4];
+    int i, k, same = 1;
+    for (i = 0; i < 4; i++) {
+        Job j;
+        memset(&j, 0, sizeof j);
+        j.fmu = *f;
+        j.fmu.inst = NULL;
+        j.np = np; j.pvr = pvr; j.pval = pval; j.n = n; j.dt = dt; j.vr_tau = vr_tau; j.vr_out = vr_out;
+        for (k = 0; k < 3; k++)
+            j.tau[k] = tau[k] * (i + 1);
+        par[i] = seq[i] = j;
+    }
+    for (i = 0; i < 4; i++)
+        if (pthread_create(&th[i], NULL, run_job, &par[i]) != 0)
+            die("pthread_create");
+    for (i = 0; i < 4; i++)
+        pthread_join(th[i], NULL);
+    for (i = 0; i < 4; i++) {
+        run_job(&seq[i]);
+        same &= memcmp(par[i].out, seq[i].out, sizeof par[i].out) == 0;
+    }
+    printf("%s\n", same ? "identical" : "DIFFERENT");
+    return same ? 0 : 1;
+}
+
 int main(int argc, char **argv)
 {
     Fmu f;
@@ -244,7 +299,7 @@ int main(int argc, char **argv)
     int np = 0, n, k, i;
     const char *mode;
     if (argc < 12) {
-        fprintf(stderr, "usage: native_host run|state|bench 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]\n");
+        fprintf(stderr, "usage: native_host run|state|bench|threads 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]\n");
         return 2;
     }
     mode = argv[1];
@@ -262,6 +317,8 @@ int main(int argc, char **argv)
         pval[np++] = strtod(eq + 1, NULL);
     }
     load(&f, atoi(argv[2]), argv[3], argv[4]);
+    if (strcmp(mode, "threads") == 0)
+        return threads_mode(&f, np, pvr, pval, tau, dt, n, vr_tau, vr_out);
     instantiate(&f);
     initialise(&f, np, pvr, pval, tau, vr_tau);
     if (strcmp(mode, "run") == 0) {

@@ -64,7 +64,7 @@ def test_all_platforms_in_the_fmu(cross_dir, version):
 def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
     arm_host = tmp_path / "native_host_aarch64"
     proc = subprocess.run([*native_build.zig_command(), "cc", "-target", "aarch64-linux-gnu", "-std=c99", "-O2",
-                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-o", str(arm_host)],
+                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-pthread", "-o", str(arm_host)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     unpacked = tmp_path / "fmu"

@@ -80,7 +80,7 @@ def token(unpacked_dir: Path) -> str:
 def host(tmp_path_factory) -> Path:
     exe = tmp_path_factory.mktemp("host") / "native_host"
     proc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-isystem",
-                           str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-o", str(exe)],
+                           str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-pthread", "-o", str(exe)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return exe
@@ -236,6 +236,14 @@ def test_fmu_state_replay_is_bit_identical(unpacked, host, version):
     proc = run_host(host, *host_args("state", version, binary(unpacked[version], version), token(unpacked[version]),
                                      n=400, params={"alpha_2": 0.3}))
     assert proc.stdout.startswith("identical"), proc.stdout
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_instances_in_parallel_threads_are_independent(unpacked, host, version):
+    """Four instances stepping at the same time in four threads give what they give one by one."""
+    proc = run_host(host, *host_args("threads", version, binary(unpacked[version], version), token(unpacked[version]),
+                                     n=300, params={"alpha_1": 0.4}))
+    assert proc.stdout.strip() == "identical", proc.stdout
 
 
 _REPLAY = r"""
@@ -476,7 +484,8 @@ def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_valgrind_clean(unpacked, host, version):
-    """Run, FMU state round trip and an invalid parameter set under valgrind: no error, no leak."""
+    """Run, FMU state round trip and an invalid parameter set under valgrind (memcheck): no error, no
+    leak; four instances in four threads under helgrind: no data race."""
     lib, tok = binary(unpacked[version], version), token(unpacked[version])
     vg = ["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
           "-q"]
@@ -487,3 +496,30 @@ def test_valgrind_clean(unpacked, host, version):
         proc = subprocess.run([*vg, str(host), *args], capture_output=True, text=True, env=env, timeout=600)
         assert proc.returncode == rc, proc.stderr[-3000:]
         assert "Invalid" not in proc.stderr and "definitely lost" not in proc.stderr, proc.stderr[-3000:]
+    proc = subprocess.run(["valgrind", "--tool=helgrind", "--error-exitcode=99", "-q", str(host),
+                           *host_args("threads", version, lib, tok, n=20)], capture_output=True, text=True, env=env,
+                          timeout=600)
+    assert proc.returncode == 0 and proc.stdout.strip() == "identical", proc.stderr[-3000:]
+
+
+def test_libcosim_runs_the_native_fmu(native_dir):
+    """libcosim (FMI 2.0, integer-nanosecond time) steps the native FMU like fracgear.simulate."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(step_size=10_000)
+    gear = ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu_path(native_dir, "2.0")), instance_name="gear"))
+    vrs = {v.name.decode(): v.reference for v in ex.slave_variables(gear)}
+    for name, x in zip(("tau_in", "tau_mid", "tau_out"), TORQUE):
+        ex.real_initial_value(gear, vrs[name], float(x))
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    names = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out", "delta_1", "delta_2",
+             "F_mesh_1", "F_mesh_2")
+    assert ex.step(step_count=N_STEPS)
+    got = np.array([obs.last_real_values(gear, [vrs[k] for k in names])])
+    ref = python_outputs(GearTrain(), 1e-6)[-1:]
+    err = rel_errors(got, ref)
+    assert max(err.values()) <= RTOL_PYTHON[1e-6], err
