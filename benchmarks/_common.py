@@ -91,6 +91,16 @@ def save(name: str, data: dict, out_dir: Path | None = None) -> Path:
     return path
 
 
+def finish(script: str, name: str, mode: str, results: dict, out_dir: Path | None, t_start: float) -> int:
+    """Record the end load and the wall time, save `results` as <name>.json (<name>_<mode>.json
+    unless mode is "full"), say where; the exit status 0."""
+    results["loadavg_end"] = list(os.getloadavg())
+    results["wall_time"] = time.perf_counter() - t_start
+    path = save(name if mode == "full" else f"{name}_{mode}", results, out_dir)
+    log(f"{script}: {results['wall_time']:.0f} s, results in {path}")
+    return 0
+
+
 def load(name: str, out_dir: Path | None = None) -> dict | None:
     path = (Path(out_dir) if out_dir else RESULTS) / f"{name}.json"
     return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None

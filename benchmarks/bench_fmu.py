@@ -241,7 +241,7 @@ def main(argv=None) -> int:
             log(f"  {key:32s} {m[key]:8.2f} us")
         log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
             f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
-        from _common import machine_info, save
+        from _common import finish, machine_info
         results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
                    "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
         if mode["one_second_repeats"]:
@@ -250,11 +250,7 @@ def main(argv=None) -> int:
             log(f"  1 s of Table 1 at h = 1e-5 (1e5 steps): FMU2Slave loop {one['fmu2slave_loop_median_s']:.2f} s"
                 + (f", fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else "")
                 + f" (target <= 5 s); the same loop over the trivial FMU {one['trivial_loop_median_s']:.2f} s")
-    results["loadavg_end"] = list(os.getloadavg())
-    results["wall_time"] = time.perf_counter() - t_start
-    path = save("fmu" if mode_name == "full" else f"fmu_{mode_name}", results, args.out)
-    log(f"bench_fmu: {results['wall_time']:.0f} s, results in {path}")
-    return 0
+    return finish("bench_fmu", "fmu", mode_name, results, args.out, t_start)
 
 
 if __name__ == "__main__":

@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     n = MODES[mode]
-    from _common import log, machine_info, save
+    from _common import finish, log, machine_info
     t_start = time.perf_counter()
     results = {"mode": mode, "machine": machine_info(), "steps": n, "h": H, "cases": {}}
     for case in args.cases.split(","):
@@ -133,11 +133,7 @@ def main(argv=None) -> int:
         log(f"  {case:9s} {n} steps: RSS after set-up {r['rss_after_setup_MB']:.1f} MB, largest sample "
             f"{r['rss_max_sample_MB']:.1f} MB (growth {r['growth_MB']:+.2f} MB), peak {r['peak_rss_MB']:.1f} MB, "
             f"{r['wall_s']:.1f} s")
-    results["loadavg_end"] = list(os.getloadavg())
-    results["wall_time"] = time.perf_counter() - t_start
-    path = save("memory" if mode == "full" else f"memory_{mode}", results, args.out)
-    log(f"bench_memory: {results['wall_time']:.0f} s, results in {path}")
-    return 0
+    return finish("bench_memory", "memory", mode, results, args.out, t_start)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ import time
 from dataclasses import dataclass
 
 import _common  # noqa: F401  (sets BLAS threads)
-from _common import load_exact, log, machine_info, save, timed
+from _common import finish, load_exact, log, machine_info, timed
 
 import numpy as np
 
@@ -324,11 +324,7 @@ def main(argv=None) -> int:
             }
         results["problems"][pname] = entry
     results["scaling"] = scaling(mode)
-    results["loadavg_end"] = list(__import__("os").getloadavg())
-    results["wall_time"] = time.perf_counter() - t_start
-    path = save("solvers" if mode_name == "full" else f"solvers_{mode_name}", results, args.out)
-    log(f"bench_solvers: {results['wall_time']:.0f} s, results in {path}")
-    return 0
+    return finish("bench_solvers", "solvers", mode_name, results, args.out, t_start)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,7 @@
-"""DriveMotor: the electric drive (fracgear.machines.ElectricDrive) as an FMI 2.0 co-simulation FMU (pythonfmu).
+"""DriveMotor: the electric drive (fracgear.machines.ElectricDrive) as an FMI 2.0 FMU (pythonfmu).
 
-All behaviour is the shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec
-``fracgear.fmi.models.DRIVE``: input the shaft speed ``omega`` (rad/s), output the torque ``tau``
-(N.m) on that shaft. Built by ``python build_fmu.py``.
+The shared slave over the model spec ``DRIVE``: input the shaft speed ``omega`` (rad/s), output
+the drive torque ``tau`` (N.m).
 """
 from pythonfmu import Fmi2Slave
 
@@ -16,6 +15,6 @@ class DriveMotor(Slave, Fmi2Slave):
 
     spec, binding = DRIVE, FMI2
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
         release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit

@@ -1,8 +1,7 @@
 """GearTransmission: the gear train as an FMI 2.0 co-simulation FMU (pythonfmu).
 
-All behaviour is the shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec
-``fracgear.fmi.models.GEAR`` and the FMI 2.0 binding; see fmu_src/README.md. Built by
-``python build_fmu.py``.
+The shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec ``GEAR`` and the FMI 2.0
+binding (fmu_src/README.md). Built by ``python build_fmu.py``.
 """
 from pythonfmu import Fmi2Slave
 
@@ -16,6 +15,6 @@ class GearTransmission(Slave, Fmi2Slave):
 
     spec, binding = GEAR, FMI2
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
         release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit

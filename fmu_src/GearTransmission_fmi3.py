@@ -1,10 +1,8 @@
 """GearTransmission_fmi3: the gear train as an FMI 3.0 co-simulation FMU (pythonfmu3).
 
-The same variables and behaviour as ``GearTransmission`` (the shared slave
-``fracgear.fmi.slave.Slave`` over ``fracgear.fmi.models.GEAR``) with the FMI 3.0 binding: Float64/
-Int32 types and the independent variable ``time`` at value reference 0. Its own module name keeps
-it apart from the FMI 2.0 slave when both FMUs run in one Python process. Built by
-``python build_fmu.py``.
+The variables and behaviour of ``GearTransmission`` with the FMI 3.0 binding: Float64/Int32
+types and the independent variable ``time`` at value reference 0. Its own module name keeps it
+apart from the FMI 2.0 slave when both FMUs run in one Python process.
 """
 from pythonfmu3 import Fmi3Slave
 

@@ -1,12 +1,11 @@
-"""LoadMachine: the driven machine (fracgear.machines.LoadTorque) as an FMI 2.0 co-simulation FMU (pythonfmu).
+"""LoadMachine: the driven machine (fracgear.machines.LoadTorque) as an FMI 2.0 FMU (pythonfmu).
 
-All behaviour is the shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec
-``fracgear.fmi.models.LOAD``: input the shaft speed ``omega`` (rad/s), output the torque ``tau``
-(N.m) on that shaft. Built by ``python build_fmu.py``.
+The shared slave over the model spec ``LOAD``: input the shaft speed ``omega`` (rad/s), output
+the load torque ``tau`` (N.m, negative when it resists).
 """
 from pythonfmu import Fmi2Slave
 
-from fracgear.fmi import LOAD, FMI2
+from fracgear.fmi import FMI2, LOAD
 from fracgear.fmi.slave import Slave
 from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
@@ -16,6 +15,6 @@ class LoadMachine(Slave, Fmi2Slave):
 
     spec, binding = LOAD, FMI2
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
         release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit

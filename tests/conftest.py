@@ -87,14 +87,18 @@ def _built(fmu_dir: Path, name: str) -> Path:
     return path
 
 
-@pytest.fixture(scope="session")
-def drive_fmu(fmu_dir) -> Path:
-    return _built(fmu_dir, MACHINE_FILES["drive"])
+def _built_file(files: dict, key: str):
+    """A session fixture giving the built file files[key] (failing clearly when it is missing)."""
+    @pytest.fixture(scope="session")
+    def fixture(fmu_dir) -> Path:
+        return _built(fmu_dir, files[key])
+    return fixture
 
 
-@pytest.fixture(scope="session")
-def load_fmu(fmu_dir) -> Path:
-    return _built(fmu_dir, MACHINE_FILES["load"])
+drive_fmu = _built_file(MACHINE_FILES, "drive")
+load_fmu = _built_file(MACHINE_FILES, "load")
+ssp_file = _built_file(SYSTEM_FILES, "ssp")
+osp_file = _built_file(SYSTEM_FILES, "osp")
 
 
 @pytest.fixture(scope="session", params=sorted(MACHINE_FILES))
@@ -103,20 +107,19 @@ def machine_fmu(request, fmu_dir) -> Path:
     return _built(fmu_dir, MACHINE_FILES[request.param])
 
 
-@pytest.fixture(scope="session")
-def ssp_file(fmu_dir) -> Path:
-    return _built(fmu_dir, SYSTEM_FILES["ssp"])
-
-
-@pytest.fixture(scope="session")
-def osp_file(fmu_dir) -> Path:
-    return _built(fmu_dir, SYSTEM_FILES["osp"])
-
-
 @pytest.fixture(scope="session", params=["fmi2", "fmi3"])
 def fmu_path(request, fmu_dir) -> Path:
     """Each FMU in turn."""
     return fmu_dir / FMU_FILES[request.param]
+
+
+def load_module(path: Path, name: str):
+    """Import a script (build_fmu.py, an example) as a module by its path."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def libcosim_initial_values(ex, idx, variables, values: dict) -> None:

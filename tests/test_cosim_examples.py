@@ -1,7 +1,6 @@
 """The co-simulation examples run: examples/gear_alone.sh (fmpy simulate + input CSV),
 examples/cosim_master.py (scripted master on fmpy's low-level API) and examples/cosim_libcosim.py
 (libcosimpy), with physical checks on what they write; step rejection by rollback in the master."""
-import importlib.util
 import os
 import re
 import shutil
@@ -11,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import load_module
 
 from fracgear import GearTrain
 
@@ -96,10 +97,7 @@ def test_cosim_libcosim_example(fmu_folder, tmp_path):
 
 # --- the master in process: rollback ------------------------------------------------------------
 def load_master():
-    spec = importlib.util.spec_from_file_location("cosim_master_example", EXAMPLES / "cosim_master.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_module(EXAMPLES / "cosim_master.py", "cosim_master_example")
 
 
 def test_rollback_without_rejections_changes_nothing(fmu_folder):

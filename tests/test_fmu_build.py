@@ -1,5 +1,4 @@
 """GearTransmission FMUs: build script, validators and the modelDescription contract."""
-import importlib.util
 import math
 import shutil
 import subprocess
@@ -9,6 +8,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
+from conftest import load_module
 
 from fracgear import PARAMETERS
 from fracgear.fmi import GEAR
@@ -25,10 +26,7 @@ SETTINGS = {"solver": "String", "tolerance": "Real", "start_quasi_static": "Bool
 
 
 def load_build_module():
-    spec = importlib.util.spec_from_file_location("build_fmu", ROOT / "build_fmu.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_module(ROOT / "build_fmu.py", "build_fmu")
 
 
 def model_description(path):
@@ -163,14 +161,20 @@ def test_build_only_one_fmu_into_a_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.glob("*.fmu")) == ["GearTransmission.fmu"]
 
 
-def test_validation_fails_loudly_on_a_broken_model_description(fmu2, tmp_path, capsys):
-    bad = tmp_path / "GearTransmission.fmu"
-    with zipfile.ZipFile(fmu2) as zin, zipfile.ZipFile(bad, "w") as zout:
+def corrupted(fmu, tmp_path, old: bytes, new: bytes) -> Path:
+    """A copy of `fmu` whose modelDescription has `old` replaced by `new` (once)."""
+    bad = tmp_path / fmu.name
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(bad, "w") as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
-                data = data.replace(b'<Unit name="N.m">', b'<Unit name="Nm">', 1)
+                data = data.replace(old, new, 1)
             zout.writestr(item, data)
+    return bad
+
+
+def test_validation_fails_loudly_on_a_broken_model_description(fmu2, tmp_path, capsys):
+    bad = corrupted(fmu2, tmp_path, b'<Unit name="N.m">', b'<Unit name="Nm">')
     build = load_build_module()
     assert build.validate_fmpy(bad)                     # problems reported
     assert build.validate([bad], smoke=False) is False
@@ -178,13 +182,7 @@ def test_validation_fails_loudly_on_a_broken_model_description(fmu2, tmp_path, c
 
 
 def test_fmutool_failure_is_detected(fmu2, tmp_path):
-    bad = tmp_path / "GearTransmission.fmu"
-    with zipfile.ZipFile(fmu2) as zin, zipfile.ZipFile(bad, "w") as zout:
-        for item in zin.infolist():
-            data = zin.read(item.filename)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b'causality="input"', b'causality="inport"', 1)
-            zout.writestr(item, data)
+    bad = corrupted(fmu2, tmp_path, b'causality="input"', b'causality="inport"')
     ok, text = load_build_module().validate_fmutool(bad)
     assert not ok and "ERROR" in text
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_module
 from fmpy.fmi1 import FMICallException
 
 from fracgear.fmi import DRIVE, LOAD
@@ -16,14 +17,6 @@ from fracgear.machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, 
 
 ROOT = Path(__file__).resolve().parents[1]
 DISCARD, FATAL = 2, 4
-
-
-def _build_module():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("build_fmu", ROOT / "build_fmu.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _md(path):
@@ -35,7 +28,7 @@ def test_fmpy_validate_and_fmutool_check(machine_fmu):
     proc = subprocess.run([sys.executable, "-m", "fmpy", "validate", str(machine_fmu)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "No problems found" in proc.stdout, proc.stdout + proc.stderr
-    ok, text = _build_module().validate_fmutool(machine_fmu)
+    ok, text = load_module(ROOT / "build_fmu.py", "build_fmu").validate_fmutool(machine_fmu)
     assert ok and "compliant with FMI-2.0" in text and "No semantic error" in text, text
 
 

@@ -80,17 +80,21 @@ def child_parameters(spec, kind, path, unzip):
     return r
 
 
+def _instance_and_twin(path, unzip, name, twin_name, steps):
+    """Two instances run alike for `steps` steps: (instance, twin, saved state, its time, outputs)."""
+    g, twin = _open(path, unzip, name), _open(path, unzip, twin_name)
+    for x in (g, twin):
+        x.initialize(tau_in=100.0, tau_out=-258.4)
+        for _ in range(steps):
+            x.step(1e-5)
+    return g, twin, g.state(), g.time, g.outputs()
+
+
 def child_input(spec, kind, path, unzip):
     """5 good steps, then steps with a bad input; then correct the input or roll back."""
     import numpy as np
-    g, twin = _open(path, unzip, f"in-{kind}"), _open(path, unzip, f"twin-{kind}")
+    g, twin, saved, t_saved, before = _instance_and_twin(path, unzip, f"in-{kind}", f"twin-{kind}", 5)
     r = {"steps": [], "outputs_finite": True}
-    for x in (g, twin):
-        x.initialize(tau_in=100.0, tau_out=-258.4)
-        for _ in range(5):
-            x.step(1e-5)
-    saved, t_saved = g.state(), g.time
-    before = g.outputs()
     for value in spec["bad"]:
         g.set(**{spec["input"]: value})
         status, out = _try(g.step, 1e-5)
@@ -117,13 +121,7 @@ def child_call(spec, kind, path, unzip):
     """A call the FMI standard answers with Error: the instance must refuse to step until a valid
     state is restored (then continue exactly), and come back fresh after a reset."""
     import numpy as np
-    g, twin = _open(path, unzip, f"call-{kind}"), _open(path, unzip, f"twin-{kind}")
-    for x in (g, twin):
-        x.initialize(tau_in=100.0, tau_out=-258.4)
-        for _ in range(3):
-            x.step(1e-5)
-    saved, t_saved = g.state(), g.time
-    before = g.outputs()
+    g, twin, saved, t_saved, before = _instance_and_twin(path, unzip, f"call-{kind}", f"twin-{kind}", 3)
     f = g.fmu
     r = {}
     what = spec["call"]

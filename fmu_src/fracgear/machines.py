@@ -46,9 +46,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
 
-from .train import Parameter, with_parameter_fields
+from .train import Parameter, ParameterRecord, with_parameter_fields
 
 __all__ = ["Switch", "DRIVE_PARAMETERS", "LOAD_PARAMETERS", "ElectricDrive", "DriveState", "LoadTorque",
            "LoadState", "KLOSS", "DC_SHUNT", "NO_FLUCTUATION", "SINE", "IMPACTS"]
@@ -144,29 +143,6 @@ LOAD_PARAMETERS: tuple = (
     _real("t_fluct_start", 0.0, "s", "time at which the fluctuation starts (phase origin)", **_NONNEG),
 )
 
-class _Machine:
-    """Validation, ``from_dict`` and ``as_dict`` over the class's parameter metadata ``parameters``."""
-
-    parameters: ClassVar[tuple] = ()
-
-    def __post_init__(self):
-        for p in self.parameters:
-            object.__setattr__(self, p.name, p.check(getattr(self, p.name)))
-
-    @classmethod
-    def from_dict(cls, values: dict):
-        """Build from a mapping of parameter names (unknown names raise ValueError)."""
-        known = [p.name for p in cls.parameters]
-        unknown = set(values) - set(known)
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} parameter(s): {', '.join(sorted(unknown))}; "
-                             f"known: {', '.join(known)}")
-        return cls(**values)
-
-    def as_dict(self) -> dict:
-        return {p.name: getattr(self, p.name) for p in self.parameters}
-
-
 def _finite(name, x, unit):
     x = float(x)
     if not math.isfinite(x):
@@ -183,14 +159,13 @@ def _clip(x, lim):
 # =================================================================================================
 @dataclass(frozen=True)
 @with_parameter_fields(DRIVE_PARAMETERS)
-class ElectricDrive(_Machine):
+class ElectricDrive(ParameterRecord):
     """Electric drive: torque–speed characteristic or PI speed control, current limit, torque lag.
 
     One field per entry of :data:`DRIVE_PARAMETERS`; immutable and validated like ``GearTrain``.
     ``start()`` gives the time-stepping state.
     """
 
-    parameters = DRIVE_PARAMETERS
 
     # --- steady-state laws --------------------------------------------------------------------
     def characteristic_torque(self, omega: float) -> float:
@@ -313,13 +288,11 @@ class DriveState:
 # =================================================================================================
 @dataclass(frozen=True)
 @with_parameter_fields(LOAD_PARAMETERS)
-class LoadTorque(_Machine):
+class LoadTorque(ParameterRecord):
     """Driven machine: constant + speed-dependent resisting torque with a periodic fluctuation.
 
     One field per entry of :data:`LOAD_PARAMETERS`; ``start()`` gives the time keeping state.
     """
-
-    parameters = LOAD_PARAMETERS
 
     def __post_init__(self):
         super().__post_init__()

@@ -11,7 +11,8 @@ driver leads) and r_k = m·z_k·cos(φ)/2 the base radii. Equations of motion:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -64,14 +65,41 @@ class Parameter:
 
 def with_parameter_fields(parameters):
     """Class decorator (apply below ``@dataclass``): one field per parameter, its default taken from
-    the metadata, so that each default is stated once (the class's own fields follow)."""
+    the metadata, so that each default is stated once (the class's own fields follow); the
+    metadata becomes the class attribute ``parameters``."""
     def decorate(cls):
         own = dict(cls.__dict__.get("__annotations__", {}))
         cls.__annotations__ = {**{p.name: p.annotation for p in parameters}, **own}
         for p in parameters:
             setattr(cls, p.name, p.default)
+        cls.parameters = tuple(parameters)
         return cls
     return decorate
+
+
+class ParameterRecord:
+    """Base of the frozen parameter dataclasses (GearTrain, the machines): every field checked
+    against its metadata (``parameters``), ``from_dict`` refusing unknown names, ``as_dict``."""
+
+    parameters: ClassVar[tuple] = ()
+    label: ClassVar[str] = ""           # what messages call the parameters (default: the class name)
+
+    def __post_init__(self):
+        for p in self.parameters:
+            object.__setattr__(self, p.name, p.check(getattr(self, p.name)))
+
+    @classmethod
+    def from_dict(cls, values: dict):
+        """Build from a mapping of parameter names (unknown names raise ValueError)."""
+        known = [p.name for p in cls.parameters]
+        unknown = set(values) - set(known)
+        if unknown:
+            raise ValueError(f"unknown {cls.label or cls.__name__} parameter(s): {', '.join(sorted(unknown))}; "
+                             f"known: {', '.join(known)}")
+        return cls(**values)
+
+    def as_dict(self) -> dict:
+        return {p.name: getattr(self, p.name) for p in self.parameters}
 
 
 _pos = dict(minimum=0.0, min_inclusive=False)
@@ -104,7 +132,7 @@ PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS}
 
 @dataclass(frozen=True)
 @with_parameter_fields(PARAMETERS)
-class GearTrain:
+class GearTrain(ParameterRecord):
     """Two-stage gear train with fractional Kelvin–Voigt meshes; Table 1 of the seed paper by default.
 
     One field per entry of :data:`PARAMETERS` (name, default), in that order. Every argument is
@@ -112,28 +140,15 @@ class GearTrain:
     and the valid range. Instances are immutable.
     """
 
+    label: ClassVar[str] = "gear-train"
     _modes: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        for f in fields(self):
-            if f.init:
-                object.__setattr__(self, f.name, PARAMETER_BY_NAME[f.name].check(getattr(self, f.name)))
+        super().__post_init__()
         w2, phi = scipy.linalg.eigh(self.stiffness_matrix, self.mass_matrix)
         w2[0] = 0.0  # the rigid-body mode: K is singular by construction
         phi = phi * np.sign(phi[0])  # pinion component positive
         object.__setattr__(self, "_modes", (w2, phi))
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "GearTrain":
-        """Build from a mapping of parameter names (unknown names raise ValueError)."""
-        unknown = set(values) - set(PARAMETER_BY_NAME)
-        if unknown:
-            raise ValueError(f"unknown gear-train parameter(s): {', '.join(sorted(unknown))}; "
-                             f"known: {', '.join(PARAMETER_BY_NAME)}")
-        return cls(**values)
-
-    def as_dict(self) -> dict:
-        return {p.name: getattr(self, p.name) for p in PARAMETERS}
 
     # --- geometry -------------------------------------------------------------------------
     @property
