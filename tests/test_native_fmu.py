@@ -275,23 +275,10 @@ np.save(sys.argv[6], np.array(out))
 def test_fmu_state_restored_in_another_process(native_dir, version, tmp_path):
     """fmpy: serialise after 150 steps, run to 300; another Python process restores the bytes into a
     fresh instance and replays the same steps: bit-identical outputs."""
-    from fmpy import extract
-    from fmpy.fmi2 import FMU2Slave
-    from fmpy.fmi3 import FMU3Slave
-    fmu = fmu_path(native_dir, version)
-    md = read_model_description(str(fmu))
-    vrs = {v.name: v.valueReference for v in md.modelVariables}
     three = version == "3.0"
-    cls = FMU3Slave if three else FMU2Slave
-    s = cls(guid=md.instantiationToken if three else md.guid, unzipDirectory=extract(str(fmu)),
-            modelIdentifier=md.coSimulation.modelIdentifier, instanceName="orig")
-    s.instantiate()
+    fmu = fmu_path(native_dir, version)
+    s, vrs = _slave(native_dir, version, "orig")
     set_real, get_real = (s.setFloat64, s.getFloat64) if three else (s.setReal, s.getReal)
-    if three:
-        s.enterInitializationMode(startTime=0.0)
-    else:
-        s.setupExperiment(startTime=0.0)
-        s.enterInitializationMode()
     set_real([vrs["tau_in"], vrs["tau_out"], vrs["alpha_1"]], [120.0, -400.0, 0.7])
     s.exitInitializationMode()
     dt, n0, n1 = 1e-5, 150, 300

@@ -12,11 +12,6 @@ typedef struct {
     fmi2ComponentEnvironment env;
 } Fmi2Instance;
 
-typedef struct {
-    unsigned char *data;
-    size_t size;
-} Fmi2State;
-
 /* the FMI 2.0 logger treats the message as a printf format: escape '%' */
 static void log_message(void *env, GearStatus status, const char *category, const char *message)
 {
@@ -235,55 +230,22 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---- FMU state --------------------------------------------------------------------------------- */
+/* ---- FMU state (gear_instance.c) ------------------------------------------------------------------ */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    Fmi2State *st;
-    unsigned char *data;
-    size_t size;
-    if (!c || !FMUstate)
-        return fmi2Error;
-    if (gear_state_save(GEAR(c), &data, &size) != GEAR_OK)
-        return fmi2Error;
-    st = (Fmi2State *)*FMUstate;
-    if (!st) {
-        st = (Fmi2State *)calloc(1, sizeof(Fmi2State));
-        if (!st) {
-            free(data);
-            gear_log(GEAR(c), GEAR_ERROR, "getFMUstate: out of memory");
-            return fmi2Error;
-        }
-    }
-    free(st->data);
-    st->data = data;
-    st->size = size;
-    *FMUstate = st;
-    return fmi2OK;
+    return c && FMUstate ? (fmi2Status)gear_state_get(GEAR(c), (GearState **)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    const Fmi2State *st = (const Fmi2State *)FMUstate;
-    if (!c)
-        return fmi2Error;
-    if (!st) {
-        gear_log(GEAR(c), GEAR_ERROR, "setFMUstate: NULL state");
-        return fmi2Error;
-    }
-    return (fmi2Status)gear_state_load(GEAR(c), st->data, st->size);
+    return c ? (fmi2Status)gear_state_set(GEAR(c), (const GearState *)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    Fmi2State *st;
     if (!c || !FMUstate)
         return fmi2Error;
-    st = (Fmi2State *)*FMUstate;
-    if (st) {
-        free(st->data);
-        free(st);
-    }
-    *FMUstate = NULL;
+    gear_state_free((GearState **)FMUstate);
     return fmi2OK;
 }
 
@@ -291,44 +253,20 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 {
     if (!c || !FMUstate || !size)
         return fmi2Error;
-    *size = ((const Fmi2State *)FMUstate)->size;
+    *size = ((const GearState *)FMUstate)->size;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
-    const Fmi2State *st = (const Fmi2State *)FMUstate;
-    if (!c || !st || !serializedState)
-        return fmi2Error;
-    if (size < st->size) {
-        gear_log(GEAR(c), GEAR_ERROR, "serializeFMUstate: buffer of %lu bytes, the state needs %lu",
-                 (unsigned long)size, (unsigned long)st->size);
-        return fmi2Error;
-    }
-    memcpy(serializedState, st->data, st->size);
-    return fmi2OK;
+    return c ? (fmi2Status)gear_state_serialize(GEAR(c), (const GearState *)FMUstate,
+                                                (unsigned char *)serializedState, size) : fmi2Error;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate)
 {
-    Fmi2State *st;
-    if (!c || !FMUstate || (size && !serializedState))
-        return fmi2Error;
-    st = (Fmi2State *)calloc(1, sizeof(Fmi2State));
-    if (st)
-        st->data = (unsigned char *)malloc(size ? size : 1);
-    if (!st || !st->data) {
-        free(st);
-        gear_log(GEAR(c), GEAR_ERROR, "deSerializeFMUstate: out of memory");
-        return fmi2Error;
-    }
-    if (size)
-        memcpy(st->data, serializedState, size);
-    st->size = size;
-    if (*FMUstate)
-        fmi2FreeFMUstate(c, FMUstate);
-    *FMUstate = st;
-    return fmi2OK;
+    return c && FMUstate ? (fmi2Status)gear_state_deserialize(GEAR(c), (const unsigned char *)serializedState, size,
+                                                              (GearState **)FMUstate) : fmi2Error;
 }
 
 /* ---- not offered (capability flags false in the modelDescription) -------------------------------- */

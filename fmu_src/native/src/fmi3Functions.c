@@ -17,11 +17,6 @@ typedef struct {
     fmi3InstanceEnvironment env;
 } Fmi3Inst;
 
-typedef struct {
-    unsigned char *data;
-    size_t size;
-} Fmi3State;
-
 static void log_message(void *env, GearStatus status, const char *category, const char *message)
 {
     Fmi3Inst *c = (Fmi3Inst *)env;
@@ -298,55 +293,22 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_such_type(instance, nvr, "Clock");
 }
 
-/* ---- FMU state --------------------------------------------------------------------------------- */
+/* ---- FMU state (gear_instance.c) --------------------------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    Fmi3State *st;
-    unsigned char *data;
-    size_t size;
-    if (!instance || !FMUState)
-        return fmi3Error;
-    if (gear_state_save(GEAR(instance), &data, &size) != GEAR_OK)
-        return fmi3Error;
-    st = (Fmi3State *)*FMUState;
-    if (!st) {
-        st = (Fmi3State *)calloc(1, sizeof(Fmi3State));
-        if (!st) {
-            free(data);
-            gear_log(GEAR(instance), GEAR_ERROR, "getFMUState: out of memory");
-            return fmi3Error;
-        }
-    }
-    free(st->data);
-    st->data = data;
-    st->size = size;
-    *FMUState = st;
-    return fmi3OK;
+    return instance && FMUState ? (fmi3Status)gear_state_get(GEAR(instance), (GearState **)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
-    const Fmi3State *st = (const Fmi3State *)FMUState;
-    if (!instance)
-        return fmi3Error;
-    if (!st) {
-        gear_log(GEAR(instance), GEAR_ERROR, "setFMUState: NULL state");
-        return fmi3Error;
-    }
-    return (fmi3Status)gear_state_load(GEAR(instance), st->data, st->size);
+    return instance ? (fmi3Status)gear_state_set(GEAR(instance), (const GearState *)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    Fmi3State *st;
     if (!instance || !FMUState)
         return fmi3Error;
-    st = (Fmi3State *)*FMUState;
-    if (st) {
-        free(st->data);
-        free(st);
-    }
-    *FMUState = NULL;
+    gear_state_free((GearState **)FMUState);
     return fmi3OK;
 }
 
@@ -354,44 +316,20 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 {
     if (!instance || !FMUState || !size)
         return fmi3Error;
-    *size = ((const Fmi3State *)FMUState)->size;
+    *size = ((const GearState *)FMUState)->size;
     return fmi3OK;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size)
 {
-    const Fmi3State *st = (const Fmi3State *)FMUState;
-    if (!instance || !st || !serializedState)
-        return fmi3Error;
-    if (size < st->size) {
-        gear_log(GEAR(instance), GEAR_ERROR, "serializeFMUState: buffer of %lu bytes, the state needs %lu",
-                 (unsigned long)size, (unsigned long)st->size);
-        return fmi3Error;
-    }
-    memcpy(serializedState, st->data, st->size);
-    return fmi3OK;
+    return instance ? (fmi3Status)gear_state_serialize(GEAR(instance), (const GearState *)FMUState,
+                                                       serializedState, size) : fmi3Error;
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState)
 {
-    Fmi3State *st;
-    if (!instance || !FMUState || (size && !serializedState))
-        return fmi3Error;
-    st = (Fmi3State *)calloc(1, sizeof(Fmi3State));
-    if (st)
-        st->data = (unsigned char *)malloc(size ? size : 1);
-    if (!st || !st->data) {
-        free(st);
-        gear_log(GEAR(instance), GEAR_ERROR, "deserializeFMUState: out of memory");
-        return fmi3Error;
-    }
-    if (size)
-        memcpy(st->data, serializedState, size);
-    st->size = size;
-    if (*FMUState)
-        fmi3FreeFMUState(instance, FMUState);
-    *FMUState = st;
-    return fmi3OK;
+    return instance && FMUState ? (fmi3Status)gear_state_deserialize(GEAR(instance), serializedState, size,
+                                                                     (GearState **)FMUState) : fmi3Error;
 }
 
 /* ---- stepping ---------------------------------------------------------------------------------- */

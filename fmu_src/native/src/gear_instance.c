@@ -704,3 +704,78 @@ GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t
     inst->dirty = !has_sys && !error;
     return GEAR_OK;
 }
+
+GearStatus gear_state_get(GearInstance *inst, GearState **state)
+{
+    GearState *st = *state;
+    unsigned char *data;
+    size_t size;
+    if (gear_state_save(inst, &data, &size) != GEAR_OK)
+        return GEAR_ERROR;
+    if (!st) {
+        st = (GearState *)calloc(1, sizeof(GearState));
+        if (!st) {
+            free(data);
+            gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+            return GEAR_ERROR;
+        }
+    }
+    free(st->data);
+    st->data = data;
+    st->size = size;
+    *state = st;
+    return GEAR_OK;
+}
+
+GearStatus gear_state_set(GearInstance *inst, const GearState *state)
+{
+    if (!state) {
+        gear_log(inst, GEAR_ERROR, "setFMUstate: NULL state");
+        return GEAR_ERROR;
+    }
+    return gear_state_load(inst, state->data, state->size);
+}
+
+void gear_state_free(GearState **state)
+{
+    if (*state) {
+        free((*state)->data);
+        free(*state);
+    }
+    *state = NULL;
+}
+
+GearStatus gear_state_serialize(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size)
+{
+    if (!state || !buf) {
+        gear_log(inst, GEAR_ERROR, "serializeFMUstate: NULL state or buffer");
+        return GEAR_ERROR;
+    }
+    if (size < state->size) {
+        gear_log(inst, GEAR_ERROR, "serializeFMUstate: buffer of %lu bytes, the state needs %lu",
+                 (unsigned long)size, (unsigned long)state->size);
+        return GEAR_ERROR;
+    }
+    memcpy(buf, state->data, state->size);
+    return GEAR_OK;
+}
+
+GearStatus gear_state_deserialize(GearInstance *inst, const unsigned char *buf, size_t size, GearState **state)
+{
+    GearState *st = (GearState *)calloc(1, sizeof(GearState));
+    if (st)
+        st->data = (unsigned char *)malloc(size ? size : 1);
+    if (!st || !st->data || (size && !buf)) {
+        if (st)
+            free(st->data);
+        free(st);
+        gear_log(inst, GEAR_ERROR, "deserializeFMUstate: %s", size && !buf ? "NULL buffer" : "out of memory");
+        return GEAR_ERROR;
+    }
+    if (size)
+        memcpy(st->data, buf, size);
+    st->size = size;
+    gear_state_free(state);
+    *state = st;
+    return GEAR_OK;
+}

@@ -55,4 +55,17 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
 GearStatus gear_state_save(GearInstance *inst, unsigned char **blob, size_t *size);
 GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t size);
 
+/* The FMU state object of both FMI layers (fmi2FMUstate / fmi3FMUState point to one): get fills
+ * *state (a new one when *state is NULL), set restores it, the others as FMI defines them. */
+typedef struct {
+    unsigned char *data;
+    size_t size;
+} GearState;
+
+GearStatus gear_state_get(GearInstance *inst, GearState **state);
+GearStatus gear_state_set(GearInstance *inst, const GearState *state);
+void gear_state_free(GearState **state);
+GearStatus gear_state_serialize(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size);
+GearStatus gear_state_deserialize(GearInstance *inst, const unsigned char *buf, size_t size, GearState **state);
+
 #endif
