@@ -160,7 +160,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.fmpy_worker:
         return fmpy_worker(json.loads(Path(args.fmpy_worker).read_text()), args.steps, args.rounds)
-    sys.path.insert(0, str(HERE))
     from _common import RESULTS, machine_info
     with tempfile.TemporaryDirectory(prefix="bench_native_") as tmp:
         tmp = Path(tmp)

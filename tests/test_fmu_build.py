@@ -188,6 +188,23 @@ def test_fmutool_failure_is_detected(fmu2, tmp_path):
 
 
 
+def test_model_description_for_another_model_identifier():
+    """The writer the native FMU uses: its identifier, no execution tool, its sources, only 'memory'."""
+    from fracgear.fmi import FMI2, FMI3, gear_variables, model_description
+    table = gear_variables(solvers=("memory",))
+    root = model_description(GEAR, FMI2, guid="{0}", generation_tool="native test", model_identifier="GearNative",
+                             variables=table, needs_execution_tool=False, source_files=("a.c", "b.c"))
+    cs = root.find("CoSimulation")
+    assert root.get("modelName") == cs.get("modelIdentifier") == "GearNative"
+    assert root.get("generationTool") == "native test" and cs.get("needsExecutionTool") == "false"
+    assert [f.get("name") for f in cs.find("SourceFiles")] == ["a.c", "b.c"]
+    solver = next(sv for sv in root.find("ModelVariables") if sv.get("name") == "solver")
+    assert "'memory'" in solver.get("description") and "'modal'" not in solver.get("description")
+    assert [sv.get("name") for sv in root.find("ModelVariables")] == [v.name for v in GEAR.variables]
+    with pytest.raises(ValueError, match="buildDescription"):
+        model_description(GEAR, FMI3, guid="0", generation_tool="t", source_files=("a.c",))
+
+
 def test_docs_list_every_variable():
     text = (ROOT / "docs" / "fmu.md").read_text(encoding="utf-8")
     missing = [v.name for v in GEAR.variables if f"`{v.name}`" not in text]

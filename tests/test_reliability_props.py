@@ -296,12 +296,29 @@ def test_a_step_that_breaks_the_solver_keeps_the_last_good_outputs(kind, monkeyp
 
     def broken(h, tau):
         st_.outputs[:] = math.nan
-    monkeypatch.setattr(st_, "_advance", broken)
+    monkeypatch.setattr(st_, "step", broken)
     assert not s.step(1e-5)
     assert np.array_equal(s.outputs(), good)
     assert s.g.lifecycle is Lifecycle.ERROR and "non-finite outputs" in s.g.reason
     assert not s.step(1e-5)                           # error state
     assert np.array_equal(s.outputs(), good)
+
+
+@pytest.mark.parametrize("kind", sorted(SLAVES))
+def test_a_library_refusal_at_start_takes_the_invalid_parameter_path(kind, monkeypatch):
+    """A ValueError the library raises when the stepper is built (e.g. an initial state the linear
+    model cannot mean) is reported like an invalid parameter, its message passed through whole."""
+    import fracgear.fmi.models as models
+    msg = "omega_in_0 = 1e+30 is out of range; valid range [-1e+06, 1e+06] rad/s (test refusal)"
+
+    def refuse(*args, **kwargs):
+        raise ValueError(msg)
+    monkeypatch.setattr(models, "make_stepper", refuse)
+    s = Slave(kind, omega_in_0=1e30)
+    assert s.g.lifecycle is Lifecycle.INVALID and s.g.reason == f"invalid parameters: {msg}"
+    assert f"invalid parameters: {msg}" in s.messages(3)
+    assert not s.step(1e-5)
+    assert f"cannot step: invalid parameters: {msg}" in s.messages(3)
 
 
 def test_parameter_metadata_matches_the_fmu_table():
