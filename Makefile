@@ -52,3 +52,9 @@ bench: $(BENCH_STAMP) $(FMU_STAMP)
 
 bench-quick: $(BENCH_STAMP) $(FMU_STAMP)
 	$(PY) benchmarks/run_all.py --quick
+
+# Emulators that tests/test_native_cross.py runs the cross-built native FMU binaries under (it skips
+# those tests without them): qemu-user + the arm64 C library for aarch64 Linux, wine64 for win64.
+.PHONY: native-emulators
+native-emulators:
+	apt-get install -y --no-install-recommends qemu-user libc6-arm64-cross wine64

@@ -18,13 +18,21 @@
  * passed to instantiate is $FMU_RESOURCES (a file: URI; "" when unset: the native FMU needs none).
  */
 #define _POSIX_C_SOURCE 200809L
-#include <dlfcn.h>
-#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#ifdef _WIN32   /* the Windows build (run under wine) offers run and state only */
+#include <windows.h>
+#define dlopen(path, flags) ((void *)LoadLibraryA(path))
+#define dlsym(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+#define dlclose(lib) FreeLibrary((HMODULE)(lib))
+#define dlerror() "LoadLibrary failed"
+#else
+#include <dlfcn.h>
+#include <pthread.h>
+#endif
 
 #include "fmi2Functions.h"
 #include "fmi3Functions.h"
@@ -240,6 +248,7 @@ static void restore(Fmu *f, const unsigned char *buf, size_t size)
     }
 }
 
+#ifndef _WIN32
 typedef struct {
     Fmu fmu;
     int np, n;
@@ -290,6 +299,7 @@ static int threads_mode(const Fmu *f, int np, const unsigned *pvr, const double 
     printf("%s\n", same ? "identical" : "DIFFERENT");
     return same ? 0 : 1;
 }
+#endif
 
 int main(int argc, char **argv)
 {
@@ -317,8 +327,10 @@ int main(int argc, char **argv)
         pval[np++] = strtod(eq + 1, NULL);
     }
     load(&f, atoi(argv[2]), argv[3], argv[4]);
+#ifndef _WIN32
     if (strcmp(mode, "threads") == 0)
         return threads_mode(&f, np, pvr, pval, tau, dt, n, vr_tau, vr_out);
+#endif
     instantiate(&f);
     initialise(&f, np, pvr, pval, tau, vr_tau);
     if (strcmp(mode, "run") == 0) {
@@ -353,6 +365,7 @@ int main(int argc, char **argv)
         printf("%s %lu bytes\n", same ? "identical" : "DIFFERENT", (unsigned long)size);
         if (!same)
             return 1;
+#ifndef _WIN32
     } else if (strcmp(mode, "bench") == 0) {
         struct timespec a, b;
         double tsum = 0.0, t = 0.0;
@@ -367,6 +380,7 @@ int main(int argc, char **argv)
         clock_gettime(CLOCK_MONOTONIC, &b);
         printf("%.1f ns per set+doStep+get (checksum %.6g)\n",
                ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / n, tsum);
+#endif
     } else {
         return 2;
     }

@@ -2,9 +2,11 @@
 of FMI 2.0 and FMI 3.0 holds a binary of the right format and CPU; the aarch64 Linux binary, run
 under qemu-user (when installed, with the Debian package libc6-arm64-cross) by the test host
 cross-compiled the same way, gives the x86_64 results bit for bit (no FMA contraction, the same
-libm algorithms)."""
+libm algorithms); the win64 binary under wine64 (Debian package wine64, when installed) agrees to
+1e-15 relative (mingw's libm rounds a few results differently in the last bit)."""
 from __future__ import annotations
 
+import os
 import shutil
 import struct
 import subprocess
@@ -19,6 +21,8 @@ from test_native_fmu import FMI_HEADERS, HERE, host, host_args, run_host, token 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(native_build.zig_command() is None, reason="ziglang not installed")]
 ARM_SYSROOT = Path("/usr/aarch64-linux-gnu")
+WINE = shutil.which("wine64") or next((w for w in ("/usr/lib/wine/wine64",) if os.path.exists(w)), None)
+CASE = {"alpha_1": 0.3, "alpha_2": 0.8, "c_alpha_2": 4e5}
 
 
 def _kind(data: bytes) -> str:
@@ -72,8 +76,34 @@ def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
         z.extractall(unpacked)
     tok = token(unpacked)
     lib = "binaries/{}/GearTransmissionNative.so"
-    params = {"alpha_1": 0.3, "alpha_2": 0.8, "c_alpha_2": 4e5}
+    params = CASE
     arm = run_host(arm_host, *host_args("run", "2.0", unpacked / lib.format("aarch64-linux"), tok, n=150,
                                         params=params), wrapper=("qemu-aarch64", "-L", str(ARM_SYSROOT))).stdout
     x86 = run_host(host, *host_args("run", "2.0", unpacked / lib.format("linux64"), tok, n=150, params=params)).stdout
     assert arm and arm == x86
+
+
+@pytest.mark.skipif(WINE is None, reason="wine64 not installed")
+def test_win64_binary_under_wine(cross_dir, host, tmp_path):
+    import numpy as np
+    exe = tmp_path / "native_host.exe"
+    proc = subprocess.run([*native_build.zig_command(), "cc", "-target", "x86_64-windows-gnu", "-std=c99", "-O2",
+                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-o", str(exe)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    unpacked = tmp_path / "fmu"
+    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES["2.0"]) as z:
+        z.extractall(unpacked)
+    tok = token(unpacked)
+    args = host_args("run", "2.0", unpacked / "binaries" / "win64" / "GearTransmissionNative.dll", tok, n=150,
+                     params=CASE)
+    proc = subprocess.run([WINE, str(exe), *args], capture_output=True, text=True, timeout=600,
+                          env={"WINEDEBUG": "-all", "WINEPREFIX": str(tmp_path / "wineprefix"),
+                               "HOME": str(tmp_path), "PATH": os.environ.get("PATH", "")})
+    assert proc.returncode == 0, proc.stderr
+    win = np.loadtxt(proc.stdout.replace("\r", "").splitlines(), delimiter=",")
+    x86 = np.loadtxt(run_host(host, *host_args("run", "2.0", unpacked / "binaries" / "linux64" /
+                                               "GearTransmissionNative.so", tok, n=150, params=CASE)).stdout.splitlines(),
+                     delimiter=",")
+    assert win.shape == x86.shape == (150, 11)
+    assert np.all(np.abs(win - x86).max(axis=0) <= 1e-15 * np.abs(x86).max(axis=0)), np.abs(win - x86).max(axis=0)
