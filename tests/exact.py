@@ -47,6 +47,7 @@ b xi = f with separately written code (residues + cut, or mpmath's own
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from types import SimpleNamespace
 
 import mpmath as mp
@@ -140,6 +141,15 @@ def _times(t):
     if t.ndim != 1 or np.any(t < 0) or not np.all(np.isfinite(t)):
         raise ValueError("t must be a 1-D array of finite times >= 0")
     return t
+
+
+def _rigid_acceleration(S, tau):
+    """phi0^T tau / m0 with phi0^T tau in exact rational arithmetic (from the float radii and
+    torques): for balanced torques the sum cancels, and a float dot product would leave a
+    spurious rigid acceleration ~1e-16 |tau| / m0 whose angle grows like t^2."""
+    r = [Fraction(float(x)) for x in S.r]
+    phi = (Fraction(1), r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
+    return float(sum(p * Fraction(float(x)) for p, x in zip(phi, tau))) / S.m0
 
 
 def _integer_alpha(S):
@@ -273,7 +283,7 @@ def _train_expm(S, t, steps, th0, om0):
     xi = float(S.phi0 @ (S.Jd * th0)) / S.m0 + float(S.phi0 @ (S.Jd * om0)) / S.m0 * t
     xid = np.full(t.shape, float(S.phi0 @ (S.Jd * om0)) / S.m0)
     for tk, dtau in steps:
-        acc = float(S.phi0 @ dtau) / S.m0
+        acc = _rigid_acceleration(S, dtau)
         sp = np.maximum(t - tk, 0.0)
         xi = xi + 0.5 * acc * sp * sp
         xid = xid + acc * sp
@@ -509,7 +519,7 @@ def _train_cut(S, t, steps, th0, om0, refine=False):
         delta += Ks["K0"] @ u
         ddot += Ks["K1"] @ u
         force += Ks["KF0"] @ u
-        acc = float(S.phi0 @ dtau) / S.m0
+        acc = _rigid_acceleration(S, dtau)
         sp = np.maximum(sk, 0.0)
         xi += 0.5 * acc * sp * sp
         xid += acc * sp

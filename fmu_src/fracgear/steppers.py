@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from fractions import Fraction
 
 import numpy as np
 import scipy.linalg
@@ -31,6 +32,7 @@ from .train import GearTrain
 SOLVERS = ("memory", "modal", "reference")
 _FLOAT64 = np.dtype(np.float64)
 _isfinite = math.isfinite
+_SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
@@ -159,14 +161,17 @@ class MemoryStepper(Stepper):
         self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in train.alphas]
         self._build_system()
         ne = self.ne
-        # s = (e (ne), θ_r, ω_r, τ (3), δ0 (2)); both buffers carry δ0, τ is written at each step
-        self.s = np.zeros(ne + 7)
+        # s = (e (ne), θ_r, ω_r, f, τ (3), δ0 (2)), f = u0ᵀτ/m_r the rigid acceleration (rad/s²);
+        # both buffers carry δ0, f and τ are written at each step
+        self.s = np.zeros(ne + 8)
         self.s[0:2] = self.delta_initial
         self.s[2:4] = self.G.T @ self.omega_initial
         self.s[ne] = self.theta_in_initial - self.W[0] @ self.delta_initial
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
-        self.s[ne + 5:] = self.delta_initial
+        self.s[ne + 6:] = self.delta_initial
         self._snew = self.s.copy()
+        self._tau = None                # torques of the last step and their (f, τ) slot values
+        self._loads = None
         self._h = None                  # step size of the propagator in use (hot path of _advance)
         self._cache = OrderedDict()     # exact h -> P(h)
         self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
@@ -183,6 +188,10 @@ class MemoryStepper(Stepper):
         self.W = MinvG @ np.linalg.inv(G.T @ MinvG)
         self.rigid_mode = tr.rigid_mode
         self.rigid_mass = float(self.rigid_mode @ (self.mass * self.rigid_mode))
+        # u0[1], u0[2] as exact ratios of the base radii, split into double-double (hi, lo)
+        r = [Fraction(x) for x in self.r]
+        ratios = (r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
+        self._u0_dd = tuple((float(q), float(q - Fraction(float(q)))) for q in ratios)
         sizes = [len(k.rates) for k in self.kernels]
         ne = 4 + sum(sizes)
         na = ne + 5                     # (e, τ, δ0)
@@ -201,13 +210,13 @@ class MemoryStepper(Stepper):
             start += size
         aug[2:4, :] = -(G.T @ MinvG) @ fmap
         aug[2:4, ne:ne + 3] = MinvG.T
-        # outputs from s = (e, θ_r, ω_r, τ, δ0): θ = u0 θ_r + W δ, ω = u0 ω_r + W v, δ, F
-        L = np.zeros((10, ne + 7))
+        # outputs from s = (e, θ_r, ω_r, f, τ, δ0): θ = u0 θ_r + W δ, ω = u0 ω_r + W v, δ, F
+        L = np.zeros((10, ne + 8))
         L[0:3, ne], L[0:3, 0:2] = self.rigid_mode, self.W
         L[3:6, ne + 1], L[3:6, 2:4] = self.rigid_mode, self.W
         L[6:8, 0:2] = np.eye(2)
         L[8:10, :ne] = fmap[:, :ne]
-        L[8:10, ne + 5:] = fmap[:, ne + 3:]
+        L[8:10, ne + 6:] = fmap[:, ne + 3:]
         self.ne, self.aug, self.L = ne, aug, L
 
     def _elastic_maps(self, key):
@@ -223,8 +232,28 @@ class MemoryStepper(Stepper):
             self._expm_cache.move_to_end(key)
         return maps
 
+    def _rigid_acceleration(self, t0, t1, t2):
+        """f = u0ᵀτ / m_r (rad/s²) with u0ᵀτ to within one rounding of its exact value.
+
+        For (nearly) balanced torques u0ᵀτ cancels: a plain dot product would leave an error of
+        ~1e-16·|τ|, a spurious rigid acceleration whose angle grows like t² (1e-10 rad after
+        10 s). The products use Dekker's error-free split and the sum math.fsum.
+        """
+        (a1, b1), (a2, b2) = self._u0_dd
+        if max(abs(t1), abs(t2)) >= 1e300:   # the split would overflow; such torques overflow anyway
+            return (t0 + a1 * t1 + a2 * t2) / self.rigid_mass
+        terms = [t0, b1 * t1, b2 * t2]
+        for a, t in ((a1, t1), (a2, t2)):
+            p = a * t
+            c = _SPLIT * a
+            ah = c - (c - a)
+            c = _SPLIT * t
+            th = c - (c - t)
+            terms += (p, ((ah * th - p) + ah * (t - th) + (a - ah) * th) + (a - ah) * (t - th))
+        return math.fsum(terms) / self.rigid_mass
+
     def _propagator(self, h):
-        """P(h): s = (e, θ_r, ω_r, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h (LRU).
+        """P(h): s = (e, θ_r, ω_r, f, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h (LRU).
 
         Elastic rows: the matrix exponential is computed for key = h rounded to 9 significant
         digits and corrected to first order, P(key) + (h − key)·dP/dh(key) (error ~(h − key)²,
@@ -241,11 +270,10 @@ class MemoryStepper(Stepper):
         E, dE = self._elastic_maps(key)
         if h != key:
             E = E + (h - key) * dE
-        P = np.zeros((ne + 2, ne + 7))
-        P[:ne, :ne], P[:ne, ne + 2:] = E[:, :ne], E[:, ne:]
-        acc = self.rigid_mode / self.rigid_mass          # rigid acceleration per unit torque
-        P[ne, ne], P[ne, ne + 1], P[ne, ne + 2:ne + 5] = 1.0, h, 0.5 * h * h * acc
-        P[ne + 1, ne + 1], P[ne + 1, ne + 2:ne + 5] = 1.0, h * acc
+        P = np.zeros((ne + 2, ne + 8))
+        P[:ne, :ne], P[:ne, ne + 3:] = E[:, :ne], E[:, ne:]
+        P[ne, ne], P[ne, ne + 1], P[ne, ne + 2] = 1.0, h, 0.5 * h * h   # θ_r += h ω_r + h²/2 f
+        P[ne + 1, ne + 1], P[ne + 1, ne + 2] = 1.0, h                    # ω_r += h f
         self._cache[h] = P
         if len(self._cache) > self._CACHE_SIZE:
             self._cache.popitem(last=False)
@@ -258,9 +286,12 @@ class MemoryStepper(Stepper):
             self._P = self._propagator(h)
             self._h = h
         s, snew, ne = self.s, self._snew, self.ne
-        s[ne + 2:ne + 5] = tau
+        t = tau.tolist()
+        if t != self._tau:
+            self._tau, self._loads = t, [self._rigid_acceleration(*t)] + t
+        s[ne + 2:ne + 6] = self._loads
         np.dot(self._P, s, out=snew[:ne + 2])
-        np.dot(self.L, snew, out=self.outputs)   # L ignores the τ slot (stale in snew)
+        np.dot(self.L, snew, out=self.outputs)   # L ignores the f and τ slots (stale in snew)
         self.s, self._snew = snew, s
 
     def _signature(self):
@@ -269,12 +300,12 @@ class MemoryStepper(Stepper):
 
     def _memory(self):
         ne = self.ne
-        return {"s": self.s[:ne + 2], "delta0": self.s[ne + 5:]}
+        return {"s": self.s[:ne + 2], "delta0": self.s[ne + 6:]}
 
     def _restore(self, m):
         ne = self.ne
         self.s[:ne + 2] = m["s"]
-        self.s[ne + 5:] = self._snew[ne + 5:] = m["delta0"]
+        self.s[ne + 6:] = self._snew[ne + 6:] = m["delta0"]
 
 
 class ReferenceStepper(Stepper):
