@@ -7,8 +7,9 @@
  *   F_i = c_i delta_i + ca_i [spring_i (delta_i - delta0_i) + dashpot_i v_i + sum_j w_ij phi_ij].
  * With tau held over a step, s = (e, tau, delta0) advances exactly: e_new = P(h) s with
  * P(h) = expm(Aug h)[:ne]. Propagator reuse: key = h rounded to 9 significant digits, one expm per
- * key, and the step uses P(key) s + (h - key) dP/dh(key) s with dP/dh = Aug[:ne] expm(Aug key)
- * (skipped when h == key), so results are continuous in h and a replay is bit-identical.
+ * key, and the step uses P(key) + (h - key) dP/dh(key) with dP/dh = Aug[:ne] expm(Aug key) (P(key)
+ * itself when h == key), formed once per exact h, so a step is one matrix-vector product, results
+ * are continuous in h and a replay is bit-identical (the propagator depends on h alone).
  */
 #include <math.h>
 #include <stdio.h>
@@ -98,11 +99,12 @@ void gear_system_free(GearSystem *g)
         return;
     for (i = 0; i < GEAR_CACHE_SIZE; i++)
         map_free(&g->cache[i]);
+    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++)
+        free(g->steps[i].PT);
     free(g->aug);
     free(g->fcoef);
     free(g->s);
     free(g->work);
-    free(g->corr);
     free(g);
 }
 
@@ -164,8 +166,7 @@ GearSystem *gear_system_new(const GearParameters *p)
     g->fcoef = (double *)calloc((size_t)2 * N, sizeof(double));
     g->s = (double *)calloc((size_t)N, sizeof(double));
     g->work = (double *)calloc((size_t)N, sizeof(double));
-    g->corr = (double *)calloc((size_t)ne, sizeof(double));
-    if (!g->aug || !g->fcoef || !g->s || !g->work || !g->corr)
+    if (!g->aug || !g->fcoef || !g->s || !g->work)
         goto fail;
     /* F_i = fcoef_i . s */
     start = 4;
@@ -306,7 +307,6 @@ static GearMap *find_map(GearSystem *g, double key)
         if (!victim || mp->used < victim->used)
             victim = mp;
     }
-    g->last = NULL;   /* the victim may be the last map */
     if (!victim->PT && map_alloc(victim, g->ne, g->N) != 0) {
         map_free(victim);
         return NULL;
@@ -316,6 +316,49 @@ static GearMap *find_map(GearSystem *g, double key)
         victim->used = 0;
         return NULL;
     }
+    victim->used = ++g->clock;
+    return victim;
+}
+
+/* the propagator of the exact step size h (LRU per h; from the map of its 9-digit key) */
+static GearStepMap *find_step(GearSystem *g, double h)
+{
+    const size_t n = (size_t)g->ne * g->N;
+    GearStepMap *victim = NULL;
+    GearMap *mp;
+    double key;
+    size_t k;
+    int i;
+    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++) {
+        GearStepMap *sm = &g->steps[i];
+        if (sm->PT && sm->h == h) {
+            sm->used = ++g->clock;
+            return sm;
+        }
+    }
+    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++) {
+        GearStepMap *sm = &g->steps[i];
+        if (!sm->PT) {
+            victim = sm;
+            break;
+        }
+        if (!victim || sm->used < victim->used)
+            victim = sm;
+    }
+    key = gear_step_key(h);
+    mp = find_map(g, key);
+    if (!mp)
+        return NULL;
+    if (!victim->PT && !(victim->PT = (double *)malloc(sizeof(double) * n)))
+        return NULL;
+    if (h == key) {
+        memcpy(victim->PT, mp->PT, sizeof(double) * n);
+    } else {   /* first-order correction to the step actually asked for: error ~(h - key)^2 */
+        const double dh = h - key;
+        for (k = 0; k < n; k++)
+            victim->PT[k] = mp->PT[k] + dh * mp->dPT[k];
+    }
+    victim->h = h;
     victim->used = ++g->clock;
     return victim;
 }
@@ -352,34 +395,22 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
 int gear_system_step(GearSystem *g, double h, const double tau[3])
 {
     const int ne = g->ne, N = g->N;
-    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp, key;
-    GearMap *mp;
+    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp;
+    GearStepMap *sm = g->last;
     int i;
-    if (g->last && h == g->last_h) {   /* hot path: the step size of the previous step */
-        mp = g->last;
-        key = mp->key;
-    } else {
-        key = gear_step_key(h);
-        mp = find_map(g, key);
-        if (!mp)
+    if (!sm || sm->h != h) {   /* not the step size of the previous step */
+        g->last = NULL;        /* find_step may reuse its slot */
+        sm = find_step(g, h);
+        if (!sm)
             return -1;
-        g->last = mp;
-        g->last_h = h;
+        g->last = sm;
     }
     g->s[ne] = tau[0];
     g->s[ne + 1] = tau[1];
     g->s[ne + 2] = tau[2];
     for (i = 0; i < ne; i++)
         e_new[i] = 0.0;
-    axpy_matvec(ne, N, mp->PT, g->s, e_new);
-    if (h != key) {   /* first-order correction to the step actually asked for */
-        const double dh = h - key;
-        for (i = 0; i < ne; i++)
-            g->corr[i] = 0.0;
-        axpy_matvec(ne, N, mp->dPT, g->s, g->corr);
-        for (i = 0; i < ne; i++)
-            e_new[i] += dh * g->corr[i];
-    }
+    axpy_matvec(ne, N, sm->PT, g->s, e_new);
     /* rigid mode in closed form with the exact h: acceleration (u0 / m_r) . tau */
     theta_r = g->theta_r + h * g->omega_r;
     omega_r = g->omega_r;

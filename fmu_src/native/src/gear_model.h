@@ -43,7 +43,8 @@ int gear_expm(int n, const double *A, double *E);
 /* ---- gear train and memory solver (gear_model.c) ------------------------------------------------ */
 #define GEAR_N_OUTPUTS 10   /* theta (3), omega (3), delta (2), F (2) */
 #define GEAR_N_STRUCT 18    /* the 17 gear parameters and the tolerance: what the system depends on */
-#define GEAR_CACHE_SIZE 8   /* propagators kept per instance (least recently used out) */
+#define GEAR_CACHE_SIZE 8        /* expm-derived maps kept per instance, per 9-digit key (LRU) */
+#define GEAR_STEP_CACHE_SIZE 16  /* step propagators kept per instance, per exact step size (LRU) */
 
 typedef struct {
     double J[4];
@@ -64,6 +65,12 @@ typedef struct {
 } GearMap;
 
 typedef struct {
+    double h;         /* the exact step size; 0: empty */
+    unsigned long used;
+    double *PT;       /* (P(key) + (h - key) dP/dh(key))^T, N x ne */
+} GearStepMap;
+
+typedef struct {
     double structure[GEAR_N_STRUCT]; /* gear parameters + tolerance this system was built for */
     int ne;            /* elastic state dimension 4 + n1 + n2 */
     int N;             /* augmented dimension ne + 5: (e, tau (3), delta0 (2)) */
@@ -74,11 +81,10 @@ typedef struct {
     double *aug;       /* N x N row-major */
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
     GearMap cache[GEAR_CACHE_SIZE];
+    GearStepMap steps[GEAR_STEP_CACHE_SIZE];
+    GearStepMap *last; /* the propagator of the previous step (no lookup while h repeats) */
     unsigned long clock;
-    GearMap *last;     /* the map of the previous step and its exact step size (no lookup) */
-    double last_h;
     double *work;      /* N: scratch for the next state */
-    double *corr;      /* ne: scratch for the step-size correction */
     /* the dynamic state */
     double *s;         /* N: (e, tau, delta0) */
     double theta_r, omega_r;
