@@ -9,8 +9,9 @@
  * VR=VALUE, initialises and makes N communication steps as fmpy's simulate_fmu does: t_k = k DT,
  * step t_{k+1} - t_k, the torques (value references VR_TAU0 .. VR_TAU0 + 2) set before every step.
  * run:   prints t and the 10 outputs (value references VR_OUT0 ..) after every step, %.17g.
- * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, restores the
- *        state in a fresh instance and replays; prints "identical" when the replay is bit for bit.
+ * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, offers a fresh
+ *        instance corrupt copies of the state (truncated, bytes flipped), restores the real one and
+ *        replays; prints "identical" when the replay is bit for bit.
  * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out).
  * threads: four instances (torques scaled by 1, 2, 3, 4) run N steps in four threads at once, then
  *        the same four runs one after the other; prints "identical" when every output matches.
@@ -233,19 +234,42 @@ static unsigned char *save(Fmu *f, size_t *size)
     return buf;
 }
 
-static void restore(Fmu *f, const unsigned char *buf, size_t size)
+/* deserialise and set a state; 1 when the FMU accepted it */
+static int try_restore(Fmu *f, const unsigned char *buf, size_t size)
 {
+    int ok;
     if (f->version == 2) {
         fmi2FMUstate s = NULL;
-        if (f->deser2(f->inst, (const fmi2Byte *)buf, size, &s) != fmi2OK || f->sets2(f->inst, s) != fmi2OK)
-            die("setFMUstate");
-        f->frees2(f->inst, &s);
+        ok = f->deser2(f->inst, (const fmi2Byte *)buf, size, &s) == fmi2OK && f->sets2(f->inst, s) == fmi2OK;
+        if (s)
+            f->frees2(f->inst, &s);
     } else {
         fmi3FMUState s = NULL;
-        if (f->deser3(f->inst, buf, size, &s) != fmi3OK || f->sets3(f->inst, s) != fmi3OK)
-            die("setFMUState");
-        f->frees3(f->inst, &s);
+        ok = f->deser3(f->inst, buf, size, &s) == fmi3OK && f->sets3(f->inst, s) == fmi3OK;
+        if (s)
+            f->frees3(f->inst, &s);
     }
+    return ok;
+}
+
+/* corrupt copies of a state (truncated at every 8th byte, each byte flipped in turn) must be refused
+ * or, where a flipped byte is only a value, accepted: never crash. 1 when the FMU survived all */
+static int corrupt_states(Fmu *f, const unsigned char *buf, size_t size)
+{
+    unsigned char *bad = (unsigned char *)malloc(size);
+    size_t k;
+    if (!bad)
+        return 0;
+    for (k = 0; k < size; k += 8)
+        if (try_restore(f, buf, k))
+            return 0;   /* a truncated state is never accepted */
+    for (k = 0; k < size; k += 7) {
+        memcpy(bad, buf, size);
+        bad[k] ^= 0x5a;
+        try_restore(f, bad, size);
+    }
+    free(bad);
+    return 1;
 }
 
 #ifndef _WIN32
@@ -356,7 +380,10 @@ int main(int argc, char **argv)
             step(&f, k * dt, (k + 1) * dt - k * dt, vr_tau, tau, vr_out, first[k]);
         release(&f);
         instantiate(&f);
-        restore(&f, buf, size);
+        if (!corrupt_states(&f, buf, size))
+            die("refusing corrupt FMU states");
+        if (!try_restore(&f, buf, size))
+            die("setFMUstate");
         for (k = half; k < n; k++) {
             step(&f, k * dt, (k + 1) * dt - k * dt, vr_tau, tau, vr_out, out);
             same &= memcmp(out, first[k], sizeof out) == 0;

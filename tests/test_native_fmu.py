@@ -232,7 +232,8 @@ def test_host_equals_fmpy_bit_for_bit(native_dir, unpacked, host, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_fmu_state_replay_is_bit_identical(unpacked, host, version):
-    """Serialise at N/2, step on, restore into a fresh instance, replay: the same bits (C host)."""
+    """Serialise at N/2, step on; a fresh instance refuses truncated copies of the state and survives
+    copies with flipped bytes; restored, it replays the same bits (C host)."""
     proc = run_host(host, *host_args("state", version, binary(unpacked[version], version), token(unpacked[version]),
                                      n=400, params={"alpha_2": 0.3}))
     assert proc.stdout.startswith("identical"), proc.stdout
