@@ -511,3 +511,30 @@ def test_libcosim_runs_the_native_fmu(native_dir):
     ref = python_outputs(GearTrain(), 1e-6)[-1:]
     err = rel_errors(got, ref)
     assert max(err.values()) <= RTOL_PYTHON[1e-6], err
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_initial_state_and_quasi_static_start_as_the_python_solver(native_dir, version):
+    """Initial angles and speeds and start_quasi_static (Boolean) through plain simulate_fmu give
+    fracgear.simulate(..., theta0, omega0, quasi_static=True), ≤ 1e-12 relative; at t = 0 the
+    outputs are the initial values with the relaxed force F = c δ0."""
+    theta0, omega0 = (0.3, 0.1, -0.2), (50.0, 35.0, 9.0)
+    start = {"alpha_1": 0.6, "c_alpha_1": 1e6, "start_quasi_static": True,
+             **dict(zip(("tau_in", "tau_mid", "tau_out"), TORQUE)),
+             **{f"theta_{k}_0": x for k, x in zip(("in", "mid", "out"), theta0)},
+             **{f"omega_{k}_0": x for k, x in zip(("in", "mid", "out"), omega0)}}
+    r = simulate_fmu(str(fmu_path(native_dir, version)), stop_time=N_STEPS * DT, output_interval=DT,
+                     start_values=start)
+    names = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out", "delta_1", "delta_2",
+             "F_mesh_1", "F_mesh_2")
+    got = np.column_stack([r[k] for k in names])
+    ref = simulate(GearTrain(alpha_1=0.6, c_alpha_1=1e6), N_STEPS * DT, DT, *TORQUE, theta0=theta0, omega0=omega0,
+                   quasi_static=True)
+    want = np.hstack([ref.theta, ref.omega, ref.delta, ref.force])
+    err = rel_errors(got, want)
+    assert max(err.values()) <= RTOL_PYTHON[1e-6], err
+    train = GearTrain(alpha_1=0.6, c_alpha_1=1e6)
+    delta0 = train.mesh_vectors.T @ np.array(theta0) + train.static_deflection(TORQUE)
+    assert np.allclose(got[0, 6:8], delta0, rtol=1e-14, atol=0)
+    assert np.allclose(got[0, 8:10], train.stiffnesses * delta0, rtol=1e-14, atol=0)
+    assert np.array_equal(got[0, 3:6], omega0) and got[0, 0] == theta0[0]
