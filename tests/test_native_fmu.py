@@ -538,3 +538,19 @@ def test_initial_state_and_quasi_static_start_as_the_python_solver(native_dir, v
     assert np.allclose(got[0, 6:8], delta0, rtol=1e-14, atol=0)
     assert np.allclose(got[0, 8:10], train.stiffnesses * delta0, rtol=1e-14, atol=0)
     assert np.array_equal(got[0, 3:6], omega0) and got[0, 0] == theta0[0]
+
+
+def test_balanced_load_has_no_spurious_rigid_drift(unpacked, host):
+    """Balanced torques (u0ᵀτ ≈ 0, the Table 1 load of bench_fmu.py) for 10 s at h = 1e-4 s: the
+    rigid acceleration is computed to one rounding (error-free products), so the angles follow the
+    Python solver to 1e-10 of their size (a plain dot product drifts by ~3e-6 of it, like t²)."""
+    train = GearTrain()
+    r = train.base_radii
+    tau = (100.0, 0.0, float(-100.0 * (r[1] / r[0]) * (r[3] / r[2])))
+    n, h = 100_000, 1e-4
+    got = host_outputs(host, *host_args("run", "2.0", binary(unpacked["2.0"], "2.0"), token(unpacked["2.0"]),
+                                        n=n, dt=h, tau=tau))[-1, 1:]
+    res = simulate(train, n * h, h, *tau)
+    want = np.concatenate([res.theta[-1], res.omega[-1], res.delta[-1], res.force[-1]])
+    assert np.all(np.abs(got[0:3] - want[0:3]) <= 1e-10 * np.abs(res.theta).max()), (got[0:3], want[0:3])
+    assert np.all(np.abs(got[6:10] - want[6:10]) <= 1e-10 * np.abs(want[6:10])), (got[6:10], want[6:10])

@@ -25,6 +25,55 @@ double gear_step_key(double h)
     return strtod(text, NULL);
 }
 
+#define SPLIT 134217729.0   /* 2^27 + 1: Veltkamp's constant, splits a double into two 26-bit halves */
+
+/* a b = *p + *e exactly (Dekker's product with Veltkamp's split; |a b| far below overflow) */
+static void two_product(double a, double b, double *p, double *e)
+{
+    double c, ah, bh;
+    *p = a * b;
+    c = SPLIT * a;
+    ah = c - (c - a);
+    c = SPLIT * b;
+    bh = c - (c - b);
+    *e = ((ah * bh - *p) + ah * (b - bh) + (a - ah) * bh) + (a - ah) * (b - bh);
+}
+
+/* n / d as a double-double hi + lo, (n_hi + n_lo) / (d_hi + d_lo) to ~2^-100 relative */
+static void dd_divide(double n_hi, double n_lo, double d_hi, double d_lo, double *hi, double *lo)
+{
+    double q = n_hi / d_hi, p, e, rem, corr, s;
+    two_product(q, d_hi, &p, &e);
+    rem = ((n_hi - p) - e + n_lo) - q * d_lo;   /* n - q d; n_hi - p is exact (Sterbenz) */
+    corr = rem / (d_hi + d_lo);
+    s = q + corr;
+    *lo = corr - (s - q);
+    *hi = s;
+}
+
+/* u0' tau / m_r (rad/s^2) with u0' tau to about one rounding of its exact value: balanced torques
+ * cancel, and a plain dot product would leave ~1e-16 |tau|, a spurious rigid acceleration whose
+ * angle grows like t^2. u0[1], u0[2] as double-doubles of the exact ratios of the base radii, the
+ * products error-free, the seven terms summed with Neumaier's compensation. */
+static double rigid_acceleration(const GearSystem *g, const double tau[3])
+{
+    double terms[7], s = 0.0, c = 0.0;
+    int i;
+    if (fabs(tau[1]) >= 1e300 || fabs(tau[2]) >= 1e300)   /* the split would overflow */
+        return (tau[0] + g->u0_hi[0] * tau[1] + g->u0_hi[1] * tau[2]) / g->m_r;
+    terms[0] = tau[0];
+    terms[1] = g->u0_lo[0] * tau[1];
+    terms[2] = g->u0_lo[1] * tau[2];
+    two_product(g->u0_hi[0], tau[1], &terms[3], &terms[4]);
+    two_product(g->u0_hi[1], tau[2], &terms[5], &terms[6]);
+    for (i = 0; i < 7; i++) {
+        const double x = terms[i], t = s + x;
+        c += fabs(s) >= fabs(x) ? (s - t) + x : (x - t) + s;
+        s = t;
+    }
+    return (s + c) / g->m_r;
+}
+
 static void base_radii(const GearParameters *p, double r[4])
 {
     const double c = cos(p->pressure_angle);
@@ -154,6 +203,13 @@ GearSystem *gear_system_new(const GearParameters *p)
     g->u0[1] = 1.0 / (g->r[1] / g->r[0]);                       /* 1 / i_12 */
     g->u0[2] = 1.0 / ((g->r[1] / g->r[0]) * (g->r[3] / g->r[2])); /* 1 / (i_12 i_34) */
     g->m_r = m[0] * g->u0[0] * g->u0[0] + m[1] * g->u0[1] * g->u0[1] + m[2] * g->u0[2] * g->u0[2];
+    {   /* r1/r2 and r1 r3/(r2 r4) of the base radii as double-doubles (rigid_acceleration) */
+        double nh, nl, dh, dl;
+        dd_divide(g->r[0], 0.0, g->r[1], 0.0, &g->u0_hi[0], &g->u0_lo[0]);
+        two_product(g->r[0], g->r[2], &nh, &nl);
+        two_product(g->r[1], g->r[3], &dh, &dl);
+        dd_divide(nh, nl, dh, dl, &g->u0_hi[1], &g->u0_lo[1]);
+    }
     fastest = gear_fastest(p);
     for (i = 0; i < 2; i++)
         if (gear_kernel_build(&kern[i], p->alpha[i], p->tolerance, fastest, GEAR_HORIZON) != 0)
@@ -411,14 +467,14 @@ int gear_system_step(GearSystem *g, double h, const double tau[3])
     for (i = 0; i < ne; i++)
         e_new[i] = 0.0;
     axpy_matvec(ne, N, sm->PT, g->s, e_new);
-    /* rigid mode in closed form with the exact h: acceleration (u0 / m_r) . tau */
-    theta_r = g->theta_r + h * g->omega_r;
-    omega_r = g->omega_r;
-    for (i = 0; i < 3; i++) {
-        const double acc = g->u0[i] / g->m_r;
-        theta_r += 0.5 * h * h * acc * tau[i];
-        omega_r += h * acc * tau[i];
+    /* rigid mode in closed form with the exact h; its acceleration recomputed when tau changes */
+    if (!g->f_valid || tau[0] != g->f_tau[0] || tau[1] != g->f_tau[1] || tau[2] != g->f_tau[2]) {
+        g->f = rigid_acceleration(g, tau);
+        memcpy(g->f_tau, tau, sizeof g->f_tau);
+        g->f_valid = 1;
     }
+    theta_r = g->theta_r + h * g->omega_r + 0.5 * h * h * g->f;
+    omega_r = g->omega_r + h * g->f;
     for (i = ne; i < N; i++)
         e_new[i] = g->s[i];
     outputs_of(g, e_new, theta_r, omega_r, out);

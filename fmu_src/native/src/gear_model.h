@@ -77,6 +77,9 @@ typedef struct {
     double r[4];       /* base radii (m) */
     double u0[3];      /* rigid mode, u0[0] = 1 */
     double m_r;        /* u0' M u0 */
+    double u0_hi[2], u0_lo[2]; /* r1/r2 and r1 r3/(r2 r4) as double-doubles (the rigid acceleration) */
+    double f, f_tau[3];        /* rigid acceleration u0' tau / m_r of the torques f_tau */
+    int f_valid;
     double W[3][2];    /* M^-1 G (G' M^-1 G)^-1 */
     double *aug;       /* N x N row-major */
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
