@@ -1,4 +1,4 @@
-"""Runs of the built FMUs in a fresh process, for tests/test_reliability_fmu.py.
+"""Runs of the built FMUs in a fresh process, for tests/test_fmu_state.py and test_fmu_instances.py.
 
     python tests/fmu_runs.py separate '{"fmi2": "X.fmu", "fmi3": "Y.fmu"}'
     python tests/fmu_runs.py continue jobs.json
@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
 import sys
+from pathlib import Path
 
 def torque(k, seed):
     """A torque history that changes every step (so the solver memory matters)."""
@@ -27,6 +30,18 @@ CONFIGS = [
     dict(kind="fmi3", values={"start_quasi_static": True, "tau_in": 80.0, "z_4": 70}, h=2e-5, seed=4),
 ]
 N_STEPS = 40
+
+
+def run(*args, timeout=300):
+    """This script in a fresh process (it must also exit cleanly); its JSON result."""
+    env = {**os.environ, **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                                   "MKL_NUM_THREADS")}}
+    here = Path(__file__).resolve()
+    proc = subprocess.run([sys.executable, str(here), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=str(here.parent))
+    lines = [x for x in proc.stdout.splitlines() if x.startswith("@@")]
+    assert proc.returncode == 0 and lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return json.loads(lines[-1][2:])
 
 
 def separate(paths: dict) -> list:

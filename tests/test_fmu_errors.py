@@ -145,7 +145,7 @@ def test_parameters_are_fixed_after_initialisation(fmu_path, open_fmu):
     assert g.get("J_1") == 0.001837 and g.get("solver") == "memory"
     assert sum("fixed parameter" in m for m in errors(g)) == 2
     with pytest.raises(FMICallException):     # error state (the FMI status would be Error)
-        g.step(1e-5)                          # details: tests/test_reliability_fmu.py
+        g.step(1e-5)                          # details: test_error_state_with_logging_off below
 
 
 def test_type_mismatch_in_get_is_logged_not_fatal(fmu2, open_fmu):
@@ -185,3 +185,39 @@ def test_plain_fmpy_simulate_with_an_invalid_parameter(fmu_path, tmp_path, start
     failing = "fmi3DoStep failed with status 3" if "fmi3" in fmu_path.name else "fmi2ExitInitializationMode failed"
     assert failing in proc.stderr
     assert not (tmp_path / "out.csv").exists()       # no result that looks like a simulation
+
+
+# --- the error state and a failure through fmpy's high-level API ------------------------------
+def test_error_state_with_logging_off(fmu_path, open_fmu):
+    """With logging off nothing may get lost: the failure still shows in the doStep status."""
+    g = open_fmu(fmu_path, logging=False)
+    g.initialize(tau_in=100.0)
+    g.step(1e-5)
+    state, t = g.state(), g.time
+    g.set(c_1=1e9)                                  # a fixed parameter after initialisation
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == (3 if g.fmi3 else 2)
+    g.restore(state, time=t)                        # the way out: restore a valid state
+    g.step(1e-5)
+    assert g.get("c_1") == 3.45e9
+
+
+def test_fmpy_simulate_fmu_with_an_invalid_parameter(fmu2, fmu3):
+    """What fmpy's high-level simulate_fmu makes of a failure (docs/reliability.md): an invalid
+    parameter raises in both versions (FMI 2.0 from exitInitializationMode, FMI 3.0 from doStep);
+    a failed step ends an FMI 2.0 result there (pythonfmu's Discard reads as "terminated"), FMI
+    3.0 raises."""
+    from fmpy import simulate_fmu
+    for path, call in ((fmu3, "fmi3DoStep"), (fmu2, "fmi2ExitInitializationMode")):
+        with pytest.raises(FMICallException, match=call):
+            simulate_fmu(str(path), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": -1.0})
+    ok = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": 0.002})
+    assert abs(float(ok["time"][-1]) - 1e-4) < 1e-12
+    # a NaN torque from t = 50 µs: FMI 2.0 ends the result there, FMI 3.0 raises
+    inp = np.array([(0.0, 100.0, -258.4), (5e-5, 100.0, -258.4), (5e-5, math.nan, -258.4), (1e-4, math.nan, -258.4)],
+                   dtype=[("time", float), ("tau_in", float), ("tau_out", float)])
+    r = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, input=inp)
+    assert abs(float(r["time"][-1]) - 5e-5) < 1e-12 and np.all(np.isfinite(r["omega_in"]))
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(fmu3), stop_time=1e-4, output_interval=1e-5, input=inp)

@@ -1,9 +1,14 @@
-"""FMU state: rollback with get/set, serialisation into a fresh instance, all solvers, bit for bit."""
+"""FMU state: rollback with get/set (also to any of many saved states), serialisation into a fresh
+instance and into a fresh process, all solvers, bit for bit."""
+import json
 import math
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
+
+import fmu_runs
+from fmu_runs import torque
 
 from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
 
@@ -123,3 +128,61 @@ def test_state_serialisation_is_exact():
         state_from_bytes(b"not a state")
     with pytest.raises(TypeError):
         state_to_bytes({"x": object()})
+
+
+STEP_SIZES = (1e-5, 2e-5, 7.5e-6)
+
+
+@pytest.mark.parametrize("solver", ["memory", "modal", "reference"])
+def test_rollback_to_any_of_many_saved_states_is_exact(fmu_path, open_fmu, solver):
+    values = {"solver": solver}
+    if solver == "reference":
+        values["alpha_1"] = 0.4
+    g = open_fmu(fmu_path)
+    g.initialize(**values)
+    n = 30
+    hs = [1e-5 if solver == "reference" else STEP_SIZES[k % 3] for k in range(n)]
+    saved, rows = {}, []
+    for k in range(n):
+        if k % 5 == 0:
+            saved[k] = (g.state(), g.time)
+        g.set(tau_in=torque(k, 0), tau_out=-258.4)
+        rows.append(g.step(hs[k]))
+    rows = np.array(rows)
+    for k in sorted(saved, reverse=True):      # latest first, then further and further back
+        state, t = saved[k]
+        data = g.serialize(state)
+        for restore in (state, g.deserialize(data)):
+            g.restore(restore, time=t)
+            again = []
+            for j in range(k, n):
+                g.set(tau_in=torque(j, 0), tau_out=-258.4)
+                again.append(g.step(hs[j]))
+            assert np.array_equal(np.array(again), rows[k:]), (solver, k)
+    assert not [m for m in g.messages if m[0] > 1], g.messages
+
+
+def test_serialised_state_continues_exactly_in_a_fresh_process(fmu2, fmu3, open_fmu, tmp_path):
+    jobs, expected = [], []
+    for path in (fmu2, fmu3):
+        for values in ({"J_2": 0.004, "alpha_2": 0.35}, {"solver": "modal"},
+                       {"solver": "reference", "c_alpha_1": 1e6}):
+            g = open_fmu(path, name="origin")
+            g.initialize(**values)
+            for k in range(12):
+                g.set(tau_in=torque(k, 1), tau_out=-258.4)
+                g.step(1e-5)
+            data, t = g.serialize(g.state()), g.time
+            rows = []
+            for k in range(12, 27):
+                g.set(tau_in=torque(k, 1), tau_out=-258.4)
+                rows.append(g.step(1e-5))
+            for init in (None, {"J_1": 0.0025, "solver": "memory"}):
+                jobs.append({"path": str(path), "init": init, "state": data.hex(), "time": t, "k0": 12,
+                             "n": 15, "h": 1e-5})
+                expected.append(np.array(rows))
+    (tmp_path / "jobs.json").write_text(json.dumps(jobs))
+    got = fmu_runs.run("continue", tmp_path / "jobs.json")
+    for job, exp, res in zip(jobs, expected, got):
+        assert not res["bad"], res["bad"]
+        assert np.array_equal(np.array(res["rows"]), exp), (job["path"], job["init"])
