@@ -221,3 +221,47 @@ def test_fmpy_simulate_fmu_with_an_invalid_parameter(fmu2, fmu3):
     assert abs(float(r["time"][-1]) - 5e-5) < 1e-12 and np.all(np.isfinite(r["omega_in"]))
     with pytest.raises(FMICallException):
         simulate_fmu(str(fmu3), stop_time=1e-4, output_interval=1e-5, input=inp)
+
+
+# --- the error contract of docs/fmu.md over every Python FMU ----------------------------------------
+CONTRACT = {   # FMU fixture -> (an invalid value, a fixed parameter and another value, an input and a good value)
+    "fmu2": ({"J_1": -1.0}, ("c_1", 1e9), ("tau_in", 100.0)),
+    "fmu3": ({"J_1": -1.0}, ("c_1", 1e9), ("tau_in", 100.0)),
+    "drive_fmu": ({"s_breakdown": 2.0}, ("K_p", 3.0), ("omega", 100.0)),
+    "load_fmu": ({"T_mean": -1.0}, ("T_mean", 10.0), ("omega", 20.0)),
+}
+
+
+@pytest.mark.parametrize("which", sorted(CONTRACT))
+def test_error_contract_of_every_fmu(which, request, open_fmu):
+    """One contract for the gear (FMI 2.0 and 3.0) and both machines: an invalid parameter set,
+    a non-finite input, a fixed parameter changed after initialisation."""
+    path = request.getfixturevalue(which)
+    bad, (fixed, other), (name, good) = CONTRACT[which]
+    g = open_fmu(path, name="invalid")
+    initialize_invalid(g, **bad)
+    (key, value), = bad.items()
+    assert any(m.startswith(f"invalid parameters: {key} = {value!r} is out of range; valid range")
+               for m in errors(g)), g.messages
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == failed_status(g, "error") and errors(g)[-1].startswith("cannot step: invalid parameters")
+    assert g.get(key) == value                               # alive, the value reads back
+
+    g = open_fmu(path, name="inputs")
+    g.initialize(**{name: good})
+    g.step(1e-5)
+    state, t, before = g.state(), g.time, g.outputs()
+    g.set(**{name: math.nan})
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == DISCARD and "rejected, state unchanged" in errors(g)[-1]
+    g.set(**{name: good})
+    g.set(**{fixed: other})                                  # the error state ...
+    assert "is a fixed parameter" in errors(g)[-1]
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == failed_status(g, "error")
+    g.restore(state, time=t)                                 # ... until a valid state is restored
+    assert np.array_equal(g.outputs(), before)
+    g.step(1e-5)
