@@ -51,6 +51,12 @@ def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float =
     return classes[solver](train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau, **kwargs)
 
 
+def _mesh(G, x):
+    """Gᵀx (m or m/s) with every product rounded on its own, as written (a BLAS product may fuse
+    multiply-adds): then a rotation that is rigid in floating point (Gᵀu0 == 0) gives exactly 0."""
+    return (G * x[:, None]).sum(axis=0)
+
+
 def _vector(name, value, n):
     v = np.array(value, dtype=float).reshape(-1)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
@@ -71,9 +77,15 @@ class Stepper:
         self.r = train.base_radii
         theta0 = _vector("theta0", theta0, 3)
         self.omega_initial = _vector("omega0", omega0, 3)
-        self.delta_initial = self.G.T @ theta0
+        self.delta_initial = _mesh(self.G, theta0)
+        self._check_initial("theta0", theta0, "rad", self.delta_initial, 1.0)
         if quasi_static_tau is not None:
-            self.delta_initial = self.delta_initial + train.static_deflection(_vector("quasi_static_tau", quasi_static_tau, 3))
+            tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
+            self.delta_initial = self.delta_initial + train.static_deflection(tau0)
+            self._check_initial("quasi_static_tau", tau0, "N.m", self.delta_initial, 1.0)
+        lowest = math.sqrt(train.modal_omega2[1])    # rad/s
+        self._check_initial("omega0", self.omega_initial, "rad/s", _mesh(self.G, self.omega_initial),
+                            lowest if math.isfinite(lowest) else math.inf)
         self.theta_in_initial = float(theta0[0])
         self.time = 0.0
         self.outputs = np.zeros(10)
@@ -81,6 +93,26 @@ class Stepper:
         self.omega = self.outputs[3:6]
         self.delta = self.outputs[6:8]
         self.force = self.outputs[8:10]
+
+    def _check_initial(self, name, value, unit, mesh, rate):
+        """Refuse an initial state whose mesh deflections (mesh = δ, rate = 1) or relative speeds
+        (mesh = Gᵀω, rate = lowest elastic natural frequency, so |v|/rate is the deflection it
+        causes) reach the base radius of a mesh's pinion: a relative rotation of one radian,
+        which no tooth contact can mean (the linear model is about deflections of micrometres).
+        """
+        r = self.r
+        for i, (pair, limit) in enumerate(((("r_1", "r_2"), r[0]), (("r_3", "r_4"), r[2]))):
+            if not abs(mesh[i]) < limit * rate:
+                shafts = ("in", "mid") if i == 0 else ("mid", "out")
+                what = (f"{pair[0]}·theta_{shafts[0]} − {pair[1]}·theta_{shafts[1]}" if rate == 1.0 else
+                        f"{pair[0]}·omega_{shafts[0]} − {pair[1]}·omega_{shafts[1]}")
+                where = "m" if rate == 1.0 else "m/s"
+                raise ValueError(
+                    f"{name} = {tuple(value.tolist())!r} {unit} is out of range for the linear tooth model: "
+                    f"mesh {i + 1} gets {what} = {mesh[i]:.3g} {where}"
+                    + ("" if rate == 1.0 else f" (a deflection of about {abs(mesh[i]) / rate:.3g} m)")
+                    + f"; valid range |{what}| < {limit * rate:.3g} {where} (deflections below the base "
+                    f"radius {pair[0]} = {limit:.4g} m, a relative rotation of one radian)")
 
     def _angles(self, theta_in, delta):
         """θ from the pinion angle and the mesh deflections (no cancellation for large rotations)."""
@@ -151,13 +183,16 @@ class MemoryStepper(Stepper):
 
     solver = "memory"
     _CACHE_SIZE = 16
+    FASTEST_FLOOR = 1e5   # rad/s: kernel accurate for responses down to ~1/(27·1e5) s (steps ≥ 1 µs)
 
     def __init__(self, train, *, tolerance=1e-6, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
         super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
         if not (isinstance(tolerance, (int, float)) and 1e-12 <= tolerance <= 1e-2):
             raise ValueError(f"tolerance = {tolerance!r} is out of range; valid range [1e-12, 0.01]")
         self.tolerance = float(tolerance)
-        fastest = math.sqrt(train.modal_omega2[-1])
+        # the kernel must be right from the highest natural frequency and from the shortest step on:
+        # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
+        fastest = max(math.sqrt(train.modal_omega2[-1]), self.FASTEST_FLOOR)
         self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in train.alphas]
         self._build_system()
         ne = self.ne
@@ -165,7 +200,7 @@ class MemoryStepper(Stepper):
         # both buffers carry δ0, f and τ are written at each step
         self.s = np.zeros(ne + 8)
         self.s[0:2] = self.delta_initial
-        self.s[2:4] = self.G.T @ self.omega_initial
+        self.s[2:4] = _mesh(self.G, self.omega_initial)
         self.s[ne] = self.theta_in_initial - self.W[0] @ self.delta_initial
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
@@ -313,8 +348,11 @@ class ReferenceStepper(Stepper):
 
     D^α δ = I^{1−α}[δ'] with δ' = Gᵀω known at every step; I^β of the piecewise-linear
     interpolant of δ' is integrated exactly (product trapezoid rule). Each step solves the 3×3
-    implicit system for the new acceleration. The weights depend on the step count, so the step
-    size must stay constant. Cost O(n) per step, O(N²) in all; second order for smooth loads.
+    implicit system for the new acceleration. The torque is held over the step: the trapezoid
+    rule averages the accelerations just after t_n (with the new τ, from the state at t_n) and at
+    t_{n+1}, so a torque step is not averaged with the previous torque. The weights depend on the
+    step count, so the step size must stay constant. Cost O(n) per step, O(N²) in all; second
+    order for step-held loads.
     """
 
     solver = "reference"
@@ -331,7 +369,6 @@ class ReferenceStepper(Stepper):
         self.omega_now = self.omega_initial.copy()
         self.rates = [self.G.T @ self.omega_now]   # history of δ' at t_0..t_n
         self.frac = np.zeros(2)                      # D^α δ at t_n
-        self.acc = None
         self._set_outputs(self.theta_in, self.omega_now, self.delta_now, tr.stiffnesses * self.delta_now)
 
     def _forces(self, delta, frac):
@@ -357,16 +394,16 @@ class ReferenceStepper(Stepper):
         h = self.h
         G, M = self.G, self.M
         c, ca = self.train.stiffnesses, self.train.c_alphas
-        if self.acc is None:  # acceleration at t_0 from the equations of motion
-            self.acc = np.linalg.solve(M, tau - G @ self._forces(self.delta_now, self.frac))
+        # acceleration just after t_n: the held torque of this step against the forces at t_n
+        acc = np.linalg.solve(M, tau - G @ self._forces(self.delta_now, self.frac))
         n = self.n + 1
         w = self._weights(n)
         hist = np.array(self.rates)  # (n, 2): δ' at t_0..t_{n-1}
         known = np.einsum("ij,ji->i", w[:, :n], hist)
         # predictors (everything but the new acceleration a)
-        th_in_p = self.theta_in + h * self.omega_now[0] + h * h / 4 * self.acc[0]
-        delta_p = self.delta_now + G.T @ (h * self.omega_now + h * h / 4 * self.acc)
-        omega_p = self.omega_now + h / 2 * self.acc
+        th_in_p = self.theta_in + h * self.omega_now[0] + h * h / 4 * acc[0]
+        delta_p = self.delta_now + G.T @ (h * self.omega_now + h * h / 4 * acc)
+        omega_p = self.omega_now + h / 2 * acc
         wn = w[:, n]
         # F = c(δ_p + h²/4 Gᵀa) + cα(known + wn (Gᵀω_p + h/2 Gᵀa))
         F_p = c * delta_p + ca * (known + wn * (G.T @ omega_p))
@@ -378,14 +415,12 @@ class ReferenceStepper(Stepper):
         rate = G.T @ self.omega_now
         self.frac = known + wn * rate
         self.rates.append(rate)
-        self.acc = a
         self.n = n
         self._set_outputs(self.theta_in, self.omega_now, self.delta_now, self._forces(self.delta_now, self.frac))
 
     def _memory(self):
         return {"h": self.h, "n": self.n, "theta_in": self.theta_in, "delta_now": self.delta_now,
-                "omega_now": self.omega_now, "rates": np.array(self.rates), "frac": self.frac,
-                "acc": None if self.acc is None else self.acc}
+                "omega_now": self.omega_now, "rates": np.array(self.rates), "frac": self.frac}
 
     def _restore(self, m):
         self.h, self.n, self.theta_in = m["h"], int(m["n"]), float(m["theta_in"])
@@ -393,7 +428,6 @@ class ReferenceStepper(Stepper):
         self.omega_now = np.array(m["omega_now"], dtype=float)
         self.rates = list(np.array(m["rates"], dtype=float))
         self.frac = np.array(m["frac"], dtype=float)
-        self.acc = None if m["acc"] is None else np.array(m["acc"], dtype=float)
 
 
 class ModalStepper(Stepper):
