@@ -6,6 +6,7 @@ every figure is the median of repeated runs, and quantities that are compared (F
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -89,6 +90,21 @@ def save(name: str, data: dict, out_dir: Path | None = None) -> Path:
     path = out_dir / f"{name}.json"
     path.write_text(json.dumps(data, indent=1, default=float) + "\n", encoding="utf-8")
     return path
+
+
+def fmu_bench_arguments(doc: str, argv, **extra) -> tuple[argparse.Namespace, str]:
+    """The options of the FMU benchmarks: --fmu, --quick | --smoke, --out, and `extra` (name ->
+    default, strings); returns (arguments, mode: "full", "quick" or "smoke")."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true")
+    g.add_argument("--smoke", action="store_true")
+    ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
+    for name, default in extra.items():
+        ap.add_argument(f"--{name}", default=default)
+    args = ap.parse_args(argv)
+    return args, "smoke" if args.smoke else ("quick" if args.quick else "full")
 
 
 def finish(script: str, name: str, mode: str, results: dict, out_dir: Path | None, t_start: float) -> int:

@@ -22,7 +22,6 @@ the fmpy driver, fracgear/fmpy_driver.py, is loaded by its path (it imports noth
 """
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import statistics
@@ -211,14 +210,8 @@ def one_second(fmu_path: Path, trivial_path: Path, repeats: int, use_simulate_fm
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
-    g = ap.add_mutually_exclusive_group()
-    g.add_argument("--quick", action="store_true")
-    g.add_argument("--smoke", action="store_true")
-    ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
-    args = ap.parse_args(argv)
-    mode_name = "smoke" if args.smoke else ("quick" if args.quick else "full")
+    from _common import finish, fmu_bench_arguments, machine_info   # no fracgear import
+    args, mode_name = fmu_bench_arguments(__doc__, argv)
     mode = MODES[mode_name]
     if not args.fmu.exists():
         log(f"bench_fmu: {args.fmu} does not exist (build it: make fmus / python build_fmu.py)")
@@ -241,7 +234,6 @@ def main(argv=None) -> int:
             log(f"  {key:32s} {m[key]:8.2f} us")
         log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
             f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
-        from _common import finish, machine_info
         results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
                    "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
         if mode["one_second_repeats"]:

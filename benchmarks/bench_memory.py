@@ -12,7 +12,6 @@ fmpy's FMU2Slave: setReal + doStep + getReal). For contrast, `simulate` keeps it
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -110,17 +109,9 @@ def run_case(case: str, n: int, fmu: Path) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
-    g = ap.add_mutually_exclusive_group()
-    g.add_argument("--quick", action="store_true")
-    g.add_argument("--smoke", action="store_true")
-    ap.add_argument("--cases", default="library,fmu,simulate")
-    ap.add_argument("--out", default=None)
-    args = ap.parse_args(argv)
-    mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
+    from _common import finish, fmu_bench_arguments, log, machine_info
+    args, mode = fmu_bench_arguments(__doc__, argv, cases="library,fmu,simulate")
     n = MODES[mode]
-    from _common import finish, log, machine_info
     t_start = time.perf_counter()
     results = {"mode": mode, "machine": machine_info(), "steps": n, "h": H, "cases": {}}
     for case in args.cases.split(","):
