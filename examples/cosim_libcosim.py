@@ -19,7 +19,6 @@ libcosim reports at step k the input value the gear held during step k, so the t
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -34,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 from fracgear import GearTrain  # noqa: E402
 from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
-from fracgear.system import COMPONENTS, STEP_SIZE, fmpy_parameter_set, read_parameters  # noqa: E402
+from fracgear.system import COMPONENTS, STEP_SIZE, fmpy_parameter_set, plot_run, read_parameters  # noqa: E402
 
 SIGNALS = ([("gear", n) for n in OUTPUT_NAMES] + [("gear", "tau_in"), ("gear", "tau_out"), ("drive", "omega"),
                                                   ("drive", "tau"), ("load", "omega"), ("load", "tau")])
@@ -110,35 +109,6 @@ def summary(col: dict, train: GearTrain, t_settle: float) -> dict:
                 residual=w_drive - w_load - d_kin - e_mesh)
 
 
-def plot(path: Path, col: dict, train: GearTrain, title: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = col["time"] * 1e3
-    rpm = 60.0 / (2.0 * math.pi)
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    # one convention in both co-simulation examples: torques referred to the pinion shaft
-    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion speed omega_in")
-    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"output speed omega_out x {train.ratios[2]:.4f}")
-    ax[0].set_ylabel("speed (rpm)")
-    ax[1].plot(t, col["drive.tau"], label="drive torque drive.tau (on the pinion)")
-    ax[1].plot(t, -col["load.tau"] / train.ratios[2],
-               label=f"resisting load -load.tau / {train.ratios[2]:.4f} (referred to the pinion)")
-    ax[1].set_ylabel("torque (N·m)")
-    ax[2].plot(t, col["gear.F_mesh_1"] / 1e3, label="F_mesh_1")
-    ax[2].plot(t, col["gear.F_mesh_2"] / 1e3, label="F_mesh_2")
-    ax[2].set_ylabel("tooth force (kN)")
-    ax[2].set_xlabel("time (ms)")
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--system", type=Path, default=ROOT / "dist" / "OspSystemStructure.xml",
@@ -163,7 +133,7 @@ def main(argv=None) -> int:
     params = read_parameters(args.system) if args.system.suffix == ".ssp" else {}
     train = GearTrain(**params.get("gear", {}))
     if not args.no_plot:
-        plot(png_path, col, train, f"libcosim: {args.system.name}")
+        plot_run(png_path, col, train, f"libcosim: {args.system.name}")
     s = summary(col, train, args.settle)
     print(f"libcosim ({args.system.name}): {len(data) - 1} steps to t = {data[-1, 0]:g} s in {cpu:.1f} s")
     print(f"final speeds: omega_in = {col['gear.omega_in'][-1]:.4f} rad/s, omega_out = {col['gear.omega_out'][-1]:.4f} rad/s")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import os
 import sys
 import time
@@ -48,7 +47,7 @@ ROOT = HERE.parent
 from fracgear import GearTrain  # noqa: E402
 from fracgear.fmpy_driver import Instance  # noqa: E402
 from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
-from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO  # noqa: E402
+from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO, plot_run  # noqa: E402
 
 ATOL_BY_UNIT = {"N.m": 1.0, "rad/s": 0.1}   # absolute part of the step-rejection test
 
@@ -279,39 +278,6 @@ def write_csv(path: Path, names, data):
         w.writerows([[repr(float(x)) for x in row] for row in data])
 
 
-def plot(path: Path, names, data, train: GearTrain, title: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    col = {n: data[:, i] for i, n in enumerate(names)}
-    t = col["time"] * 1e3
-    rpm = 60.0 / (2.0 * math.pi)
-    r = train.base_radii
-    fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    # one convention in both co-simulation examples: torques referred to the pinion shaft
-    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion speed omega_in")
-    ax[0].plot(t, col["gear.omega_out"] * rpm * train.ratios[2], "--", label=f"output speed omega_out x {train.ratios[2]:.4f}")
-    ax[0].set_ylabel("speed (rpm)")
-    ax[1].plot(t, col["drive.tau"], label="drive torque drive.tau (on the pinion)")
-    ax[1].plot(t, -col["load.tau"] / train.ratios[2],
-               label=f"resisting load -load.tau / {train.ratios[2]:.4f} (referred to the pinion)")
-    ax[1].set_ylabel("torque (N·m)")
-    ax[2].plot(t, col["gear.F_mesh_1"] / 1e3, label="F_mesh_1")
-    ax[2].plot(t, col["gear.F_mesh_2"] / 1e3, label="F_mesh_2")
-    ax[2].plot(t, col["gear.tau_in"] / r[0] / 1e3, ":", color="k", lw=0.8, label="tau_in / r_1")
-    ax[2].plot(t, -col["gear.tau_out"] / r[3] / 1e3, "-.", color="k", lw=0.8, label="-tau_out / r_4")
-    ax[2].set_ylabel("tooth force (kN)")
-    ax[2].set_xlabel("time (ms)")
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend(loc="best", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmu-dir", type=Path, default=ROOT / "dist", help="folder with the three FMUs (default dist/)")
@@ -340,8 +306,9 @@ def main(argv=None) -> int:
     write_csv(csv_path, names, data)
     train = GearTrain(**params.get("gear", {}))
     if not args.no_plot:
-        plot(png_path, names, data, train, f"drive - gear - load, {args.scheme}, h = {args.step:g} s"
-             + (f", {master.rejected} rejected" if args.reject else ""))
+        title = f"drive - gear - load, {args.scheme}, h = {args.step:g} s" + (
+            f", {master.rejected} rejected" if args.reject else "")
+        plot_run(png_path, {n: data[:, i] for i, n in enumerate(names)}, train, title)
     s = summary(names, data, train, args.settle)
     print(f"{args.scheme}: {master.steps} steps ({master.rejected} rejected) to t = {data[-1, 0]:g} s in {cpu:.1f} s")
     print(f"final speeds: omega_in = {data[-1, names.index('gear.omega_in')]:.4f} rad/s, "

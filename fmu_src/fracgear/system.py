@@ -240,3 +240,41 @@ def fmpy_parameter_set(parameters):
             p.type, p.value = kind, value
             ps.parameters.append(p)
     return ps
+
+
+def plot_run(path, col: dict, train, title: str) -> None:
+    """Figure of a drive-gear-load run (both co-simulation examples): speeds, the torques referred to
+    the pinion shaft, tooth forces (with the static references tau_in/r_1, -tau_out/r_4 when the
+    columns ``gear.tau_in``/``gear.tau_out`` are there); `col` maps "component.variable" and "time"
+    to arrays; written to `path` (PNG)."""
+    import math
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = col["time"] * 1e3
+    rpm = 60.0 / (2.0 * math.pi)
+    ratio = train.ratios[2]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    ax[0].plot(t, col["gear.omega_in"] * rpm, label="pinion speed omega_in")
+    ax[0].plot(t, col["gear.omega_out"] * rpm * ratio, "--", label=f"output speed omega_out x {ratio:.4f}")
+    ax[0].set_ylabel("speed (rpm)")
+    ax[1].plot(t, col["drive.tau"], label="drive torque drive.tau (on the pinion)")
+    ax[1].plot(t, -col["load.tau"] / ratio, label=f"resisting load -load.tau / {ratio:.4f} (referred to the pinion)")
+    ax[1].set_ylabel("torque (N·m)")
+    ax[2].plot(t, col["gear.F_mesh_1"] / 1e3, label="F_mesh_1")
+    ax[2].plot(t, col["gear.F_mesh_2"] / 1e3, label="F_mesh_2")
+    if "gear.tau_in" in col and "gear.tau_out" in col:
+        r = train.base_radii
+        ax[2].plot(t, col["gear.tau_in"] / r[0] / 1e3, ":", color="k", lw=0.8, label="tau_in / r_1")
+        ax[2].plot(t, -col["gear.tau_out"] / r[3] / 1e3, "-.", color="k", lw=0.8, label="-tau_out / r_4")
+    ax[2].set_ylabel("tooth force (kN)")
+    ax[2].set_xlabel("time (ms)")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
