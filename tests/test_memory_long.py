@@ -1,0 +1,164 @@
+"""The memory solver over long runs (issue 14): 1e5–1e6 steps against the tests' own exact references.
+
+References: tests/exact.py (residues + branch cut, rigid mode in closed form with its acceleration in
+rational arithmetic; matrix-exponential march for α ∈ {0, 1}); it does not import fracgear.
+Error measure as in test_solvers_exact: per quantity (θ, ω, δ, F) the largest |solver − exact| over
+the sampled times divided by the largest |exact|. Bounds: ≤ 1e-6 at the default tolerance, ≤ 1e-8 at
+tolerance 1e-9. Samples: every step of the first 2 ms (the start-up vibration) and 200 more points.
+"""
+import numpy as np
+import pytest
+
+import exact
+from fracgear import GearTrain, make_stepper
+
+H = 1e-5
+QUANTITIES = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
+BOUND = {1e-6: 1e-6, 1e-9: 1e-8}
+# issue 14: extreme orders mixed, a stiff first stage, a nearly elastic heavy second one
+ISSUE = dict(alpha_1=0.97, alpha_2=0.05, c_1=2.5e9, c_alpha_1=3e4, c_alpha_2=1e9)
+UNBALANCED = np.array([100.0, 30.0, -200.0])   # N·m: the train accelerates
+
+
+def sample_steps(n, early=200, points=200):
+    return np.unique(np.concatenate([np.arange(min(early, n) + 1), np.linspace(0, n, points + 1).round()])).astype(int)
+
+
+def march(stepper, steps, samples, torque):
+    """Outputs at the sampled step indices; steps: step sizes (s); torque(k): τ over step k."""
+    out, want, j = np.empty((len(samples), 10)), set(samples.tolist()), 0
+    if 0 in want:
+        out[0], j = stepper.outputs, 1
+    for k, h in enumerate(steps, start=1):
+        stepper.step(h, torque(k - 1))
+        if k in want:
+            out[j] = stepper.outputs
+            j += 1
+    return out
+
+
+def reference(train, times, switches, omega0=(0.0, 0.0, 0.0)):
+    J = [train.J_1, train.J_2, train.J_3, train.J_4]
+    return exact.train_response(J, train.base_radii, train.stiffnesses, train.c_alphas, train.alphas,
+                                times, switches, omega0=omega0)
+
+
+def errors(out, ref):
+    return {q: float(np.abs(out[:, sl] - ref[q]).max() / np.abs(ref[q]).max()) for q, sl in QUANTITIES.items()}
+
+
+def check_long_run(kw, n, switches, omega0, tolerance):
+    """Run n steps of H with the piecewise-constant torques `switches` [(t_k, τ_k)] and compare."""
+    train = GearTrain(**kw)
+    samples = sample_steps(n)
+    ref = reference(train, samples * H, switches, omega0)
+    starts = [round(t / H) for t, _ in switches]
+    values = [np.asarray(v, float) for _, v in switches]
+    torque = lambda k: values[np.searchsorted(starts, k, side="right") - 1]  # noqa: E731
+    out = march(make_stepper(train, tolerance=tolerance, omega0=omega0), np.full(n, H), samples, torque)
+    err = errors(out, ref)
+    assert max(err.values()) <= BOUND[tolerance], err
+    return err
+
+
+@pytest.mark.parametrize("tolerance", [1e-6, 1e-9])
+def test_accelerating_train_one_second(tolerance):
+    """Issue case to 1 s (1e5 steps): unbalanced torque, a reversal at 0.5 s, an initial spin of 1000 rad/s."""
+    train = GearTrain(**ISSUE)
+    omega0 = 1000.0 * train.rigid_mode + np.array([0.0, 0.3, 0.0])
+    check_long_run(ISSUE, 100_000, [(0.0, UNBALANCED), (0.5, [-50.0, 10.0, 120.0])], omega0, tolerance)
+
+
+@pytest.mark.parametrize("tolerance", [1e-6, 1e-9])
+def test_balanced_torque_one_second(tolerance):
+    """Balanced torque: θ and ω are the small elastic motion; no spurious rigid drift from round-off."""
+    train = GearTrain(**ISSUE)
+    tau = np.array([100.0, 0.0, -100.0 * train.ratios[2]])
+    check_long_run(ISSUE, 100_000, [(0.0, tau)], (0.0, 0.0, 0.0), tolerance)
+
+
+@pytest.mark.parametrize("kw", [dict(alpha_1=0.05, alpha_2=0.05), dict(alpha_1=0.3, alpha_2=0.8, c_alpha_2=4e5),
+                                dict(alpha_1=0.0, alpha_2=1.0, c_alpha_2=300.0)], ids=["0.05", "0.3_0.8", "0_1"])
+def test_other_orders_one_second(kw):
+    check_long_run(kw, 100_000, [(0.0, UNBALANCED)], (0.0, 0.0, 0.0), 1e-9)
+
+
+@pytest.mark.slow
+def test_accelerating_train_ten_seconds():
+    """1e6 steps, 10 s, at tolerance 1e-9 (the default tolerance is checked over 1 s above)."""
+    train = GearTrain(**ISSUE)
+    check_long_run(ISSUE, 1_000_000, [(0.0, UNBALANCED)], 1000.0 * train.rigid_mode, 1e-9)
+
+
+def test_rigid_spin_leaves_elastic_state_bit_identical():
+    """Ratios 2 and 4 make u0 = (1, 1/2, 1/8) and Gᵀu0 == 0 exact in floating point: a spin of
+    1000 rad/s along u0 must leave δ, F and the kernel states bit for bit as without it."""
+    train = GearTrain(z_1=40, z_2=80, z_3=20, z_4=80, **ISSUE)
+    u0 = train.rigid_mode
+    assert np.array_equal(u0, [1.0, 0.5, 0.125]) and not np.any(train.mesh_vectors.T @ u0)
+    still, spun = make_stepper(train), make_stepper(train, omega0=1000.0 * u0)
+    for k in range(20_000):
+        tau = UNBALANCED if k < 10_000 else np.array([-30.0, 5.0, 80.0])
+        still.step(H, tau)
+        spun.step(H, tau)
+        assert np.array_equal(still.outputs[6:10], spun.outputs[6:10]), k
+    a, b = still.get_state(), spun.get_state()
+    assert np.array_equal(a["s"][:-2], b["s"][:-2]) and np.array_equal(a["delta0"], b["delta0"])  # (e, θ_r, ω_r)
+    assert not np.array_equal(still.outputs[3:6], spun.outputs[3:6])
+
+
+@pytest.mark.parametrize("tolerance", [1e-6, 1e-9])
+def test_rigid_spin_changes_delta_by_round_off_only(tolerance):
+    """Table-1 geometry: ω0 + 1000·u0 rounded to floats has a non-rigid part of a few ulp of r·1000
+    (~2.5e-15 m/s), whose true effect on δ is ~|Δv|/ω_1 ~ 1e-19 m (~5e-14 of max|δ|). Stated bound:
+    1e-12 of max|δ| and of max|F| over 1e5 steps (the old formulation: 5e-8 after 0.1 s)."""
+    train = GearTrain(**ISSUE)
+    omega0 = np.array([0.0, 0.3, 0.0])
+    samples = sample_steps(100_000)
+    torque = lambda k: UNBALANCED  # noqa: E731
+    a = march(make_stepper(train, tolerance=tolerance, omega0=omega0), np.full(100_000, H), samples, torque)
+    b = march(make_stepper(train, tolerance=tolerance, omega0=omega0 + 1000.0 * train.rigid_mode),
+              np.full(100_000, H), samples, torque)
+    for sl in (QUANTITIES["delta"], QUANTITIES["force"]):
+        assert np.abs(a[:, sl] - b[:, sl]).max() <= 1e-12 * np.abs(a[:, sl]).max()
+
+
+def fmpy_steps(start, interval, n):
+    """Communication steps as fmpy's simulateCS computes them: t_k = start + k·interval, h = t_{k+1} − t_k."""
+    t = start + np.arange(n + 1) * interval
+    return np.diff(t)
+
+
+def test_fmpy_jittered_steps_match_exact_steps():
+    """fmpy's steps jitter by up to ~1e-11 relative (20 distinct values over 1e5 steps): one expm,
+    first-order corrected per step value; the outputs agree with constant steps to 1e-10 relative
+    and both with the exact solution to the tolerance."""
+    steps = fmpy_steps(0.0, H, 100_000)
+    assert len(np.unique(steps)) > 4 and np.abs(steps / H - 1).max() < 1e-10
+    train = GearTrain(**ISSUE)
+    samples = sample_steps(100_000)
+    torque = lambda k: UNBALANCED  # noqa: E731
+    jitter_st = make_stepper(train, tolerance=1e-9)
+    jitter = march(jitter_st, steps, samples, torque)
+    const = march(make_stepper(train, tolerance=1e-9), np.full(100_000, H), samples, torque)
+    ref = reference(train, samples * H, [(0.0, UNBALANCED)])
+    for q, sl in QUANTITIES.items():
+        assert np.abs(jitter[:, sl] - const[:, sl]).max() <= 1e-10 * np.abs(const[:, sl]).max(), q
+    assert max(errors(jitter, ref).values()) <= 1e-8
+    assert len(jitter_st._expm_cache) == 1   # one matrix exponential for all of fmpy's step values
+
+
+def test_jittered_replay_from_saved_state_is_bit_identical():
+    train = GearTrain(**ISSUE)
+    steps = fmpy_steps(0.3, 2e-5, 3000)
+    rng = np.random.default_rng(3)
+    torques = rng.normal(0.0, 100.0, size=(3000, 3))
+    st = make_stepper(train)
+    for h, tau in zip(steps[:1000], torques[:1000]):
+        st.step(h, tau)
+    saved = st.get_state()
+    first = [st.step(h, tau) or st.outputs.copy() for h, tau in zip(steps[1000:], torques[1000:])]
+    again = make_stepper(train)
+    again.set_state(saved)
+    second = [again.step(h, tau) or again.outputs.copy() for h, tau in zip(steps[1000:], torques[1000:])]
+    assert np.array_equal(np.array(first), np.array(second))
