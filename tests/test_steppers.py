@@ -173,3 +173,29 @@ def test_initial_speed_rigid_rotation():
         np.testing.assert_allclose(res.omega, np.tile(w0, (101, 1)), rtol=1e-9)
         np.testing.assert_allclose(res.theta[-1], w0 * 1e-3, rtol=1e-9)
         assert np.abs(res.force).max() < 1e-6 * 100 / train.base_radii[0]
+
+
+@pytest.mark.parametrize("solver", ["memory", "modal", "reference"])
+@pytest.mark.parametrize("kw, name, text", [
+    (dict(omega0=(1e30, 0.0, 0.0)), "omega0", "r_1·omega_in − r_2·omega_mid"),
+    (dict(theta0=(0.0, 0.0, 1.0)), "theta0", "r_3·theta_mid − r_4·theta_out"),
+    (dict(quasi_static_tau=(1e9, 0.0, 0.0)), "quasi_static_tau", "r_1·theta_in − r_2·theta_mid")])
+def test_initial_state_beyond_the_linear_model_is_refused(solver, kw, name, text):
+    """Issue 15: ω_in(0) = 1e30 gave deflections of 1.9e18 m; a relative rotation of one radian is refused."""
+    with pytest.raises(ValueError) as info:
+        make_stepper(GearTrain(), solver, **kw)
+    msg = str(info.value)
+    assert msg.startswith(f"{name} = ") and text in msg and "valid range" in msg, msg
+
+
+def test_initial_state_limits_are_one_radian_of_relative_rotation():
+    train = GearTrain()
+    r = train.base_radii
+    w1 = math.sqrt(train.modal_omega2[1])
+    make_stepper(train, theta0=(0.99, 0.0, 0.0), omega0=(0.99 * w1, 0.0, 0.0))   # δ_1 = 0.99 r_1
+    with pytest.raises(ValueError, match="theta0"):
+        make_stepper(train, theta0=(1.01, 0.0, 0.0))
+    with pytest.raises(ValueError, match="omega0"):
+        make_stepper(train, omega0=(1.01 * w1, 0.0, 0.0))
+    big = 1e12 * train.rigid_mode        # a fast rigid spin alone is fine: no relative motion
+    assert np.abs(make_stepper(train, omega0=big).outputs[6:]).max() < 1e-3 * r[0]
