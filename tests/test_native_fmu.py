@@ -3,7 +3,7 @@ fracgear.native_build, run by fmpy and by a small C importer (tests/native_host.
 with the system cc and the FMI headers fmpy ships) in a process with an empty environment.
 
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
-relative at the default tolerance, ≤ 2e-12 at 1e-9, see RTOL_PYTHON) and against the exact
+relative at the default tolerance and at 1e-9, see RTOL_PYTHON) and against the exact
 solutions of tests/exact.py with the bounds of tests/test_solvers_exact.py (1e-6 at the default
 tolerance, 1e-9 at tolerance 1e-9). Error measure: max over the grid of |FMU − reference| divided
 by the largest |reference| of each quantity (θ, ω, δ, F).
@@ -35,9 +35,9 @@ FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
 VERSIONS = ("2.0", "3.0")
 N_STEPS, DT = 200, 1e-5
 GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
-# C (balanced Pade expm, Higham 2005) against scipy.linalg.expm (Al-Mohy & Higham 2009, unbalanced)
-# in the Python solver: both round differently; measured max 1.1e-13 at 1e-6 and 1.1e-12 at 1e-9.
-RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 2e-12}
+# The C matrix exponential (balanced Pade, Higham 2005, refined solve) and scipy.linalg.expm round
+# differently: measured max 5e-13 at 1e-6 and 7e-13 at 1e-9 over CASES (200 steps).
+RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 1e-12}
 EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # the Python solver's bounds (test_solvers_exact.py)
 
 

@@ -4,7 +4,10 @@
  * revisited", SIAM J. Matrix Anal. Appl. 26(4), 1179-1193 (2005): with the 1-norm of A, the
  * lowest Pade degree m in {3, 5, 7, 9} whose theta_m bounds the norm (backward error below the
  * unit roundoff of double), otherwise degree 13 after scaling A by 2^-s, s = ceil(log2(|A|_1 /
- * theta_13)), and s squarings. The Pade denominator is factorised by LU with partial pivoting.
+ * theta_13)), and s squarings. The Pade denominator is factorised by LU with partial pivoting and
+ * the solution refined once; the refinement residual and the squarings use products accurate to
+ * twice the working precision (matmul_dot2): on the gear's propagators the error is ~7e-15 of each
+ * column's largest entry (plain double arithmetic: ~4e-14, scipy.linalg.expm: 1e-14 to 6e-14).
  * Before that, A is balanced by a diagonal similarity D^-1 A D with powers of 2 (exact in floating
  * point; Parlett & Reinsch 1969, as LAPACK dgebal): the gear's elastic system mixes deflections
  * (~1e-5 m) with rates, so its unbalanced norm is ~1e4 and would need ~13 squarings that lose
@@ -46,6 +49,45 @@ static void matmul(int n, const double *A, const double *B, double *C)
                 c[j] += a * b[j];
         }
     }
+}
+
+/* C = A B with every entry accurate as if computed in twice the working precision (Ogita, Rump &
+ * Oishi's Dot2: error-free products by Veltkamp's split, compensated sums); BT is B transposed.
+ * Used for the squarings, where plain products would amplify their rounding errors 2^s-fold. */
+static void matmul_dot2(int n, const double *A, const double *BT, double *C)
+{
+    const double split = 134217729.0;   /* 2^27 + 1 */
+    int i, j, k;
+    for (i = 0; i < n; i++) {
+        const double *a = A + (size_t)i * n;
+        for (j = 0; j < n; j++) {
+            const double *b = BT + (size_t)j * n;
+            double s = 0.0, c = 0.0;
+            for (k = 0; k < n; k++) {
+                const double x = a[k], y = b[k], p = x * y;
+                double t, z, xh, yh, e, q;
+                if (x == 0.0 || y == 0.0)
+                    continue;
+                t = split * x; xh = t - (t - x);
+                t = split * y; yh = t - (t - y);
+                e = ((xh * yh - p) + xh * (y - yh) + (x - xh) * yh) + (x - xh) * (y - yh);
+                t = s + p;
+                z = t - s;
+                q = (s - (t - z)) + (p - z);
+                s = t;
+                c += q + e;
+            }
+            C[(size_t)i * n + j] = s + c;
+        }
+    }
+}
+
+static void transpose(int n, const double *A, double *AT)
+{
+    size_t r, q;
+    for (r = 0; r < (size_t)n; r++)
+        for (q = 0; q < (size_t)n; q++)
+            AT[q * n + r] = A[r * n + q];
 }
 
 static double norm1(int n, const double *A)
@@ -232,14 +274,26 @@ int gear_expm(int n, const double *A0, double *E)
         for (i = 0; i < nn; i++)
             V[i] += T2[i];
     }
-    /* (V - U) E = (V + U) */
+    /* (V - U) E = (V + U), refined once: R = (V + U) - (V - U) E in twice the precision (Dot2),
+     * E += (V - U)^-1 R. The denominator of degree 13 at norm ~5 is ill-conditioned enough that the
+     * plain LU solution carries ~4e-14 relative errors; refined, ~6e-15. A2, A4, A6 are free now. */
     for (i = 0; i < nn; i++) {
-        T[i] = V[i] - U[i];
-        E[i] = V[i] + U[i];
+        A2[i] = T[i] = V[i] - U[i];
+        A4[i] = E[i] = V[i] + U[i];
     }
     solve(n, T, E);
+    transpose(n, E, A6);
+    matmul_dot2(n, A2, A6, T);
+    for (i = 0; i < nn; i++) {
+        A4[i] -= T[i];
+        T[i] = V[i] - U[i];
+    }
+    solve(n, T, A4);
+    for (i = 0; i < nn; i++)
+        E[i] += A4[i];
     for (k = 0; k < s; k++) {
-        matmul(n, E, E, T);
+        transpose(n, E, T2);
+        matmul_dot2(n, E, T2, T);
         memcpy(E, T, sizeof(double) * nn);
     }
     for (k = 0; k < n; k++) {   /* undo the balancing: E <- D E D^-1 */

@@ -42,19 +42,25 @@ void gear_log(GearInstance *inst, GearStatus status, const char *fmt, ...)
     inst->log(inst->env, status, category, msg);
 }
 
-/* shortest text that reads back as x (Python's repr of a float) */
+/* shortest text that reads back as x, laid out as Python's repr of a float: positional for decimal
+ * exponents -4 .. 15 (with ".0" for whole numbers), else exponent notation */
 static void format_double(char *out, size_t size, double x)
 {
-    int digits;
+    int digits, exponent;
     if (isnan(x)) { snprintf(out, size, "nan"); return; }
     if (isinf(x)) { snprintf(out, size, x > 0 ? "inf" : "-inf"); return; }
-    for (digits = 1; digits <= 17; digits++) {
-        snprintf(out, size, "%.*g", digits, x);
+    for (digits = 1; digits < 17; digits++) {
+        snprintf(out, size, "%.*e", digits - 1, x);
         if (strtod(out, NULL) == x)
             break;
     }
-    if (!strchr(out, '.') && !strchr(out, 'e') && !strchr(out, 'n') && strlen(out) + 3 < size)
-        strcat(out, ".0");   /* 1.0, not 1, as Python prints a float */
+    snprintf(out, size, "%.*e", digits - 1, x);
+    exponent = atoi(strchr(out, 'e') + 1);
+    if (exponent < -4 || exponent >= 16)
+        return;
+    snprintf(out, size, "%.*f", digits - 1 - exponent > 0 ? digits - 1 - exponent : 0, x);
+    if (!strchr(out, '.') && strlen(out) + 3 < size)
+        strcat(out, ".0");
 }
 
 static void format_value(char *out, size_t size, const GearVariable *v, double x)
@@ -225,13 +231,63 @@ static void check_values(const GearInstance *inst, char *problems, size_t size)
     }
 }
 
+static void format_triple(char *out, size_t size, const double x[3])
+{
+    char a[32], b[32], c[32];
+    format_double(a, sizeof a, x[0]);
+    format_double(b, sizeof b, x[1]);
+    format_double(c, sizeof c, x[2]);
+    snprintf(out, size, "(%s, %s, %s)", a, b, c);
+}
+
+/* One initial mesh quantity against the linear tooth model's range (as fracgear.steppers does):
+ * deflections (rate = 1) or relative speeds (rate = lowest elastic frequency, so |v|/rate is the
+ * deflection they cause) must stay below the base radius of the mesh's pinion. */
+static void check_mesh(const char *name, const double value[3], const char *unit, const double mesh[2],
+                       const double r[4], double rate, char *problems, size_t size)
+{
+    static const char *const pairs[2][2] = {{"r_1", "r_2"}, {"r_3", "r_4"}};
+    static const char *const shafts[2][2] = {{"in", "mid"}, {"mid", "out"}};
+    const int deflection = rate == 1.0;
+    int i;
+    for (i = 0; i < 2; i++) {
+        const double limit = r[2 * i];
+        char what[96], extra[96] = "", values[120], text[600];
+        if (fabs(mesh[i]) < limit * rate)
+            continue;
+        snprintf(what, sizeof what, "%s\xc2\xb7%s_%s \xe2\x88\x92 %s\xc2\xb7%s_%s", pairs[i][0],
+                 deflection ? "theta" : "omega", shafts[i][0], pairs[i][1], deflection ? "theta" : "omega",
+                 shafts[i][1]);
+        if (!deflection)
+            snprintf(extra, sizeof extra, " (a deflection of about %.3g m)", fabs(mesh[i]) / rate);
+        format_triple(values, sizeof values, value);
+        snprintf(text, sizeof text, "%s = %s %s is out of range for the linear tooth model: mesh %d gets %s = %.3g "
+                 "%s%s; valid range |%s| < %.3g %s (deflections below the base radius %s = %.4g m, a relative "
+                 "rotation of one radian)", name, values, unit, i + 1, what, mesh[i], deflection ? "m" : "m/s",
+                 extra, what, limit * rate, deflection ? "m" : "m/s", pairs[i][0], limit);
+        append(problems, size, text);
+        return;   /* the Python solver stops at the first */
+    }
+}
+
+static void check_initial(const GearParameters *p, double lowest, char *problems, size_t size)
+{
+    GearInitial x;
+    gear_initial(p, &x);
+    check_mesh("theta0", p->theta0, "rad", x.delta_geometric, x.r, 1.0, problems, size);
+    if (!problems[0] && p->quasi_static)
+        check_mesh("quasi_static_tau", p->tau0, "N.m", x.delta0, x.r, 1.0, problems, size);
+    if (!problems[0])
+        check_mesh("omega0", p->omega0, "rad/s", x.v0, x.r, isfinite(lowest) ? lowest : HUGE_VAL, problems, size);
+}
+
 /* validate the values and build the system (when they changed); 1 when usable */
 static int prepare(GearInstance *inst)
 {
     char problems[MSG_SIZE], msg[MSG_SIZE + 64];
     GearParameters p;
     GearSystem *sys;
-    double fastest;
+    double w[2];
     int i;
     if (!inst->dirty)
         return inst->sys != NULL;
@@ -241,10 +297,12 @@ static int prepare(GearInstance *inst)
     check_values(inst, problems, sizeof problems);
     if (!problems[0]) {
         parameters_of(inst, inst->values, &p);
-        fastest = gear_fastest(&p);
-        if (!(isfinite(fastest) && fastest > 0.0))
+        gear_frequencies(&p, w);
+        if (!(isfinite(w[1]) && w[1] > 0.0))
             snprintf(problems, sizeof problems, "the parameter set is numerically unusable (highest natural "
-                     "angular frequency %g rad/s); check the magnitudes of J_*, m_*, c_* and c_alpha_*", fastest);
+                     "angular frequency %g rad/s); check the magnitudes of J_*, m_*, c_* and c_alpha_*", w[1]);
+        else
+            check_initial(&p, w[0], problems, sizeof problems);
     }
     if (problems[0]) {
         snprintf(msg, sizeof msg, "invalid parameters: %s", problems);

@@ -98,10 +98,10 @@ static void coupling(const double r[4], const double m[3], double Q[2][2])
     Q[1][1] = r[2] * r[2] / m[1] + r[3] * r[3] / m[2];
 }
 
-double gear_fastest(const GearParameters *p)
+void gear_frequencies(const GearParameters *p, double w[2])
 {
     /* the elastic eigenvalues of M^-1 K are those of C^1/2 (G' M^-1 G) C^1/2 (2 x 2, symmetric) */
-    double r[4], m[3], Q[2][2], a, b, d, mean, half;
+    double r[4], m[3], Q[2][2], a, b, d, mean, half, root;
     base_radii(p, r);
     mass_diagonal(p, m);
     coupling(r, m, Q);
@@ -110,7 +110,52 @@ double gear_fastest(const GearParameters *p)
     b = sqrt(p->c[0] * p->c[1]) * Q[0][1];
     mean = 0.5 * (a + d);
     half = 0.5 * (a - d);
-    return sqrt(mean + sqrt(half * half + b * b));
+    root = sqrt(half * half + b * b);
+    w[0] = sqrt(mean - root);
+    w[1] = sqrt(mean + root);
+}
+
+/* rigid mode u0 = (1, 1/i_12, 1/(i_12 i_34)) and its mass u0' M u0 */
+static double rigid_mode(const double r[4], const double m[3], double u0[3])
+{
+    u0[0] = 1.0;
+    u0[1] = 1.0 / (r[1] / r[0]);
+    u0[2] = 1.0 / ((r[1] / r[0]) * (r[3] / r[2]));
+    return m[0] * u0[0] * u0[0] + m[1] * u0[1] * u0[1] + m[2] * u0[2] * u0[2];
+}
+
+void gear_initial(const GearParameters *p, GearInitial *x)
+{
+    double m[3], u0[3], m_r;
+    int i, j, k;
+    base_radii(p, x->r);
+    mass_diagonal(p, m);
+    m_r = rigid_mode(x->r, m, u0);
+    /* G' theta0 and G' omega0, every product rounded on its own */
+    x->delta_geometric[0] = x->r[0] * p->theta0[0] - x->r[1] * p->theta0[1];
+    x->delta_geometric[1] = x->r[2] * p->theta0[1] - x->r[3] * p->theta0[2];
+    x->v0[0] = x->r[0] * p->omega0[0] - x->r[1] * p->omega0[1];
+    x->v0[1] = x->r[2] * p->omega0[1] - x->r[3] * p->omega0[2];
+    x->delta0[0] = x->delta_geometric[0];
+    x->delta0[1] = x->delta_geometric[1];
+    if (p->quasi_static) {
+        /* relaxed static forces: G F = tau - a M u0 with a = u0' tau / m_r; F = (G'G)^-1 G' (...) */
+        const double G[3][2] = {{x->r[0], 0.0}, {-x->r[1], x->r[2]}, {0.0, -x->r[3]}};
+        const double acc = (u0[0] * p->tau0[0] + u0[1] * p->tau0[1] + u0[2] * p->tau0[2]) / m_r;
+        double rhs[3], GtG[2][2] = {{0, 0}, {0, 0}}, Gtr[2] = {0, 0}, dd;
+        for (k = 0; k < 3; k++)
+            rhs[k] = p->tau0[k] - acc * m[k] * u0[k];
+        for (i = 0; i < 2; i++) {
+            for (k = 0; k < 3; k++)
+                Gtr[i] += G[k][i] * rhs[k];
+            for (j = 0; j < 2; j++)
+                for (k = 0; k < 3; k++)
+                    GtG[i][j] += G[k][i] * G[k][j];
+        }
+        dd = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
+        x->delta0[0] += (GtG[1][1] * Gtr[0] - GtG[0][1] * Gtr[1]) / dd / p->c[0];
+        x->delta0[1] += (GtG[0][0] * Gtr[1] - GtG[1][0] * Gtr[0]) / dd / p->c[1];
+    }
 }
 
 void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT])
@@ -182,7 +227,8 @@ GearSystem *gear_system_new(const GearParameters *p)
 {
     GearSystem *g = (GearSystem *)calloc(1, sizeof(GearSystem));
     GearKernel kern[2] = {{0, 0, 0, NULL, NULL}, {0, 0, 0, NULL, NULL}};
-    double m[3], Q[2][2], Qi[2][2], det, fastest, delta0[2], v0[2];
+    double m[3], Q[2][2], Qi[2][2], det, fastest, w[2], delta0[2], v0[2];
+    GearInitial init;
     int i, j, k, ne, N, start;
     if (!g)
         return NULL;
@@ -199,10 +245,7 @@ GearSystem *gear_system_new(const GearParameters *p)
             for (j = 0; j < 2; j++)
                 g->W[i][j] = (G[i][0] * Qi[0][j] + G[i][1] * Qi[1][j]) / m[i];
     }
-    g->u0[0] = 1.0;
-    g->u0[1] = 1.0 / (g->r[1] / g->r[0]);                       /* 1 / i_12 */
-    g->u0[2] = 1.0 / ((g->r[1] / g->r[0]) * (g->r[3] / g->r[2])); /* 1 / (i_12 i_34) */
-    g->m_r = m[0] * g->u0[0] * g->u0[0] + m[1] * g->u0[1] * g->u0[1] + m[2] * g->u0[2] * g->u0[2];
+    g->m_r = rigid_mode(g->r, m, g->u0);
     {   /* r1/r2 and r1 r3/(r2 r4) of the base radii as double-doubles (rigid_acceleration) */
         double nh, nl, dh, dl;
         dd_divide(g->r[0], 0.0, g->r[1], 0.0, &g->u0_hi[0], &g->u0_lo[0]);
@@ -210,7 +253,8 @@ GearSystem *gear_system_new(const GearParameters *p)
         two_product(g->r[1], g->r[3], &dh, &dl);
         dd_divide(nh, nl, dh, dl, &g->u0_hi[1], &g->u0_lo[1]);
     }
-    fastest = gear_fastest(p);
+    gear_frequencies(p, w);
+    fastest = w[1] > GEAR_FASTEST_FLOOR ? w[1] : GEAR_FASTEST_FLOOR;
     for (i = 0; i < 2; i++)
         if (gear_kernel_build(&kern[i], p->alpha[i], p->tolerance, fastest, GEAR_HORIZON) != 0)
             goto fail;
@@ -252,28 +296,11 @@ GearSystem *gear_system_new(const GearParameters *p)
                 g->aug[(size_t)(2 + i) * N + ne + k] += GtMi[i][k];
     }
     /* initial state */
-    delta0[0] = g->r[0] * p->theta0[0] - g->r[1] * p->theta0[1];
-    delta0[1] = g->r[2] * p->theta0[1] - g->r[3] * p->theta0[2];
-    if (p->quasi_static) {
-        /* relaxed static forces: G F = tau - a M u0 with a = u0' tau / m_r; F = (G'G)^-1 G' (...) */
-        const double G[3][2] = {{g->r[0], 0.0}, {-g->r[1], g->r[2]}, {0.0, -g->r[3]}};
-        double acc = (g->u0[0] * p->tau0[0] + g->u0[1] * p->tau0[1] + g->u0[2] * p->tau0[2]) / g->m_r;
-        double rhs[3], GtG[2][2] = {{0, 0}, {0, 0}}, Gtr[2] = {0, 0}, dd;
-        for (k = 0; k < 3; k++)
-            rhs[k] = p->tau0[k] - acc * m[k] * g->u0[k];
-        for (i = 0; i < 2; i++) {
-            for (k = 0; k < 3; k++)
-                Gtr[i] += G[k][i] * rhs[k];
-            for (j = 0; j < 2; j++)
-                for (k = 0; k < 3; k++)
-                    GtG[i][j] += G[k][i] * G[k][j];
-        }
-        dd = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
-        delta0[0] += (GtG[1][1] * Gtr[0] - GtG[0][1] * Gtr[1]) / dd / p->c[0];
-        delta0[1] += (GtG[0][0] * Gtr[1] - GtG[1][0] * Gtr[0]) / dd / p->c[1];
-    }
-    v0[0] = g->r[0] * p->omega0[0] - g->r[1] * p->omega0[1];
-    v0[1] = g->r[2] * p->omega0[1] - g->r[3] * p->omega0[2];
+    gear_initial(p, &init);
+    delta0[0] = init.delta0[0];
+    delta0[1] = init.delta0[1];
+    v0[0] = init.v0[0];
+    v0[1] = init.v0[1];
     g->s[0] = delta0[0];
     g->s[1] = delta0[1];
     g->s[2] = v0[0];

@@ -21,6 +21,10 @@
 #define GEAR_ALPHA_EDGE_0 1e-100 /* alpha below this: the alpha = 0 kernel (a spring on delta - delta(0)) */
 #define GEAR_ALPHA_EDGE_1 2e-9   /* 1 - alpha below this: the alpha = 1 kernel (a dashpot) */
 #define GEAR_HORIZON 1e4         /* s: longest time for which the slow part is exact */
+/* rad/s: the kernel is built for the highest natural frequency but at least this one, so it is
+ * right for responses down to ~1/(27 GEAR_FASTEST_FLOOR) s, i.e. steps of 1 us and more (a load
+ * step is answered at t = h, 2h, ..., where a slow train still sees D^alpha at ~1/h) */
+#define GEAR_FASTEST_FLOOR 1e5
 
 /* D^alpha delta ~ spring (delta - delta(0)) + dashpot delta' + sum_j weights[j] phi_j,
  * phi_j' = -rates[j] phi_j + delta', phi_j(0) = 0, all rates > 0, all weights > 0. */
@@ -102,9 +106,19 @@ void gear_system_free(GearSystem *g);
  * -1: out of memory (state unchanged). h must be finite and > 0, tau finite. */
 int gear_system_step(GearSystem *g, double h, const double tau[3]);
 
-/* Highest natural angular frequency (rad/s) of the train; not finite when the parameters are
- * numerically unusable. */
-double gear_fastest(const GearParameters *p);
+/* Lowest and highest elastic natural angular frequencies (rad/s) of the train; not finite when the
+ * parameters are numerically unusable. */
+void gear_frequencies(const GearParameters *p, double w[2]);
+
+/* The initial mesh state: base radii, G' theta0, delta0 (with the quasi-static deflection), G' omega0. */
+typedef struct {
+    double r[4];
+    double delta_geometric[2];
+    double delta0[2];
+    double v0[2];
+} GearInitial;
+
+void gear_initial(const GearParameters *p, GearInitial *x);
 
 /* The values the system (kernel, propagators) depends on: equal keys, same system. */
 void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT]);
