@@ -45,6 +45,23 @@ EXPECTED = {"linux64": "elf-x86_64", "x86_64-linux": "elf-x86_64", "aarch64-linu
             "x86_64-darwin": "macho-x86_64", "aarch64-darwin": "macho-arm64"}
 
 
+def _cross_host(target: str, exe: Path) -> Path:
+    """tests/native_host.c cross-compiled with zig for `target`."""
+    libs = [] if "windows" in target else ["-ldl", "-pthread"]
+    proc = subprocess.run([*native_build.zig_command(), "cc", "-target", target, "-std=c99", "-O2", "-isystem",
+                           str(FMI_HEADERS), str(HERE / "native_host.c"), *libs, "-o", str(exe)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def _unpack(cross_dir: Path, dest: Path) -> tuple[Path, str]:
+    """The FMI 2.0 FMU unzipped into dest, and its GUID."""
+    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES["2.0"]) as z:
+        z.extractall(dest)
+    return dest, token(dest)
+
+
 @pytest.fixture(scope="module")
 def cross_dir(tmp_path_factory) -> Path:
     dest = tmp_path_factory.mktemp("native_cross")
@@ -66,15 +83,8 @@ def test_all_platforms_in_the_fmu(cross_dir, version):
 @pytest.mark.skipif(shutil.which("qemu-aarch64") is None or not (ARM_SYSROOT / "lib").is_dir(),
                     reason="qemu-user and libc6-arm64-cross not installed")
 def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
-    arm_host = tmp_path / "native_host_aarch64"
-    proc = subprocess.run([*native_build.zig_command(), "cc", "-target", "aarch64-linux-gnu", "-std=c99", "-O2",
-                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-pthread", "-o", str(arm_host)],
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    unpacked = tmp_path / "fmu"
-    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES["2.0"]) as z:
-        z.extractall(unpacked)
-    tok = token(unpacked)
+    arm_host = _cross_host("aarch64-linux-gnu", tmp_path / "native_host_aarch64")
+    unpacked, tok = _unpack(cross_dir, tmp_path / "fmu")
     lib = "binaries/{}/GearTransmissionNative.so"
     params = CASE
     arm = run_host(arm_host, *host_args("run", "2.0", unpacked / lib.format("aarch64-linux"), tok, n=150,
@@ -86,15 +96,8 @@ def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
 @pytest.mark.skipif(WINE is None, reason="wine64 not installed")
 def test_win64_binary_under_wine(cross_dir, host, tmp_path):
     import numpy as np
-    exe = tmp_path / "native_host.exe"
-    proc = subprocess.run([*native_build.zig_command(), "cc", "-target", "x86_64-windows-gnu", "-std=c99", "-O2",
-                           "-isystem", str(FMI_HEADERS), str(HERE / "native_host.c"), "-o", str(exe)],
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    unpacked = tmp_path / "fmu"
-    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES["2.0"]) as z:
-        z.extractall(unpacked)
-    tok = token(unpacked)
+    exe = _cross_host("x86_64-windows-gnu", tmp_path / "native_host.exe")
+    unpacked, tok = _unpack(cross_dir, tmp_path / "fmu")
     args = host_args("run", "2.0", unpacked / "binaries" / "win64" / "GearTransmissionNative.dll", tok, n=150,
                      params=CASE)
     proc = subprocess.run([WINE, str(exe), *args], capture_output=True, text=True, timeout=600,

@@ -312,12 +312,16 @@ def _slave(native_dir, version, name="gear"):
                                             unzipDirectory=extract(str(fmu)),
                                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     s.instantiate()
+    _enter_initialisation(s, three)
+    return s, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def _enter_initialisation(s, three: bool):
     if three:
         s.enterInitializationMode(startTime=0.0)
     else:
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
-    return s, {v.name: v.valueReference for v in md.modelVariables}
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -396,15 +400,9 @@ def test_variable_steps_and_reset(native_dir, version):
         return np.array(rows)
 
     first = run()
-    a.reset()
-    if three:
-        a.enterInitializationMode(startTime=0.0)
-    else:
-        a.setupExperiment(startTime=0.0)
-        a.enterInitializationMode()
-    other.reset()
-    other.enterInitializationMode(startTime=0.0) if three else (other.setupExperiment(startTime=0.0),
-                                                                 other.enterInitializationMode())
+    for s in (a, other):
+        s.reset()
+        _enter_initialisation(s, three)
     set_o(tau, [-50.0, 0.0, 80.0])
     other.exitInitializationMode()
     assert np.array_equal(run(), first)
