@@ -13,7 +13,7 @@ bench_fmu.py; one "step" is setReal(3 torques) + doStep + getReal(10 outputs).
   base installation, PYTHONPATH = this venv's site-packages; docs/fmu.md); the do-nothing FMU
   (benchmarks/null_fmu.c, 64 Real variables copied in and out) as the floor of the calls.
 - fmpy: fmpy.fmi2.FMU2Slave loops over the three FMUs in one Python process (which imports nothing
-  of fracgear: the pythonfmu FMU runs its bundled copy), in alternating blocks of N steps, R rounds;
+  of fracgear: the pythonfmu FMU runs its bundled copy), in alternating blocks of N/4 steps, R rounds;
   the cost is the median over the rounds, the ratio native / do-nothing that of the medians.
 
 Results: benchmarks/results/native.json and a Markdown table on stdout (docs/performance.md,
