@@ -552,3 +552,20 @@ def test_balanced_load_has_no_spurious_rigid_drift(unpacked, host):
     want = np.concatenate([res.theta[-1], res.omega[-1], res.delta[-1], res.force[-1]])
     assert np.all(np.abs(got[0:3] - want[0:3]) <= 1e-10 * np.abs(res.theta).max()), (got[0:3], want[0:3])
     assert np.all(np.abs(got[6:10] - want[6:10]) <= 1e-10 * np.abs(want[6:10])), (got[6:10], want[6:10])
+
+
+@pytest.mark.parametrize("start, library", [
+    ({"theta_in_0": 1.0}, dict(theta0=(1.0, 0.0, 0.0))),
+    ({"omega_mid_0": -4e4}, dict(omega0=(0.0, -4e4, 0.0))),
+    ({"start_quasi_static": True, "tau_out": -1e10}, dict(quasi_static_tau=(0.0, 0.0, -1e10))),
+])
+def test_initial_state_out_of_range_named_as_the_library_does(native_dir, tmp_path, start, library):
+    """Plain `fmpy simulate` fails at initialisation with the library's own message."""
+    with pytest.raises(ValueError) as err:
+        make_stepper(GearTrain(), "memory", **library)
+    values = [str(x).lower() if isinstance(x, bool) else repr(x) for x in start.values()]
+    args = [a for pair in zip(start, values) for a in pair]
+    proc = subprocess.run([str(Path(sys.executable).parent / "fmpy"), "simulate", str(fmu_path(native_dir, "2.0")),
+                           "--start-values", *args], capture_output=True, text=True, cwd=tmp_path)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and f"invalid parameters: {err.value}" in text, (str(err.value), text)
