@@ -345,8 +345,16 @@ def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
         b.doStep(t, DT)
         t += DT
     before = get_a(outs)
-    for bad_tau in (float("nan"), float("inf")):
-        set_a(tau, [bad_tau, 0.0, 0.0])
+
+    def state_bytes():
+        st = a.getFMUState() if three else a.getFMUstate()
+        blob = bytes(a.serializeFMUState(st) if three else a.serializeFMUstate(st))
+        a.freeFMUState(st) if three else a.freeFMUstate(st)
+        return blob
+
+    saved = state_bytes()
+    for bad_tau in (float("nan"), float("inf"), 1e308):     # 1e308: the result would overflow
+        set_a(tau, [bad_tau, 0.0, -bad_tau])
         with pytest.raises(FMICallException, match="status 2"):
             a.doStep(t, DT)
         assert get_a(outs) == before
@@ -357,6 +365,11 @@ def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
         assert get_a(outs) == before
     with pytest.raises(FMICallException, match="status 2"):
         a.doStep(t + 5 * DT, DT)
+    set_a(tau, [1e308, 0.0, -1e308])
+    with pytest.raises(FMICallException, match="status 2"):
+        a.doStep(t, DT)
+    set_a(tau, list(TORQUE))
+    assert state_bytes() == saved     # the whole FMU state, byte for byte
     for k in range(20):
         a.doStep(t, DT)
         b.doStep(t, DT)

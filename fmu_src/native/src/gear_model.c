@@ -478,7 +478,7 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
 int gear_system_step(GearSystem *g, double h, const double tau[3])
 {
     const int ne = g->ne, N = g->N;
-    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp;
+    double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp, held[3];
     GearStepMap *sm = g->last;
     int i;
     if (!sm || sm->h != h) {   /* not the step size of the previous step */
@@ -488,6 +488,7 @@ int gear_system_step(GearSystem *g, double h, const double tau[3])
             return -1;
         g->last = sm;
     }
+    memcpy(held, g->s + ne, sizeof held);   /* the torque slots, restored if the step is refused */
     g->s[ne] = tau[0];
     g->s[ne + 1] = tau[1];
     g->s[ne + 2] = tau[2];
@@ -505,12 +506,11 @@ int gear_system_step(GearSystem *g, double h, const double tau[3])
     for (i = ne; i < N; i++)
         e_new[i] = g->s[i];
     outputs_of(g, e_new, theta_r, omega_r, out);
-    for (i = 0; i < GEAR_N_OUTPUTS; i++)
-        if (!isfinite(out[i]))
+    for (i = 0; i < GEAR_N_OUTPUTS + ne; i++)
+        if (!isfinite(i < GEAR_N_OUTPUTS ? out[i] : e_new[i - GEAR_N_OUTPUTS])) {
+            memcpy(g->s + ne, held, sizeof held);
             return 1;
-    for (i = 0; i < ne; i++)
-        if (!isfinite(e_new[i]))
-            return 1;
+        }
     tmp = g->s;
     g->s = e_new;
     g->work = tmp;
