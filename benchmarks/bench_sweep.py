@@ -9,10 +9,13 @@ t_end = 10 ms at h = 1e-5 (1000 steps), tau_in = 100 N·m, the memory solver. Se
 and Dask sweeps alternate, `repeats` times each, on one cluster started once (its start-up time is
 reported separately; one client connection serves all sweeps); figures are medians. Reported:
 
-- speed-up = serial wall time / Dask wall time of the whole sweep (cluster already up);
+- speed-up = serial wall time / Dask wall time of the whole sweep (cluster already up), of the
+  medians and of the best times (the best repeat is the one least disturbed by other jobs);
 - Dask overhead per run = (workers × Dask wall time − Σ run times on the workers) / runs: the
   worker-seconds not spent inside the runs (scheduling, serialisation, idle tail), per run;
-- whether the Dask table equals the serial one bit for bit (it must).
+- whether the Dask table equals the serial one bit for bit (it must);
+- the parallel capacity before and after: W × (CPU probe alone) / (probe on all W workers at once),
+  i.e. how many cores the workers really got, the speed-up an ideal scheduler would reach.
 
 Results: benchmarks/results/sweep[_quick|_smoke].json; docs/performance.md ("Parameter sweeps on Dask").
 """
@@ -23,6 +26,23 @@ import statistics
 import time
 
 import _common as C
+
+
+def _burn(n: int = 3_000_000) -> float:
+    """Seconds of a pure-Python loop (a CPU probe)."""
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i
+    return time.perf_counter() - t0
+
+
+def parallel_capacity(client) -> float:
+    """Cores' worth of CPU the workers get together: W × (probe alone in this process) / (mean probe
+    time when all W workers run it at once). W on an idle machine; less when other jobs hold cores."""
+    alone = min(_burn() for _ in range(2))
+    together = client.run(_burn)
+    return len(together) * alone / statistics.mean(together.values())
 
 
 def main(argv=None) -> int:
@@ -39,7 +59,7 @@ def main(argv=None) -> int:
     import pandas as pd
 
     import fracgear
-    side, repeats = (2, 1) if args.smoke else (8, 1 if args.quick else 3)
+    side, repeats = (2, 1) if args.smoke else (8, 1 if args.quick else 5)
     # (t_end, runs per Dask task): the issue's case (10 ms runs, one per task) and, in the full mode,
     # the same in batches of 8 and 10 times longer runs
     cases_spec = ((1e-3, 1),) if args.smoke else ((1e-2, 1),) if args.quick else ((1e-2, 1), (1e-2, 8), (1e-1, 1))
@@ -61,6 +81,7 @@ def main(argv=None) -> int:
     cases = []
     try:
         fracgear.sweep({"alpha_1": [0.5]}, t_end=1e-4, scheduler=client)   # warm the workers' imports
+        capacity = [parallel_capacity(client)]
         for t_end, batch in cases_spec:
             spec = dict(grid={"alpha_1": np.linspace(0.2, 0.9, side), "c_alpha_1": np.linspace(1e6, 4e6, side)},
                         t_end=t_end, step=1e-5, tau_in=100.0)
@@ -82,26 +103,28 @@ def main(argv=None) -> int:
                     identical = False
             cases.append({"t_end_s": t_end, "batch": batch, "serial_s": serial_s, "dask_s": dask_s, "dask_busy_s": busy_s,
                           "run_median_serial_s": med(run_serial), "run_median_dask_s": med(run_dask),
-                          "speedup": med(serial_s) / med(dask_s),
+                          "speedup": med(serial_s) / med(dask_s), "speedup_best": min(serial_s) / min(dask_s),
                           "overhead_per_run_s": (n_workers * med(dask_s) - med(busy_s)) / runs,
                           "identical": identical})
+        capacity.append(parallel_capacity(client))
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
 
     data = {"machine": C.machine_info(), "runs": runs, "step_s": 1e-5, "workers": n_workers, "repeats": repeats,
-            "cluster_start_s": start_s, "cases": cases}
+            "cluster_start_s": start_s, "parallel_capacity": capacity, "cases": cases}
     name = "sweep" + ("_smoke" if args.smoke else "_quick" if args.quick else "")
     path = C.save(name, data, args.out)
     C.log(f"{runs} runs, Dask: {n_workers} workers (cluster start {start_s:.1f} s, not included), "
-          f"median of {repeats}, load average at start {data['machine'].get('loadavg_start')}\n"
-          "| run length (simulated) | runs per task | sweep, one process | sweep, Dask | speed-up "
-          "| median run, one process | median run, Dask | Dask overhead per run | identical |\n"
+          f"median of {repeats}, load average at start {data['machine'].get('loadavg_start')}, parallel capacity "
+          f"of the workers {capacity[0]:.2f} → {capacity[1]:.2f} cores (ideal speed-up)\n"
+          "| run length (simulated) | runs per task | sweep, one process | sweep, Dask | speed-up (best of "
+          f"{repeats}) | median run, one process | median run, Dask | Dask overhead per run | identical |\n"
           "|---|---|---|---|---|---|---|---|---|")
     for c in cases:
         C.log(f"| {1e3 * c['t_end_s']:g} ms | {c['batch']} | {med(c['serial_s']):.2f} s | {med(c['dask_s']):.2f} s "
-              f"| {c['speedup']:.2f} | {1e3 * c['run_median_serial_s']:.1f} ms | {1e3 * c['run_median_dask_s']:.1f} ms "
+              f"| {c['speedup']:.2f} ({c['speedup_best']:.2f}) | {1e3 * c['run_median_serial_s']:.1f} ms | {1e3 * c['run_median_dask_s']:.1f} ms "
               f"| {1e3 * c['overhead_per_run_s']:.1f} ms | {'yes' if c['identical'] else 'NO'} |")
     C.log(f"wrote {path}")
     return 0 if all(c["identical"] for c in cases) else 1
