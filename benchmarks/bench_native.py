@@ -16,7 +16,7 @@ bench_fmu.py; one "step" is setReal(3 torques) + doStep + getReal(10 outputs).
   of fracgear: the pythonfmu FMU runs its bundled copy), in alternating blocks of N/4 steps, R rounds;
   the cost is the median over the rounds, the ratio native / do-nothing that of the medians.
 
-Results: benchmarks/results/native.json and a Markdown table on stdout (docs/performance.md,
+Results: benchmarks/results/native.json (or --out DIR) and a Markdown table on stdout (docs/performance.md,
 section "The native FMU"). Targets: native ≤ 3 µs in the C host, ≤ 2x the do-nothing FMU under fmpy.
 """
 from __future__ import annotations
@@ -156,6 +156,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20000, help="steps per measurement (default 20000)")
     ap.add_argument("--rounds", type=int, default=7, help="fmpy: alternating rounds (default 7)")
+    ap.add_argument("--out", type=Path, help="results folder (default benchmarks/results)")
     ap.add_argument("--fmpy-worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.fmpy_worker:
@@ -182,8 +183,9 @@ def main(argv=None) -> int:
               "fmpy_ns": {k: under_fmpy[k] for k in host},
               "fmpy_ratio_native_to_do_nothing": under_fmpy["native"] / under_fmpy["do-nothing"],
               "fmpy_ratio_median_of_rounds": under_fmpy["ratio_rounds"]}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "native.json").write_text(json.dumps(result, indent=1))
+    out = args.out or RESULTS
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "native.json").write_text(json.dumps(result, indent=1))
     log("\n| FMU (per set + doStep + get) | C host | fmpy FMU2Slave |\n|---|---:|---:|")
     for key, label in (("native", "GearTransmissionNative (C)"), ("pythonfmu", "GearTransmission (pythonfmu)"),
                        ("do-nothing", "do-nothing C FMU")):
