@@ -13,8 +13,8 @@ spec and a binding. See docs/architecture.md and docs/fmu.md.
 """
 from .bindings import FMI2, FMI3, Binding
 from .model_description import model_description, to_bytes
-from .models import DRIVE, GEAR, LOAD, MODELS, ModelSpec, gear_variables
+from .models import DRIVE, GEAR, LOAD, ModelSpec, gear_variables
 from .variables import Var
 
-__all__ = ["Binding", "FMI2", "FMI3", "ModelSpec", "GEAR", "DRIVE", "LOAD", "MODELS", "Var", "gear_variables",
+__all__ = ["Binding", "FMI2", "FMI3", "ModelSpec", "GEAR", "DRIVE", "LOAD", "Var", "gear_variables",
            "model_description", "to_bytes"]

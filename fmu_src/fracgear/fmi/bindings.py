@@ -84,5 +84,3 @@ FMI3 = Binding(
     capabilities=("needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUState",
                   "canSerializeFMUState", "modelIdentifier", "canHandleVariableCommunicationStepSize"),
     pythonfmu="pythonfmu3")
-
-BINDINGS = {b.version: b for b in (FMI2, FMI3)}

@@ -59,10 +59,6 @@ class ModelSpec:
     def role(self, role: str) -> tuple[Var, ...]:
         return tuple(v for v in self.variables if v.role == role)
 
-    @property
-    def parameter_names(self) -> tuple[str, ...]:
-        return tuple(v.name for v in self.role("parameter"))
-
 
 # =================================================================================================
 # the gear
@@ -222,5 +218,3 @@ LOAD = _machine_spec(
     "Driven machine for the gear train: constant, linear and quadratic speed-dependent resisting torque with a "
     "sine or impact (crusher) fluctuation; input shaft speed, output shaft torque (negative when resisting)",
     LoadTorque, "torque of the load on its shaft, positive in the running direction (a resisting load is negative)")
-
-MODELS = {spec.name: spec for spec in (GEAR, DRIVE, LOAD)}

@@ -98,7 +98,7 @@ class Slave:
         self._model = None                     # (settings key, model state) of the started model
         self._tried: Optional[str] = None      # settings key whose start failed (logged once)
         self._outputs_stale = False            # feed-through outputs to re-evaluate for new inputs
-        self._large = False                    # the last outputs were huge: keep a rollback copy
+        self._large = False                    # the last step's inputs or outputs were huge: keep a rollback copy
         self._set_time()
 
     # --- public helpers for drivers and tests ---------------------------------------------------
@@ -312,8 +312,9 @@ class Slave:
         settings, model = self._model
         inputs = self._inputs
         backup = None
+        large_inputs = not sum(map(abs, inputs)) < LARGE                # (NaN compares False)
         try:
-            if self._large or not sum(map(abs, inputs)) < LARGE:       # (NaN compares False)
+            if self._large or large_inputs:
                 if not all(map(_isfinite, inputs)):
                     names = [v.name for v in self.spec.role("input")]
                     raise ValueError(f"inputs ({', '.join(names)}) = {inputs!r} must be finite numbers")
@@ -339,7 +340,7 @@ class Slave:
                 return self.binding.step_result(ERROR)
             self._large = True
         else:
-            self._large = False
+            self._large = large_inputs    # huge inputs may leave a huge internal state behind moderate outputs
         self._vals[self._out] = values
         self._t_comm = t + h
         if self.binding.time_vr is not None:

@@ -50,8 +50,6 @@ class Choice:
     default: str
     options: tuple[str, ...]
     description: str
-    unit: str = ""
-    display_unit: str = ""
 
     def range_text(self) -> str:
         return "one of " + ", ".join(self.options)
