@@ -32,6 +32,7 @@ from .train import GearTrain
 SOLVERS = ("memory", "modal", "reference")
 _FLOAT64 = np.dtype(np.float64)
 _isfinite = math.isfinite
+_HUGE = 1e250         # |values| (SI units) beyond which a step's products may overflow
 _SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
@@ -207,6 +208,7 @@ class MemoryStepper(Stepper):
         self._snew = self.s.copy()
         self._tau = None                # torques of the last step and their (f, τ) slot values
         self._loads = None
+        self._huge_load = self._huge_state = False   # magnitudes that can overflow (see _advance)
         self._h = None                  # step size of the propagator in use (hot path of _advance)
         self._cache = OrderedDict()     # exact h -> P(h)
         self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
@@ -324,9 +326,19 @@ class MemoryStepper(Stepper):
         t = tau.tolist()
         if t != self._tau:
             self._tau, self._loads = t, [self._rigid_acceleration(*t)] + t
+            self._huge_load = not sum(map(abs, t)) < _HUGE
         s[ne + 2:ne + 6] = self._loads
-        np.dot(self._P, s, out=snew[:ne + 2])
-        np.dot(self.L, snew, out=self.outputs)   # L ignores the f and τ slots (stale in snew)
+        if self._huge_load or self._huge_state:
+            # expected overflow: torques (or a state left by them) near the float range, as the
+            # reliability tests feed on purpose; the step then yields inf/nan outputs, which the
+            # caller sees (the FMUs reject such a step and keep their state)
+            with np.errstate(over="ignore", invalid="ignore"):
+                np.dot(self._P, s, out=snew[:ne + 2])
+                np.dot(self.L, snew, out=self.outputs)
+                self._huge_state = not np.abs(self.outputs).max() < _HUGE
+        else:
+            np.dot(self._P, s, out=snew[:ne + 2])
+            np.dot(self.L, snew, out=self.outputs)   # L ignores the f and τ slots (stale in snew)
         self.s, self._snew = snew, s
 
     def _signature(self):
@@ -341,6 +353,7 @@ class MemoryStepper(Stepper):
         ne = self.ne
         self.s[:ne + 2] = m["s"]
         self.s[ne + 6:] = self._snew[ne + 6:] = m["delta0"]
+        self._huge_state = True         # unknown magnitude: the next step checks it
 
 
 class ReferenceStepper(Stepper):
