@@ -194,12 +194,17 @@ def test_generated_header_matches_the_table(unpacked):
 # FMI behaviour
 # =================================================================================================
 @pytest.mark.parametrize("version", VERSIONS)
-def test_invalid_parameter_fails_initialisation_under_plain_fmpy(native_dir, version, tmp_path):
+@pytest.mark.parametrize("name, value, message", [
+    ("alpha_1", "1.5", "alpha_1 = 1.5 is out of range; valid range [0, 1]"),
+    ("solver", "modal", "solver = 'modal' is unknown; valid values: memory (the 'modal' and 'reference' solvers "
+                        "are in the Python FMU GearTransmission.fmu)"),
+])
+def test_invalid_parameter_fails_initialisation_under_plain_fmpy(native_dir, version, tmp_path, name, value, message):
     proc = subprocess.run([str(Path(sys.executable).parent / "fmpy"), "simulate", str(fmu_path(native_dir, version)),
-                           "--start-values", "alpha_1", "1.5"], capture_output=True, text=True, cwd=tmp_path)
+                           "--start-values", name, value], capture_output=True, text=True, cwd=tmp_path)
     text = proc.stdout + proc.stderr
     assert proc.returncode != 0, text
-    assert "alpha_1 = 1.5 is out of range; valid range [0, 1]" in text, text
+    assert f"invalid parameters: {message}" in text, text
     assert "ExitInitializationMode failed" in text, text
 
 
