@@ -283,3 +283,15 @@ def test_solver_error_is_a_row():
     memory = fracgear.sweep({"alpha_2": [0.5]}, t_end=5e-4, workers=0)
     for col in ("delta_1", "delta_2", "peak_F_mesh_1", "peak_F_mesh_2"):
         assert modal.loc[0, col] == pytest.approx(memory.loc[0, col], rel=1e-6), col
+
+
+def test_sweep_refuses_t_end_off_the_step_grid_and_creates_the_output_folder(tmp_path):
+    """t_end not a whole multiple of step is refused up front (not one error row per run); the
+    output folder is created as the documented `--out out/...` commands expect."""
+    with pytest.raises(ValueError, match=r"t_end = 0\.001005 must be a whole multiple of step = 1e-05"):
+        fracgear.sweep(grid={"alpha_1": "0.2,0.4"}, t_end=1.005e-3, step=1e-5, workers=0)
+    out = tmp_path / "new" / "folder" / "r.csv"
+    table = fracgear.sweep(grid={"alpha_1": "0.2,0.4"}, t_end=1e-4, step=1e-5, workers=0, out=out,
+                           progress=False)
+    assert out.is_file() and len(table) == 2
+    assert table["error"].astype(object).fillna("").eq("").all()

@@ -39,6 +39,19 @@ def _torque_samples(name, value, time):
     return out
 
 
+def step_count(t_end: float, step: float) -> int:
+    """Number of steps of `step` (s) to t_end (s); ValueError unless t_end is a whole multiple of step."""
+    t_end, step = float(t_end), float(step)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step = {step!r} is out of range; valid range (0, inf) s")
+    if not (math.isfinite(t_end) and t_end >= 0):
+        raise ValueError(f"t_end = {t_end!r} is out of range; valid range [0, inf) s")
+    n = int(round(t_end / step))
+    if not math.isclose(n * step, t_end, rel_tol=1e-9, abs_tol=1e-15):
+        raise ValueError(f"t_end = {t_end!r} must be a whole multiple of step = {step!r}")
+    return n
+
+
 def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.0, tau_out=0.0,
              solver: str = "memory", *, tolerance: float = 1e-6, theta0=(0.0, 0.0, 0.0),
              omega0=(0.0, 0.0, 0.0), quasi_static: bool = False, progress: bool = False) -> Result:
@@ -48,15 +61,8 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     t_k is held over [t_k, t_k + step). quasi_static starts in the quasi-static state of the
     torques at t = 0. progress shows a tqdm progress bar.
     """
-    t_end, step = float(t_end), float(step)
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step = {step!r} is out of range; valid range (0, inf) s")
-    if not (math.isfinite(t_end) and t_end >= 0):
-        raise ValueError(f"t_end = {t_end!r} is out of range; valid range [0, inf) s")
-    n = int(round(t_end / step))
-    if not math.isclose(n * step, t_end, rel_tol=1e-9, abs_tol=1e-15):
-        raise ValueError(f"t_end = {t_end!r} must be a whole multiple of step = {step!r}")
-    time = np.arange(n + 1) * step
+    n = step_count(t_end, step)
+    time = np.arange(n + 1) * float(step)
     torque = np.column_stack([_torque_samples(k, v, time)
                               for k, v in (("tau_in", tau_in), ("tau_mid", tau_mid), ("tau_out", tau_out))])
     stepper = make_stepper(train, solver, tolerance=tolerance, theta0=theta0, omega0=omega0,

@@ -36,7 +36,7 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from .simulate import Result, simulate
+from .simulate import Result, simulate, step_count
 from .steppers import OUTPUT_NAMES
 from .train import PARAMETER_BY_NAME, GearTrain
 
@@ -207,7 +207,7 @@ def _simulate_fmu(path: str, train: GearTrain, gear: Sequence[str], tau, t_end, 
     start.update(solver=solver, **dict(zip(TORQUE_NAMES, tau)))
     out = simulate_fmu(unzipdir, validate=False, model_description=md, start_time=0.0, stop_time=t_end,
                        output_interval=step, start_values=start, output=list(OUTPUT_NAMES))
-    n = int(round(t_end / step)) + 1
+    n = step_count(t_end, step) + 1
     if len(out) != n:
         raise RuntimeError(f"{path}: fmpy returned {len(out)} output rows, expected {n}")
     y = np.column_stack([out[name] for name in OUTPUT_NAMES])
@@ -420,6 +420,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
     for name, value in (("t_end", t_end), ("step", step)):
         if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
             raise ValueError(f"{name} = {value!r} is out of range; valid range (0, inf) s")
+    step_count(t_end, step)
     if solver not in SWEEP_SOLVERS:
         raise ValueError(f"solver = {solver!r} is not one of {', '.join(SWEEP_SOLVERS)}")
     if workers is not None and not (isinstance(workers, int) and workers >= 0):
@@ -445,6 +446,8 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
     settings = _Settings(balanced=balanced, fmu=fmu, metrics=metrics)
 
     out = Path(out) if out is not None else None
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
     journal = out.with_name(out.name + ".partial") if out is not None else None
     rows = {}
     if resume:
