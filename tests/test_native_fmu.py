@@ -444,13 +444,14 @@ def references():
     return {name: exact_response(GearTrain(**kw)) for name, kw in CASES.items()}
 
 
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("tol", sorted(RTOL_PYTHON))
 @pytest.mark.parametrize("case", CASES)
-def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, case, tol):
-    """C host (FMI 2.0 binary) vs fracgear.simulate(..., solver="memory") at the same tolerance, and
-    both vs the exact solution of tests/exact.py with the Python solver's bound."""
+def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, case, tol, version):
+    """C host vs fracgear.simulate(..., solver="memory") at the same tolerance, and vs the exact
+    solution of tests/exact.py with the Python solver's bound."""
     params = {**CASES[case], "tolerance": tol}
-    got = host_outputs(host, *host_args("run", "2.0", binary(unpacked["2.0"], "2.0"), token(unpacked["2.0"]),
+    got = host_outputs(host, *host_args("run", version, binary(unpacked[version], version), token(unpacked[version]),
                                         params=params))[:, 1:]
     train = GearTrain(**CASES[case])
     err = rel_errors(got, python_outputs(train, tol))
