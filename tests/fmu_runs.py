@@ -1,11 +1,13 @@
-"""Runs of the built FMUs in a fresh process, for tests/test_fmu_state.py and test_fmu_instances.py.
+"""Runs of the built FMUs in a fresh process, for tests/test_fmu_state.py, test_fmu_instances.py, test_fmu_sim.py.
 
     python tests/fmu_runs.py separate '{"fmi2": "X.fmu", "fmi3": "Y.fmu"}'
     python tests/fmu_runs.py continue jobs.json
+    python tests/fmu_runs.py bundled X.fmu T
 
 ``separate``: each configuration of :data:`CONFIGS` one after the other (each instance freed
 before the next is created); ``continue``: each job restores a serialised FMU state into a fresh
-instance and continues. Prints one line "@@" + JSON and exits normally.
+instance and continues; ``bundled``: fmpy.simulate_fmu for T seconds in a process that has not
+imported fracgear, reporting which fracgear ran. Prints one line "@@" + JSON and exits normally.
 """
 from __future__ import annotations
 
@@ -77,9 +79,17 @@ def continue_jobs(jobs: list) -> list:
     return out
 
 
+def bundled(path: str, t_end: float) -> dict:
+    from fmpy import simulate_fmu
+    r = simulate_fmu(path, stop_time=t_end, output_interval=t_end / 8, start_values={"tau_in": 100.0, "tau_out": -542.4})
+    return {"fracgear": sys.modules["fracgear"].__file__, "F_mesh_1": float(r["F_mesh_1"][-1])}
+
+
 if __name__ == "__main__":
     what, arg = sys.argv[1:3]
-    if what == "separate":
+    if what == "bundled":
+        result = bundled(arg, float(sys.argv[3]))
+    elif what == "separate":
         result = separate(json.loads(arg))
     else:
         with open(arg, encoding="utf-8") as f:

@@ -3,9 +3,9 @@ line with an input file, libcosim (direct and SSP), both FMUs in one process, an
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
+import fmu_runs
 import numpy as np
 import pytest
 
@@ -148,24 +148,13 @@ def test_fmpy_command_line_with_input_file_and_start_values(fmu2, tmp_path):
     assert rel_err(np.column_stack([data[n] for n in OUTPUTS]), reference(res)) <= 1e-10
 
 
-def test_fresh_process_uses_the_bundled_package(fmu_path, tmp_path):
+def test_fresh_process_uses_the_bundled_package(fmu_path):
     """In a process that has not imported fracgear, the FMU runs the copy in its resources/."""
-    code = textwrap.dedent(f"""
-        import sys
-        from fmpy import simulate_fmu
-        r = simulate_fmu({str(fmu_path)!r}, stop_time={8 * H!r}, output_interval={H!r},
-                         start_values={{"tau_in": 100.0, "tau_out": -542.4}})
-        print(sys.modules["fracgear"].__file__)
-        print(float(r["F_mesh_1"][-1]))
-    """)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path,
-                          env=SUBPROCESS_ENV)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    path, force = proc.stdout.split()[-2:]
-    assert Path(path).parent.parent.name == "resources"
-    assert not Path(path).is_relative_to(ROOT)
+    r = fmu_runs.run("bundled", fmu_path, 8 * H)
+    assert Path(r["fracgear"]).parent.parent.name == "resources"
+    assert not Path(r["fracgear"]).is_relative_to(ROOT)
     ref = simulate(GearTrain(), 8 * H, H, tau_in=100.0, tau_out=-542.4).force[-1, 0]
-    assert float(force) == pytest.approx(ref, rel=1e-12)
+    assert r["F_mesh_1"] == pytest.approx(ref, rel=1e-12)
 
 
 def test_both_fmus_in_one_process(fmu2, fmu3, open_fmu):
