@@ -261,9 +261,18 @@ def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Pat
     return out
 
 
+def check_host() -> None:
+    """The host binary is built with the system cc for Linux x86-64 (the cross builds cover the rest)."""
+    import platform
+    if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
+        raise NativeBuildError(f"the native FMU builds on Linux x86-64 (cc for linux64, zig for the other "
+                               f"platforms); this is {platform.system()} {platform.machine()}")
+
+
 def build_fmu(dest: Path, fmi_version: str, *, cross: bool = True, require_cross: bool = False,
               log=print) -> Path:
     """Build one native FMU into `dest`; returns its path."""
+    check_host()
     with tempfile.TemporaryDirectory(prefix=f"gear_native_{fmi_version[0]}_") as tmp:
         root = Path(tmp)
         token = stage_sources(root / "sources", fmi_version)
