@@ -206,8 +206,7 @@ class MemoryStepper(Stepper):
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
         self._snew = self.s.copy()
-        self._tau = None                # torques of the last step and their (f, τ) slot values
-        self._loads = None
+        self._tau = None                # torques of the last step (as a list)
         self._huge_load = self._huge_state = False   # magnitudes that can overflow (see _advance)
         self._h = None                  # step size of the propagator in use (hot path of _advance)
         self._cache = OrderedDict()     # exact h -> P(h)
@@ -324,10 +323,10 @@ class MemoryStepper(Stepper):
             self._h = h
         s, snew, ne = self.s, self._snew, self.ne
         t = tau.tolist()
-        if t != self._tau:
-            self._tau, self._loads = t, [self._rigid_acceleration(*t)] + t
+        if t != self._tau:              # new torques: into the (f, τ) slots of both buffers
+            self._tau = t
+            s[ne + 2:ne + 6] = snew[ne + 2:ne + 6] = [self._rigid_acceleration(*t)] + t
             self._huge_load = not sum(map(abs, t)) < _HUGE
-        s[ne + 2:ne + 6] = self._loads
         if self._huge_load or self._huge_state:
             # expected overflow: torques (or a state left by them) near the float range, as the
             # reliability tests feed on purpose; the step then yields inf/nan outputs, which the
@@ -338,7 +337,7 @@ class MemoryStepper(Stepper):
                 self._huge_state = not np.abs(self.outputs).max() < _HUGE
         else:
             np.dot(self._P, s, out=snew[:ne + 2])
-            np.dot(self.L, snew, out=self.outputs)   # L ignores the f and τ slots (stale in snew)
+            np.dot(self.L, snew, out=self.outputs)
         self.s, self._snew = snew, s
 
     def _signature(self):
