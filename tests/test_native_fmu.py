@@ -601,3 +601,16 @@ def test_bench_native_smoke(tmp_path):
     data = json.loads((tmp_path / "native.json").read_text())
     for host in ("c_host_ns", "fmpy_ns"):
         assert set(data[host]) == {"native", "pythonfmu", "do-nothing"} and all(v > 0 for v in data[host].values())
+
+
+def test_without_zig_the_build_says_so_and_keeps_the_host_binary(tmp_path, monkeypatch):
+    monkeypatch.setattr(native_build, "zig_command", lambda: None)
+    lines = []
+    paths = native_build.build_native(tmp_path / "a", cross=True, log=lines.append)
+    warnings = [x for x in lines if x.startswith("WARNING: no ")]
+    assert len(warnings) == 2 * len(native_build.CROSS) and all("zig is not available" in x for x in warnings)
+    for path, folder in zip(paths, (native_build.HOST.fmi2, native_build.HOST.fmi3)):
+        with zipfile.ZipFile(path) as z:
+            assert sorted({n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")}) == [folder]
+    with pytest.raises(native_build.NativeBuildError, match="zig is not available"):
+        native_build.build_native(tmp_path / "b", cross=True, require_cross=True, log=lines.append)
