@@ -365,13 +365,18 @@ def _no_fatal(r, kind=None):
     assert r["terminate"] == OK and r["freed"]
 
 
-def _invalid_set_statuses(kind, r):
-    """The statuses of an invalid parameter set: FMI 2.0 Fatal from exitInitializationMode, then
-    Discard; FMI 3.0 initialises, then Error."""
+def _invalid_set(kind, r) -> str:
+    """Check the statuses of an invalid parameter set (FMI 2.0 Fatal from exitInitializationMode,
+    then Discard; FMI 3.0 initialises, then Error) and the "cannot step" lines; its one-line reason."""
     if kind == "fmi2":
         assert r["init"] == FATAL and r["steps"] == [DISCARD, DISCARD], (kind, r)
     else:
         assert r["init"] == OK and r["steps"] == [ERROR, ERROR], (kind, r)
+    errors = [m for s, m in r["messages"] if s >= ERROR]
+    assert any(m.startswith("cannot step: invalid parameters:") for m in errors), (kind, errors)
+    line = next((m for m in errors if m.startswith("invalid parameters:")), None)
+    assert line is not None and "\n" not in line, (kind, errors)
+    return line
 
 
 # --- bad parameters ------------------------------------------------------------------------------
@@ -416,15 +421,10 @@ def test_bad_parameter_is_rejected_cleanly(case, spawn):
     values = PARAMETER_CASES[case]
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        _invalid_set_statuses(kind, r)
-        errors = [m for s, m in r["messages"] if s >= ERROR]
-        assert errors, (kind, r["messages"])
-        line = next((m for m in errors if m.startswith("invalid parameters:")), None)
-        assert line is not None and "\n" not in line, (kind, errors)
+        line = _invalid_set(kind, r)
         for name, value in values.items():
             for word in [name, _fmt(value), *_range_words(name)]:
                 assert word in line, (kind, word, line)
-        assert any(m.startswith("cannot step: invalid parameters:") for m in errors), (kind, errors)
         assert r["outputs_finite"]
         for name, value in values.items():      # the instance is alive: the value reads back
             got = r["readback"][name]
@@ -443,8 +443,7 @@ def test_modal_solver_with_non_proportional_coupling(case, spawn):
     values = MODAL_CASES[case]
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        _invalid_set_statuses(kind, r)
-        line = next(m for s, m in r["messages"] if s >= ERROR and m.startswith("invalid parameters:"))
+        line = _invalid_set(kind, r)
         for word in ["solver = 'modal'", "proportional coupling", "alpha_1 == alpha_2",
                      "c_alpha_1/c_1 == c_alpha_2/c_2", "got alpha_1 = 0.5", "solver = 'memory'"]:
             assert word in line, (kind, word, line)
@@ -457,8 +456,7 @@ def test_quasi_static_start_with_non_finite_initial_torque(spawn):
     values = {"start_quasi_static": True, "tau_in": NAN}
     result, _ = spawn({"case": "parameters", "values": values})
     for kind, r in result.items():
-        _invalid_set_statuses(kind, r)
-        line = next(m for s, m in r["messages"] if s >= ERROR and m.startswith("invalid parameters:"))
+        line = _invalid_set(kind, r)
         assert "start_quasi_static" in line and "tau_in = nan" in line
         _no_fatal(r, kind)
 
@@ -472,7 +470,7 @@ def test_numerically_unusable_parameter_set_is_rejected_cleanly(spawn, values):
     for kind, r in result.items():
         line = next(m for s, m in r["messages"] if s >= ERROR)
         if "numerically unusable" in line:            # at initialisation
-            _invalid_set_statuses(kind, r)
+            _invalid_set(kind, r)
         else:                                         # at the first step: the error state
             assert "numerically usable range" in line, line
             assert r["init"] == OK and r["steps"] == [DISCARD if kind == "fmi2" else ERROR] * 2, (kind, r)
