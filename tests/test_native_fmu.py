@@ -31,7 +31,7 @@ from fracgear.steppers import make_stepper
 from test_solvers_exact import CASES, QUANTITIES, TORQUE, exact_response
 
 HERE = Path(__file__).resolve().parent
-FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+FMI_HEADERS = native_build.fmi_headers()
 VERSIONS = ("2.0", "3.0")
 N_STEPS, DT = 200, 1e-5
 GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}

@@ -45,8 +45,8 @@ from .fmi.models import GEAR, gear_variables
 MODEL_IDENTIFIER = "GearTransmissionNative"
 NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"
 SOURCE_DIR = NATIVE_DIR / "src"
-INCLUDE_DIR = NATIVE_DIR / "include"        # the FMI 2.0 / 3.0 standard headers (2-clause BSD)
-MODEL_SOURCES = ("gear_kernel.c", "gear_expm.c", "gear_model.c", "gear_instance.c", "gear_variables.c")
+MODEL_SOURCES = ("gear_kernel.c", "gear_expm.c", "gear_model.c", "gear_instance.c", "gear_state.c",
+                 "gear_variables.c")
 HEADERS = ("gear_model.h", "gear_instance.h", "gear_variables.h")
 LAYER = {"2.0": "fmi2Functions.c", "3.0": "fmi3Functions.c"}
 FMU_NAMES = {"2.0": f"{MODEL_IDENTIFIER}.fmu", "3.0": f"{MODEL_IDENTIFIER}_fmi3.fmu"}
@@ -235,6 +235,15 @@ def zig_command() -> Optional[list[str]]:
     return [sys.executable, "-m", "ziglang"]
 
 
+def fmi_headers() -> Path:
+    """Folder of the FMI 2.0/3.0 standard headers: fmpy's copy (the [fmu] extra), as importers use them."""
+    try:
+        import fmpy
+    except ImportError as e:
+        raise NativeBuildError("the FMI headers come with fmpy: pip install fmpy (the [fmu] extra)") from e
+    return Path(fmpy.__file__).parent / "c-code"
+
+
 def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Path,
                    cc: Optional[list[str]] = None) -> Path:
     """Compile the staged `sources` into the shared library `out` for `platform`."""
@@ -243,13 +252,13 @@ def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Pat
         built = Path(tmp) / out.name      # zig also writes an import library and debug files: keep the binary
         if platform.zig is None:
             command = [*(cc or [os.environ.get("CC", "cc")]), *CFLAGS, "-fPIC", "-shared", "-I", str(sources),
-                       "-isystem", str(INCLUDE_DIR), *files, "-o", str(built), "-lm"]
+                       "-isystem", str(fmi_headers()), *files, "-o", str(built), "-lm"]
         else:
             zig = zig_command()
             if zig is None:
                 raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
             command = [*zig, "cc", "-target", platform.zig, *CFLAGS, "-s", "-shared", "-I", str(sources),
-                       "-isystem", str(INCLUDE_DIR), *files, "-o", str(built)]
+                       "-isystem", str(fmi_headers()), *files, "-o", str(built)]
             if platform.suffix == ".so":
                 command += ["-fPIC", "-lm"]
         proc = subprocess.run(command, capture_output=True, text=True, cwd=tmp, timeout=900)

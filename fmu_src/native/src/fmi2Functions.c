@@ -230,7 +230,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---- FMU state (gear_instance.c) ------------------------------------------------------------------ */
+/* ---- FMU state (gear_state.c) ---------------------------------------------------------------------- */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     return c && FMUstate ? (fmi2Status)gear_state_get(GEAR(c), (GearState **)FMUstate) : fmi2Error;

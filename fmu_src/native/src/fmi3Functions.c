@@ -293,7 +293,7 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_such_type(instance, nvr, "Clock");
 }
 
-/* ---- FMU state (gear_instance.c) --------------------------------------------------------------- */
+/* ---- FMU state (gear_state.c) ------------------------------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     return instance && FMUState ? (fmi3Status)gear_state_get(GEAR(instance), (GearState **)FMUState) : fmi3Error;

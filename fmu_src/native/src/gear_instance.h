@@ -51,7 +51,12 @@ GearStatus gear_set_string(GearInstance *inst, int index, const char *value);
 
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size);
 
-/* FMU state as a self-contained byte blob (also the serialised form) */
+/* shared by gear_instance.c and gear_state.c: the model parameters of a value table, and the
+ * messages of every invalid value ("" when all are valid) */
+void gear_parameters_of(const GearInstance *inst, const double *values, GearParameters *p);
+void gear_check_values(const GearInstance *inst, char *problems, size_t size);
+
+/* FMU state as a self-contained byte blob (also the serialised form; gear_state.c) */
 GearStatus gear_state_save(GearInstance *inst, unsigned char **blob, size_t *size);
 GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t size);
 
