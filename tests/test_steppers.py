@@ -30,6 +30,19 @@ def test_soe_kernel_limits():
     np.testing.assert_allclose(k1.laplace(p), p)     # D^1 δ = δ'
 
 
+@pytest.mark.parametrize("alpha", [0.0, 0.05, 0.5, 0.97, 1.0])
+def test_soe_kernel_slow_part_is_a_spring_not_a_zero_rate_node(alpha):
+    """Issue 14: every internal variable relaxes (rate > 0); the slow part is the scalar spring on δ − δ(0)."""
+    k = soe_kernel(alpha, 1e-6, fastest=1e5)
+    assert np.all(k.rates > 0) and k.rates.size == k.weights.size
+    if alpha in (0.0, 1.0):   # the limits: a spring on δ − δ(0), a dashpot on δ'
+        assert k.rates.size == 0 and (k.spring, k.dashpot) == ((1.0, 0.0) if alpha == 0 else (0.0, 1.0))
+    else:
+        assert k.spring > 0 and k.dashpot > 0 and k.rates.size > 10
+    # the time-domain kernel tends to the spring for t → ∞
+    np.testing.assert_allclose(k.kernel(1e9), k.spring, rtol=1e-12)
+
+
 @pytest.mark.parametrize("solver", ["memory", "reference", "modal"])
 def test_balanced_step_torque_settles_at_static_mesh_force(solver):
     """Balanced step torques: the mesh forces settle at F_1 = τ_in/r_1 and F_2 = F_1 r_2/r_3."""
