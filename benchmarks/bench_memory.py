@@ -95,7 +95,6 @@ peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 print(json.dumps({"case": case, "steps": n, "h": h, "rss_after_setup_MB": base, "samples": samples,
                   "rss_max_sample_MB": max(s for _, s in samples), "peak_rss_MB": peak, "wall_s": wall}),
       flush=True)
-os._exit(0)   # skip interpreter teardown (pythonfmu 0.7.0 can crash at exit after FMU use)
 '''
 
 

@@ -149,7 +149,6 @@ def fmpy_worker(setup: dict, steps: int, rounds: int) -> dict:
     out["ratio_rounds"] = statistics.median(a / b for a, b in zip(per["native"], per["do-nothing"]))
     sys.stdout.write(json.dumps(out) + "\n")
     sys.stdout.flush()
-    os._exit(0)   # skip interpreter teardown after pythonfmu was used in this process
 
 
 def main(argv=None) -> int:

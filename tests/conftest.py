@@ -1,6 +1,6 @@
 """Fixtures for the FMU tests (tests/test_fmu*.py).
 
-The FMUs are built once per test run with ``build_fmu.py --no-validate`` (the validators have
+The FMUs are built once per test run with ``build_fmu.py --no-validate --no-cross`` (the validators have
 their own tests): the gear FMUs, the companion machine FMUs and the drive-gear-load system files
 (tests/test_cosim*.py). Under pytest-xdist all workers share one build (a file lock in the common
 temporary directory, keyed by the run id). Set FRACGEAR_FMU_DIR to a folder holding
@@ -43,7 +43,8 @@ def exclusive(lock_path: Path):
 
 
 def _build(dest: Path) -> None:
-    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(dest), "--no-validate"],
+    # --no-cross: the cross-compiled native binaries are built and checked by tests/test_native_cross.py
+    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(dest), "--no-validate", "--no-cross"],
                           capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0 or not all((dest / f).exists() for f in BUILT_FILES):
         pytest.fail(f"build_fmu.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}", pytrace=False)
