@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
     ap.add_argument("--out", type=Path, default=HERE / "results", help="results folder")
-    ap.add_argument("--only", default="solvers,fmu,memory", help="comma-separated subset")
+    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep", help="comma-separated subset")
     args = ap.parse_args(argv)
     mode = ["--smoke"] if args.smoke else (["--quick"] if args.quick else [])
     name = "smoke" if args.smoke else ("quick" if args.quick else "full")
@@ -36,7 +36,8 @@ def main(argv=None) -> int:
                             ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
     env.pop("PYTHONPATH", None)
     scripts = {"solvers": ["bench_solvers.py"], "fmu": ["bench_fmu.py", "--fmu", str(args.fmu)],
-               "memory": ["bench_memory.py", "--fmu", str(args.fmu)]}
+               "memory": ["bench_memory.py", "--fmu", str(args.fmu)],
+               "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"]}
     t0 = time.perf_counter()
     failed = []
     for key in args.only.split(","):
