@@ -86,9 +86,8 @@ def test_libcosim_instances_match_separate_fmpy_runs(fmu2, open_fmu):
         g = open_fmu(fmu2, name=f"alone{i}")
         g.initialize(**values)
         alone = np.array([g.step(1e-5) for _ in range(steps)])
-        if values.get("solver") == "modal":
-            # libcosim's step sizes (differences of nanosecond time points in seconds) differ from
-            # 1e-5 in the last bit now and then; the modal solver evaluates at the exact times
-            assert np.allclose(together[i], alone, rtol=1e-12, atol=0), i
-        else:   # the memory solver's propagator is keyed on the step rounded to 12 digits
-            assert np.array_equal(together[i], alone), i
+        # libcosim's step sizes (differences of nanosecond time points in seconds) differ from
+        # 1e-5 in the last bit now and then: the modal solver evaluates at the exact times, the
+        # memory solver corrects its propagator to first order in the difference (steppers.py)
+        scale = np.abs(alone).max(axis=0)
+        assert np.all(np.abs(together[i] - alone) <= 1e-12 * scale), (i, np.abs(together[i] - alone).max(axis=0) / scale)
