@@ -35,9 +35,12 @@ N_STEPS = 40
 
 
 def run(*args, timeout=300):
-    """This script in a fresh process (it must also exit cleanly); its JSON result."""
-    env = {**os.environ, **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                                                   "MKL_NUM_THREADS")}}
+    """This script in a fresh process (it must also exit cleanly); its JSON result.
+
+    The child inherits the environment unchanged: results are compared bit for bit, and a BLAS
+    with another number of threads rounds the solvers' matrix products differently.
+    """
+    env = dict(os.environ)
     here = Path(__file__).resolve()
     proc = subprocess.run([sys.executable, str(here), *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=str(here.parent))
