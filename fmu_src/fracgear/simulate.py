@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .steppers import make_stepper
+from .steppers import TOLERANCE, make_stepper
 from .train import GearTrain
 
 
@@ -53,7 +53,7 @@ def step_count(t_end: float, step: float) -> int:
 
 
 def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.0, tau_out=0.0,
-             solver: str = "memory", *, tolerance: float = 1e-6, theta0=(0.0, 0.0, 0.0),
+             solver: str = "memory", *, tolerance: float = TOLERANCE.default, theta0=(0.0, 0.0, 0.0),
              omega0=(0.0, 0.0, 0.0), quasi_static: bool = False, progress: bool = False) -> Result:
     """Simulate the train from t = 0 to t_end with output and torque-hold step `step`.
 

@@ -28,9 +28,11 @@ import scipy.special
 
 from . import series
 from .kernels import soe_kernel
-from .train import GearTrain
+from .train import GearTrain, Parameter
 
 SOLVERS = ("memory", "modal", "reference")
+TOLERANCE = Parameter("tolerance", 1e-6, "1", "target relative accuracy of the memory solver's fractional kernel",
+                      minimum=1e-12, maximum=1e-2, min_inclusive=True)
 _FLOAT64 = np.dtype(np.float64)
 _isfinite = math.isfinite
 _HUGE = 1e250         # |values| (SI units) beyond which a step's products may overflow
@@ -39,7 +41,7 @@ OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 
 
-def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float = 1e-6,
+def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float = TOLERANCE.default,
                  theta0=(0.0, 0.0, 0.0), omega0=(0.0, 0.0, 0.0), quasi_static_tau=None):
     """Create the stepper named `solver` for `train` at rest (or at theta0/omega0).
 
@@ -187,11 +189,9 @@ class MemoryStepper(Stepper):
     _CACHE_SIZE = 16
     FASTEST_FLOOR = 1e5   # rad/s: kernel accurate for responses down to ~1/(27·1e5) s (steps ≥ 1 µs)
 
-    def __init__(self, train, *, tolerance=1e-6, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
+    def __init__(self, train, *, tolerance=TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
         super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
-        if not (isinstance(tolerance, (int, float)) and 1e-12 <= tolerance <= 1e-2):
-            raise ValueError(f"tolerance = {tolerance!r} is out of range; valid range [1e-12, 0.01]")
-        self.tolerance = float(tolerance)
+        self.tolerance = TOLERANCE.check(tolerance)
         # the kernel must be right from the highest natural frequency and from the shortest step on:
         # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
         fastest = max(math.sqrt(train.modal_omega2[-1]), self.FASTEST_FLOOR)

@@ -15,7 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque, Switch
-from ..steppers import OUTPUT_NAMES, SOLVERS, make_stepper
+from ..steppers import OUTPUT_NAMES, SOLVERS, TOLERANCE, make_stepper
 from ..train import PARAMETERS, GearTrain, Parameter
 from .variables import Choice, Var, check_table, parameter_variable
 
@@ -71,8 +71,6 @@ SOLVER_TEXT = {
     "modal": "the paper's modal series, needs proportional coupling",
     "reference": "full-history Newmark scheme, constant step",
 }
-TOLERANCE = Parameter("tolerance", 1e-6, "1", "target relative accuracy of the memory solver's fractional kernel",
-                      minimum=1e-12, maximum=1e-2, min_inclusive=True)
 QUASI_STATIC = Switch("start_quasi_static", False,
                       "start in the quasi-static state of the initial torques (mesh deflections balancing "
                       "them, no start-up transient) on top of the initial angles")
