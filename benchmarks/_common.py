@@ -24,10 +24,15 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def load_exact():
-    """tests/exact.py (independent exact references, no fracgear import), imported by path."""
+    """tests/exact/ (independent exact references, no fracgear import), imported by path; registered
+    in sys.modules first so that the package's relative imports of its modules resolve."""
     import importlib.util
-    spec = importlib.util.spec_from_file_location("fracgear_bench_exact", ROOT / "tests" / "exact.py")
+    import sys
+    pkg = ROOT / "tests" / "exact"
+    spec = importlib.util.spec_from_file_location("fracgear_bench_exact", pkg / "__init__.py",
+                                                  submodule_search_locations=[str(pkg)])
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
     return mod
 

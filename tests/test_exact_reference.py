@@ -116,7 +116,7 @@ def test_mpmath_default_talbot_drops_the_mode():
 @pytest.mark.slow
 def test_talbot_cross_check_raises_when_a_contour_is_too_small(monkeypatch):
     # first contour with too low a degree for the 10.5 kHz mode at t = 2 ms
-    monkeypatch.setattr(ex, "_TALBOT_SETTINGS", ((0.6, 8, 16.0, 0), (2.6, 44, 10.0, 10)))
+    monkeypatch.setattr(ex.talbot, "TALBOT_SETTINGS", ((0.6, 8, 16.0, 0), (2.6, 44, 10.0, 10)))
     with pytest.raises(RuntimeError, match="disagrees"):
         ex.train_response(**params("alpha05"), t=np.array([1e-3, 2e-3]), torque_steps=STEPS,
                           method="talbot")
