@@ -4,7 +4,7 @@
     python benchmarks/bench_memory_solver.py [--quick | --smoke] [--old-rev bfc6685] [--out DIR]
 
 accuracy: MemoryStepper.step over 1e5 steps (1 s) and, in the full mode, 1e6 steps (10 s at h = 1e-5
-and 1 s at h = 1e-6) against tests/exact.py (residues + branch cut with the rigid mode in closed form;
+and 1 s at h = 1e-6) against tests/exact/ (residues + branch cut with the rigid mode in closed form;
 matrix-exponential march for α ∈ {0, 1}); error = largest over θ, ω, δ, F of max|x − x_exact| /
 max|x_exact| on 201 + 200 sampled points (every step of the first 2 ms and 200 more).
 cost: µs per MemoryStepper.step for the current formulation and for the one before issue 14 (the

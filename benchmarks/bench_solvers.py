@@ -11,9 +11,9 @@ small steps to get anywhere near 1e-6, so the interval is short: ~11 periods of 
 - "oscillator": one fractional modal oscillator ξ'' + a·D^α ξ + b·ξ = f, the 5.6 kHz mode of Table 1
   (α = 0.5, b = ω_1², a = (cα/c)·ω_1²). The fracgear solvers run the *whole train* loaded with
   τ = f·M·φ_1, which excites that mode alone (ξ = φ_1ᵀ M θ); pycaputo solves the scalar equation
-  (3 components). Exact: tests/exact.py single_mode (residues + branch cut).
+  (3 components). Exact: tests/exact/ single_mode (residues + branch cut).
 - "train": the 3-DOF Table 1 train under a balanced load step τ = (100, 0, −100·i) N·m.
-  Exact: tests/exact.py train_response (residues + branch cut); error = the largest over θ, ω, δ, F
+  Exact: tests/exact/ train_response (residues + branch cut); error = the largest over θ, ω, δ, F
   of max|x − x_exact| / max|x_exact| on 1001 points of the grid.
 
 pycaputo (0.10.3) solves systems D^{α_k} y_k = f_k(t, y) with one Caputo order per component

@@ -1,4 +1,4 @@
-"""The gear FMU in libcosim against independent exact solutions (tests/exact.py).
+"""The gear FMU in libcosim against independent exact solutions (tests/exact/).
 
 dist/GearTransmission.fmu runs alone in a libcosim execution (libcosimpy): the torques start as
 libcosim initial values and change at a communication point through libcosim's override

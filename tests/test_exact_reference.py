@@ -1,4 +1,4 @@
-"""Checks of the exact references in tests/exact.py against each other and against physics.
+"""Checks of the exact references in tests/exact/ against each other and against physics.
 
 The references must be right before they can judge the solvers, so every quantity is
 computed by at least two independent routes:

@@ -1,6 +1,6 @@
 """The memory solver over long runs (issue 14): 1e5–1e6 steps against the tests' own exact references.
 
-References: tests/exact.py (residues + branch cut, rigid mode in closed form with its acceleration in
+References: tests/exact/ (residues + branch cut, rigid mode in closed form with its acceleration in
 rational arithmetic; matrix-exponential march for α ∈ {0, 1}); it does not import fracgear.
 Error measure as in test_solvers_exact: per quantity (θ, ω, δ, F) the largest |solver − exact| over
 the sampled times divided by the largest |exact|. Bounds: ≤ 1e-6 at the default tolerance, ≤ 1e-8 at

@@ -4,7 +4,7 @@ with the system cc and the FMI headers fmpy ships) in a process with an empty en
 
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
 relative at the default tolerance and at 1e-9, see RTOL_PYTHON) and against the exact
-solutions of tests/exact.py with the bounds of tests/test_solvers_exact.py (1e-6 at the default
+solutions of tests/exact/ with the bounds of tests/test_solvers_exact.py (1e-6 at the default
 tolerance, 1e-9 at tolerance 1e-9). Error measure: max over the grid of |FMU − reference| divided
 by the largest |reference| of each quantity (θ, ω, δ, F).
 """
@@ -449,7 +449,7 @@ def references():
 @pytest.mark.parametrize("case", CASES)
 def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, case, tol, version):
     """C host vs fracgear.simulate(..., solver="memory") at the same tolerance, and vs the exact
-    solution of tests/exact.py with the Python solver's bound."""
+    solution of tests/exact/ with the Python solver's bound."""
     params = {**CASES[case], "tolerance": tol}
     got = host_outputs(host, *host_args("run", version, binary(unpacked[version], version), token(unpacked[version]),
                                         params=params))[:, 1:]

@@ -1,7 +1,7 @@
 """The `reference` solver (Newmark + product trapezoid) honours step-held torques (issue 15).
 
 A torque switched on mid-run at a grid point is held over the following steps, not averaged with
-the torque before it: the error against the exact solution (tests/exact.py, residues + branch cut)
+the torque before it: the error against the exact solution (tests/exact/, residues + branch cut)
 falls at second order (observed order asserted in [1.9, 2.1]).
 """
 import numpy as np

@@ -1,4 +1,4 @@
-"""Each solver against independent exact solutions (tests/exact.py, which does not import fracgear).
+"""Each solver against independent exact solutions (tests/exact/, which does not import fracgear).
 
 Error measure: max over the time grid of |solver − exact|, divided by the largest |exact| of each
 quantity (θ, ω, δ, F). Bounds: memory ≤ 1e-6 at its default tolerance and ≤ 1e-9 at
