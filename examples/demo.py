@@ -35,11 +35,15 @@ Try next (first `. .venv/bin/activate`, or write .venv/bin/fmpy, .venv/bin/pytho
   fmpy simulate dist/GearTransmission.fmu --input-file examples/demo_input.csv \\
       --start-values J_4 0.02 alpha_2 0.3 --output-file out/result.csv
   fmpy simulate dist/GearTransmission_fmi3.fmu --start-values solver reference --show-plot
+  fmpy simulate dist/GearTransmissionNative.fmu --stop-time 1 --output-interval 1e-5 \\
+      --output-file out/native.csv        # the native C FMU (no Python needed by the importer)
   examples/gear_alone.sh                  # load impact on the output shaft, out/gear_alone.csv
   python examples/cosim_master.py         # drive - gear - load, scripted master, out/cosim_master.png
   python examples/cosim_libcosim.py       # the same system in libcosim, out/cosim_libcosim.png
   fracgear modes                          # natural frequencies and mode shapes
   fracgear figures --out out/figures      # the paper's Figures 2-7
+  fracgear sweep --param alpha_1,alpha_2=0:1:11 --t-end 1e-2 --plot --out out/sweep.csv
+                                          # a parameter study on Dask (docs/sweep.md)
   make test                               # the test suite"""
 
 

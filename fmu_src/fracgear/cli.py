@@ -113,7 +113,9 @@ def _cmd_sweep(parser, args):
     if args.plot:
         png = Path(args.out).with_suffix(".png")
         try:
-            print(plot_sweep(table, [grid_names(key)[0] for key in grid], png, plot_quantities), file=sys.stderr)
+            names = [grid_names(key) for key in grid]
+            print(plot_sweep(table, [n[0] for n in names], png, plot_quantities, tied={n[0]: n for n in names}),
+                  file=sys.stderr)
         except ValueError as exc:
             parser.error(str(exc))
     return 1 if len(failed) else 0

@@ -493,8 +493,11 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
 # plots
 # ------------------------------------------------------------------------------------------------
 def plot_sweep(table, parameters: Sequence[str], path, quantities: Sequence[str] = ("peak_F_mesh_1", "peak_F_mesh_2"),
-               dpi: int = 110) -> Path:
-    """PNG of quantities against one swept parameter (lines) or two (one heat map per quantity)."""
+               dpi: int = 110, tied: Optional[Mapping[str, Sequence[str]]] = None) -> Path:
+    """PNG of quantities against one swept parameter (lines) or two (one heat map per quantity).
+
+    tied: for a parameter swept together with others (--param alpha_1,alpha_2=...), all their
+    names, shown on its axis."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -505,7 +508,9 @@ def plot_sweep(table, parameters: Sequence[str], path, quantities: Sequence[str]
         raise ValueError(f"cannot plot {', '.join(missing)}: not a column of the table ({', '.join(table.columns)})")
     ok = table[table["error"] == ""]
     label = {n: f"{n} [{_unit(n)}]" for n in parameters}
-    label.update({q: f"{q} [{_QUANTITY_UNITS.get(q.rsplit('_', 1)[0], '?')}]" for q in quantities})
+    label.update({n: f"{' = '.join(tied[n])} [{_unit(n)}]" for n in parameters if n in (tied or {})})
+    units = {q: _QUANTITY_UNITS.get(q.rsplit("_", 1)[0], "?") for q in quantities}
+    label.update({q: f"{q} [{units[q]}]" for q in quantities})
     if len(parameters) == 1:
         (x,) = parameters
         ok = ok.sort_values(x)
@@ -513,6 +518,8 @@ def plot_sweep(table, parameters: Sequence[str], path, quantities: Sequence[str]
         for q in quantities:
             ax.plot(ok[x], ok[q], "o-", label=label[q])
         ax.set_xlabel(label[x])
+        if len(set(units.values())) == 1:
+            ax.set_ylabel(f"[{next(iter(units.values()))}]")
         ax.legend()
         ax.grid(alpha=0.3)
     elif len(parameters) == 2:
@@ -528,6 +535,10 @@ def plot_sweep(table, parameters: Sequence[str], path, quantities: Sequence[str]
             ax.set_ylabel(label[y])
     else:
         raise ValueError(f"a plot needs one or two swept parameters, got {len(parameters)}: {', '.join(parameters)}")
+    if len(table):
+        first = table.iloc[0]
+        fig.suptitle(f"fracgear sweep: {len(ok)} of {len(table)} runs, t_end = {first['t_end']:g} s, "
+                     f"step = {first['step']:g} s, solver {first['solver']}", fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=dpi)
