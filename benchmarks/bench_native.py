@@ -16,7 +16,7 @@ bench_fmu.py; one "step" is setReal(3 torques) + doStep + getReal(10 outputs).
   of fracgear: the pythonfmu FMU runs its bundled copy), in alternating blocks of N/4 steps, R rounds;
   the cost is the median over the rounds, the ratio native / do-nothing that of the medians.
 
-Results: benchmarks/results/native.json (or --out DIR) and a Markdown table on stdout (docs/performance.md,
+Results: benchmarks/results/native.json (native_quick.json, native_smoke.json; or --out DIR) and a Markdown table on stdout (docs/performance.md,
 section "The native FMU"). Targets: native ≤ 3 µs in the C host, ≤ 2x the do-nothing FMU under fmpy.
 """
 from __future__ import annotations
@@ -153,11 +153,17 @@ def fmpy_worker(setup: dict, steps: int, rounds: int) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=20000, help="steps per measurement (default 20000)")
-    ap.add_argument("--rounds", type=int, default=7, help="fmpy: alternating rounds (default 7)")
+    ap.add_argument("--steps", type=int, help="steps per measurement (default 20000; --quick 5000, --smoke 1000)")
+    ap.add_argument("--rounds", type=int, help="fmpy: alternating rounds (default 7; --quick 3, --smoke 1)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true")
+    mode.add_argument("--smoke", action="store_true")
     ap.add_argument("--out", type=Path, help="results folder (default benchmarks/results)")
     ap.add_argument("--fmpy-worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    steps, rounds = (1000, 1) if args.smoke else (5000, 3) if args.quick else (20000, 7)
+    args.steps = args.steps or steps
+    args.rounds = args.rounds or rounds
     if args.fmpy_worker:
         return fmpy_worker(json.loads(Path(args.fmpy_worker).read_text()), args.steps, args.rounds)
     from _common import RESULTS, machine_info
@@ -184,7 +190,8 @@ def main(argv=None) -> int:
               "fmpy_ratio_median_of_rounds": under_fmpy["ratio_rounds"]}
     out = args.out or RESULTS
     out.mkdir(parents=True, exist_ok=True)
-    (out / "native.json").write_text(json.dumps(result, indent=1))
+    name = "native_smoke.json" if args.smoke else "native_quick.json" if args.quick else "native.json"
+    (out / name).write_text(json.dumps(result, indent=1))
     log("\n| FMU (per set + doStep + get) | C host | fmpy FMU2Slave |\n|---|---:|---:|")
     for key, label in (("native", "GearTransmissionNative (C)"), ("pythonfmu", "GearTransmission (pythonfmu)"),
                        ("do-nothing", "do-nothing C FMU")):

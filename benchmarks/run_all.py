@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
     ap.add_argument("--out", type=Path, default=HERE / "results", help="results folder")
-    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep", help="comma-separated subset")
+    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native", help="comma-separated subset")
     args = ap.parse_args(argv)
     mode = ["--smoke"] if args.smoke else (["--quick"] if args.quick else [])
     name = "smoke" if args.smoke else ("quick" if args.quick else "full")
@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     env.pop("PYTHONPATH", None)
     scripts = {"solvers": ["bench_solvers.py"], "fmu": ["bench_fmu.py", "--fmu", str(args.fmu)],
                "memory": ["bench_memory.py", "--fmu", str(args.fmu)],
-               "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"]}
+               "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"], "native": ["bench_native.py"]}
     t0 = time.perf_counter()
     failed = []
     for key in args.only.split(","):

@@ -595,10 +595,10 @@ def test_bench_native_smoke(tmp_path):
     """benchmarks/bench_native.py in a tiny setting runs and reports all three FMUs in both hosts
     (timings of a smoke run mean nothing)."""
     import json
-    proc = subprocess.run([sys.executable, str(HERE.parent / "benchmarks" / "bench_native.py"), "--steps", "1000",
-                           "--rounds", "1", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, str(HERE.parent / "benchmarks" / "bench_native.py"), "--smoke",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    data = json.loads((tmp_path / "native.json").read_text())
+    data = json.loads((tmp_path / "native_smoke.json").read_text())
     for host in ("c_host_ns", "fmpy_ns"):
         assert set(data[host]) == {"native", "pythonfmu", "do-nothing"} and all(v > 0 for v in data[host].values())
 
