@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Run every benchmark, then write the report (what `make bench` does).
 
-    python benchmarks/run_all.py            # full: ~15 min on 2 shared cores; updates docs/performance.md
-    python benchmarks/run_all.py --quick    # ~3 min; report in benchmarks/results/report_quick.md
+    python benchmarks/run_all.py            # full: solvers, FMU, memory ~15 min on 2 shared cores, memory solver 184 s, then sweep and native; updates docs/performance.md
+    python benchmarks/run_all.py --quick    # 65 s on an idle 2-core machine; report in benchmarks/results/report_quick.md
     python benchmarks/run_all.py --smoke    # seconds; what tests/test_benchmarks.py runs
 
 Each script runs in its own process (the FMU benchmark must load the FMU's bundled library before
