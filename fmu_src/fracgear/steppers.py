@@ -28,6 +28,7 @@ import scipy.special
 
 from . import series
 from .kernels import soe_kernel
+from .mesh import dynamic_factors, mesh_frequencies, static_force_map
 from .train import GearTrain, Parameter
 
 SOLVERS = ("memory", "modal", "reference")
@@ -39,20 +40,37 @@ _HUGE = 1e250         # |values| (SI units) beyond which a step's products may o
 _SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+MESH_OUTPUT_NAMES = ("contact_1", "contact_2", "mesh_frequency_1", "mesh_frequency_2",
+                     "dynamic_factor_1", "dynamic_factor_2")   # Stepper.mesh_outputs()
 
 
 def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float = TOLERANCE.default,
+                 event_tolerance=None, steps_per_mesh_cycle=None,
                  theta0=(0.0, 0.0, 0.0), omega0=(0.0, 0.0, 0.0), quasi_static_tau=None):
     """Create the stepper named `solver` for `train` at rest (or at theta0/omega0).
 
     quasi_static_tau: start in the quasi-static state of these torques (mesh deflections
-    balancing them, no start-up transient) on top of theta0.
+    balancing them, no start-up transient) on top of theta0. A train with a nonlinear mesh
+    (`GearTrain.mesh_features`) needs solver "memory" (`contact.ContactStepper`, with the
+    event_tolerance and steps_per_mesh_cycle settings; None: their defaults).
     """
     classes = {"memory": MemoryStepper, "modal": ModalStepper, "reference": ReferenceStepper}
     if solver not in classes:
         raise ValueError(f"solver = {solver!r} is unknown; valid values: {', '.join(SOLVERS)}")
+    initial = dict(theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+    features = train.mesh_features() if isinstance(train, GearTrain) else ()
+    if features:
+        if solver != "memory":
+            raise ValueError(f"solver = {solver!r} supports only the linear mesh of constant stiffness (backlash, "
+                             f"stiffness wave and transmission error at 0); got {', '.join(features)}; "
+                             "use solver = 'memory'")
+        from .contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, ContactStepper
+        return ContactStepper(train, tolerance=tolerance,
+                              event_tolerance=EVENT_TOLERANCE.default if event_tolerance is None else event_tolerance,
+                              steps_per_mesh_cycle=(STEPS_PER_MESH_CYCLE.default if steps_per_mesh_cycle is None
+                                                    else steps_per_mesh_cycle), **initial)
     kwargs = {"tolerance": tolerance} if solver == "memory" else {}
-    return classes[solver](train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau, **kwargs)
+    return classes[solver](train, **initial, **kwargs)
 
 
 def _mesh(G, x):
@@ -91,6 +109,8 @@ class Stepper:
         self._check_initial("omega0", self.omega_initial, "rad/s", _mesh(self.G, self.omega_initial),
                             lowest if math.isfinite(lowest) else math.inf)
         self.theta_in_initial = float(theta0[0])
+        self.static_map = static_force_map(train)
+        self.torque = None              # torques held over the last step (None before the first step)
         self.time = 0.0
         self.outputs = np.zeros(10)
         self.theta = self.outputs[0:3]
@@ -146,10 +166,25 @@ class Stepper:
             raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
         return h, tau
 
+    def contact_state(self) -> np.ndarray:
+        """Per mesh: 1 front flank transmitting, 0 separated, −1 back flank (the linear two-sided
+        mesh is always closed: the sign of its force tells the flank)."""
+        return np.where(self.force >= 0.0, 1, -1)
+
+    def mesh_outputs(self, tau=None) -> list:
+        """contact_1, contact_2 (int), mesh_frequency_1, _2 (Hz), dynamic_factor_1, _2 (1): the
+        dynamic factor refers to the static force of the torques of the last step (before the first
+        step: of `tau`, zeros if None)."""
+        tau = self.torque if self.torque is not None else (np.zeros(3) if tau is None else np.asarray(tau, dtype=float))
+        with np.errstate(over="ignore", invalid="ignore"):   # torques near the float range (reliability tests)
+            return (self.contact_state().tolist() + mesh_frequencies(self.train, self.omega).tolist()
+                    + dynamic_factors(self.force, self.static_map @ tau).tolist())
+
     def step(self, h, tau):
         """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
         h, tau = self._check_step(h, tau)
         self._advance(h, tau)
+        self.torque = tau.copy()
         self.time += h
 
     # --- state ----------------------------------------------------------------------------
@@ -159,14 +194,17 @@ class Stepper:
     def get_state(self) -> dict:
         """Deep copy of the complete solver state (plain floats and numpy arrays)."""
         return {"signature": self._signature(), "time": self.time, "outputs": self.outputs.copy(),
+                "torque": None if self.torque is None else self.torque.copy(),
                 **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._memory().items()}}
 
     def set_state(self, state: dict) -> None:
         """Restore a state from get_state(); ValueError if it belongs to another solver or parameter set."""
         if state.get("signature") != self._signature():
             raise ValueError("the state was saved by a stepper with a different solver or different parameters")
-        self._restore({k: v for k, v in state.items() if k not in ("signature", "time", "outputs")})
+        self._restore({k: v for k, v in state.items() if k not in ("signature", "time", "outputs", "torque")})
         self.time = float(state["time"])
+        torque = state.get("torque")
+        self.torque = None if torque is None else np.array(torque, dtype=float)
         self.outputs[:] = state["outputs"]
 
 
@@ -191,11 +229,8 @@ class MemoryStepper(Stepper):
 
     def __init__(self, train, *, tolerance=TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
         super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
-        self.tolerance = TOLERANCE.check(tolerance)
-        # the kernel must be right from the highest natural frequency and from the shortest step on:
-        # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
-        fastest = max(math.sqrt(train.modal_omega2[-1]), self.FASTEST_FLOOR)
-        self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in train.alphas]
+        self._build_kernels(tolerance)
+        self._build_geometry()
         self._build_system()
         ne = self.ne
         # s = (e (ne), θ_r, ω_r, f, τ (3), δ0 (2)), f = u0ᵀτ/m_r the rigid acceleration (rad/s²);
@@ -216,19 +251,30 @@ class MemoryStepper(Stepper):
         self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
                           train.stiffnesses * self.delta_initial)
 
-    def _build_system(self):
-        """Aug (d/dt (e, τ, δ0), zero rows for τ, δ0) and the output map L: outputs = L·s."""
-        tr, G = self.train, self.G
-        c, ca = tr.stiffnesses, tr.c_alphas
-        self.mass = np.diag(tr.mass_matrix).copy()
-        MinvG = G / self.mass[:, None]
-        self.W = MinvG @ np.linalg.inv(G.T @ MinvG)
-        self.rigid_mode = tr.rigid_mode
+    def _build_kernels(self, tolerance):
+        self.tolerance = TOLERANCE.check(tolerance)
+        # the kernel must be right from the highest natural frequency and from the shortest step on:
+        # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
+        fastest = max(math.sqrt(self.train.modal_omega2[-1]), self.FASTEST_FLOOR)
+        self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in self.train.alphas]
+
+    def _build_geometry(self):
+        """Masses, W, the rigid mode and its mass, u0 as double-doubles (the rigid acceleration)."""
+        G = self.G
+        self.mass = np.diag(self.train.mass_matrix).copy()
+        self.MinvG = G / self.mass[:, None]
+        self.W = self.MinvG @ np.linalg.inv(G.T @ self.MinvG)
+        self.rigid_mode = self.train.rigid_mode
         self.rigid_mass = float(self.rigid_mode @ (self.mass * self.rigid_mode))
         # u0[1], u0[2] as exact ratios of the base radii, split into double-double (hi, lo)
         r = [Fraction(x) for x in self.r]
         ratios = (r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
         self._u0_dd = tuple((float(q), float(q - Fraction(float(q)))) for q in ratios)
+
+    def _build_system(self):
+        """Aug (d/dt (e, τ, δ0), zero rows for τ, δ0) and the output map L: outputs = L·s."""
+        tr, G, MinvG = self.train, self.G, self.MinvG
+        c, ca = tr.stiffnesses, tr.c_alphas
         sizes = [len(k.rates) for k in self.kernels]
         ne = 4 + sum(sizes)
         na = ne + 5                     # (e, τ, δ0)

@@ -127,15 +127,47 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("c_alpha_2", 2.5e6, "N.s^alpha_2/m", "fractional (creep) coefficient of the stage 2 tooth coupling",
               minimum=0.0, min_inclusive=True),
 )
-PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+def _mesh_parameters(i: int, driver: str, phase: float) -> tuple[Parameter, ...]:
+    """The nonlinear-mesh parameters of stage i (docs/model.md, "Mesh nonlinearity"); every default
+    keeps the seed's linear, always-closed mesh of constant stiffness."""
+    return (
+        Parameter(f"contact_ratio_{i}", 1.7, "1", f"transverse contact ratio of stage {i}: the fraction "
+                  "contact_ratio - 1 of each mesh cycle has two tooth pairs in contact", minimum=1.0, maximum=2.0,
+                  min_inclusive=True),
+        Parameter(f"stiffness_ratio_{i}", 1.0, "1", f"ratio of double- to single-pair mesh stiffness of stage {i} "
+                  f"(rectangular wave in the roll angle of {driver}, mean kept at c_{i}; 1: constant stiffness)",
+                  minimum=1.0, maximum=4.0, min_inclusive=True),
+        Parameter(f"mesh_phase_{i}", phase, "1", f"mesh-cycle position of stage {i} at zero angle of {driver} "
+                  "(fraction of a mesh cycle; the cycle starts with two pairs in contact)", minimum=0.0,
+                  maximum=1.0, min_inclusive=True, max_inclusive=False),
+        Parameter(f"backlash_{i}", 0.0, "m", f"total backlash of stage {i} along the line of action: the teeth "
+                  "separate and can hit the back flank (0: no clearance, the linear two-sided mesh)",
+                  minimum=0.0, maximum=1e-3, min_inclusive=True),
+        Parameter(f"ste_amplitude_{i}", 0.0, "m", f"amplitude of the mesh-frequency harmonic of stage {i}'s "
+                  "static transmission error (a displacement along the line of action, periodic in the roll "
+                  "angle; 0: none)", minimum=0.0, maximum=1e-3, min_inclusive=True),
+        Parameter(f"ste_second_{i}", 0.0, "m", f"amplitude of the second harmonic of stage {i}'s static "
+                  "transmission error", minimum=0.0, maximum=1e-3, min_inclusive=True),
+        Parameter(f"ste_third_{i}", 0.0, "m", f"amplitude of the third harmonic of stage {i}'s static "
+                  "transmission error", minimum=0.0, maximum=1e-3, min_inclusive=True),
+    )
+
+
+# mesh 1 is driven by the pinion, mesh 2 by gear 3; Table 1's mesh phasing 0.257 is mesh 2's phase
+MESH_PARAMETERS: tuple[Parameter, ...] = (*_mesh_parameters(1, "the pinion (z_1 * theta_in)", 0.0),
+                                          *_mesh_parameters(2, "gear 3 (z_3 * theta_mid)", 0.257))
+PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS + MESH_PARAMETERS}
 
 
 @dataclass(frozen=True)
-@with_parameter_fields(PARAMETERS)
+@with_parameter_fields(PARAMETERS + MESH_PARAMETERS)
 class GearTrain(ParameterRecord):
     """Two-stage gear train with fractional Kelvin–Voigt meshes; Table 1 of the seed paper by default.
 
-    One field per entry of :data:`PARAMETERS` (name, default), in that order. Every argument is
+    One field per entry of :data:`PARAMETERS` and then of :data:`MESH_PARAMETERS` (name, default),
+    in that order; the mesh parameters at their defaults give the seed's linear mesh. Every argument is
     validated against its range; invalid input raises ValueError naming the parameter, the value
     and the valid range. Instances are immutable.
     """
@@ -149,6 +181,24 @@ class GearTrain(ParameterRecord):
         w2[0] = 0.0  # the rigid-body mode: K is singular by construction
         phi = phi * np.sign(phi[0])  # pinion component positive
         object.__setattr__(self, "_modes", (w2, phi))
+
+    # --- mesh nonlinearity ------------------------------------------------------------------
+    def mesh_features(self) -> tuple[str, ...]:
+        """The parameters that make a mesh nonlinear or time-varying (backlash, a stiffness wave, a
+        transmission error), as "name = value"; empty for the seed's linear constant mesh."""
+        out = []
+        for i in (1, 2):
+            ratio, contact = getattr(self, f"stiffness_ratio_{i}"), getattr(self, f"contact_ratio_{i}")
+            if ratio != 1.0 and 1.0 < contact < 2.0:
+                out.append(f"stiffness_ratio_{i} = {ratio!r}")
+            out += [f"{n}_{i} = {getattr(self, f'{n}_{i}')!r}" for n in ("backlash", "ste_amplitude", "ste_second",
+                                                                       "ste_third") if getattr(self, f"{n}_{i}") != 0.0]
+        return tuple(out)
+
+    @property
+    def is_linear_mesh(self) -> bool:
+        """True for the seed's mesh: always closed, constant stiffness, no transmission error."""
+        return not self.mesh_features()
 
     # --- geometry -------------------------------------------------------------------------
     @property

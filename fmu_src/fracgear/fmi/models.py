@@ -15,8 +15,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque, Switch
-from ..steppers import OUTPUT_NAMES, SOLVERS, TOLERANCE, make_stepper
-from ..train import PARAMETERS, GearTrain, Parameter
+from ..contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE
+from ..steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES, SOLVERS, TOLERANCE, make_stepper
+from ..train import MESH_PARAMETERS, PARAMETERS, GearTrain, Parameter
 from .variables import Choice, Var, check_table, parameter_variable
 
 
@@ -105,7 +106,19 @@ _GEAR_OUTPUTS = {
                  "(positive when it resists the pinion and drives the intermediate shaft)", "N", None),
     "F_mesh_2": ("stage 2 tooth force c_2*delta_2 + c_alpha_2*D^alpha_2 delta_2 "
                  "(positive when it resists the intermediate shaft and drives the output shaft)", "N", None),
+    "contact_1": ("stage 1 contact state: 1 front flanks in contact, 0 separated (or the force limited to 0), "
+                  "-1 back flanks in contact (without backlash the sign of F_mesh_1)", None, None),
+    "contact_2": ("stage 2 contact state: 1 front flanks in contact, 0 separated (or the force limited to 0), "
+                  "-1 back flanks in contact (without backlash the sign of F_mesh_2)", None, None),
+    "mesh_frequency_1": ("stage 1 mesh (tooth-passing) frequency z_1*|omega_in|/(2*pi)", "Hz", None),
+    "mesh_frequency_2": ("stage 2 mesh (tooth-passing) frequency z_3*|omega_mid|/(2*pi)", "Hz", None),
+    "dynamic_factor_1": ("stage 1 dynamic factor F_mesh_1/F_static_1, F_static_1 the quasi-static tooth force "
+                         "of the torques of the last step (0 when that is 0)", "1", None),
+    "dynamic_factor_2": ("stage 2 dynamic factor F_mesh_2/F_static_2, F_static_2 the quasi-static tooth force "
+                         "of the torques of the last step (0 when that is 0)", "1", None),
 }
+_INTEGER_OUTPUTS = ("contact_1", "contact_2")
+MESH_SETTINGS = (*MESH_PARAMETERS, EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE)
 
 
 def solver_choice(solvers=SOLVERS) -> Choice:
@@ -120,31 +133,37 @@ def solver_choice(solvers=SOLVERS) -> Choice:
 
 def gear_variables(solvers=SOLVERS) -> tuple[Var, ...]:
     """The gear's variable table, in value-reference order: the gear parameters, the settings
-    (solver, tolerance, initial angles and speeds, quasi-static start), the torque inputs and the
-    outputs."""
+    (solver, tolerance, initial angles and speeds, quasi-static start), the torque inputs, the
+    outputs, then the mesh-nonlinearity parameters and settings (added after the seed's
+    variables, whose value references stay as they were)."""
     settings = (*PARAMETERS, solver_choice(solvers), TOLERANCE, *INITIAL_ANGLES, *INITIAL_SPEEDS, QUASI_STATIC)
-    outputs = tuple(Var(name, "real", "output", d, unit=unit, display_unit=du, index=i)
-                    for i, (name, (d, unit, du)) in enumerate((n, _GEAR_OUTPUTS[n]) for n in OUTPUT_NAMES))
-    return check_table((*map(parameter_variable, settings), *TORQUES, *outputs))
+    outputs = tuple(Var(name, "integer" if name in _INTEGER_OUTPUTS else "real", "output", d, unit=unit,
+                        display_unit=du, index=i)
+                    for i, (name, (d, unit, du)) in enumerate((n, _GEAR_OUTPUTS[n])
+                                                              for n in OUTPUT_NAMES + MESH_OUTPUT_NAMES))
+    return check_table((*map(parameter_variable, settings), *TORQUES, *outputs,
+                        *map(parameter_variable, MESH_SETTINGS)))
+
 
 
 def _gear_settings(values: dict) -> Settings:
     inputs = values["inputs"]
     qs = bool(values["start_quasi_static"])
-    model = (tuple(values[p.name] for p in PARAMETERS), values["solver"], values["tolerance"])
+    model = (tuple(values[p.name] for p in PARAMETERS + MESH_PARAMETERS), values["solver"], values["tolerance"],
+             values["event_tolerance"], values["steps_per_mesh_cycle"])
     initial = (tuple(values[p.name] for p in INITIAL_ANGLES), tuple(values[p.name] for p in INITIAL_SPEEDS),
                tuple(inputs) if qs else None)
     return Settings(model, initial)
 
 
 def _gear_start(settings: Settings, t0: float):
-    gear, solver, tolerance = settings.model
+    gear, solver, tolerance, event_tolerance, steps_per_mesh_cycle = settings.model
     theta0, omega0, qs_tau = settings.initial
     if qs_tau is not None and not all(map(math.isfinite, qs_tau)):
         raise ValueError("start_quasi_static = true needs finite initial torques; got "
                          + ", ".join(f"{v.name} = {float(t)!r}" for v, t in zip(TORQUES, qs_tau)))
     try:   # every value is in range (checked before): a failure here is numerical
-        train = GearTrain(**dict(zip((p.name for p in PARAMETERS), gear)))
+        train = GearTrain(**dict(zip((p.name for p in PARAMETERS + MESH_PARAMETERS), gear)))
     except ValueError as e:
         raise ValueError(f"the parameter set is numerically unusable ({e}); check the magnitudes "
                          "of J_*, m_*, c_* and c_alpha_*") from None
@@ -157,7 +176,8 @@ def _gear_start(settings: Settings, t0: float):
             "solver = 'modal' needs proportional coupling (alpha_1 == alpha_2 and c_alpha_1/c_1 == "
             f"c_alpha_2/c_2), got alpha_1 = {train.alpha_1!r}, alpha_2 = {train.alpha_2!r}, c_alpha_1/c_1 = "
             f"{k[0]:.6g}, c_alpha_2/c_2 = {k[1]:.6g}; use solver = 'memory' for this parameter set")
-    stepper = make_stepper(train, solver, tolerance=tolerance, theta0=theta0, omega0=omega0,
+    stepper = make_stepper(train, solver, tolerance=tolerance, event_tolerance=event_tolerance,
+                           steps_per_mesh_cycle=steps_per_mesh_cycle, theta0=theta0, omega0=omega0,
                            quasi_static_tau=None if qs_tau is None else np.array(qs_tau))
     if not np.all(np.isfinite(stepper.outputs)):
         raise ValueError("the initial state is not finite (initial conditions too large for this parameter set)")
@@ -171,7 +191,7 @@ def _gear_step(stepper, t: float, h: float, inputs: list) -> None:
 GEAR = ModelSpec(
     name="GearTransmission", description=GEAR_DESCRIPTION, variables=gear_variables(),
     settings=_gear_settings, start=_gear_start, step=_gear_step,
-    outputs=lambda stepper, inputs: stepper.outputs.tolist(),
+    outputs=lambda stepper, inputs: stepper.outputs.tolist() + stepper.mesh_outputs(inputs),
     feedthrough=False,                 # the outputs are states of the train
     stop_time=0.01,                    # s: a load step at 1 ms has rung out (modes at 5.6 and 10.5 kHz)
     step_size=1e-5,                    # s: ~10 samples per period of the fastest mode

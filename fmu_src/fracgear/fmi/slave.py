@@ -89,6 +89,7 @@ class Slave:
         self._out = slice(outs[0], outs[-1] + 1)
         assert outs == list(range(outs[0], outs[-1] + 1)), "outputs must be contiguous"
         self._n_out = len(outs)
+        self._out_cast = [int if self._kinds[vr] == "integer" else float for vr in outs]
         self._of_kind = {kind: frozenset(vr for vr, x in enumerate(self._kinds) if x == kind) for kind in _CAST}
         self._parameters = [k + off for k, v in enumerate(table) if v.role == "parameter"]
         self.lifecycle = Lifecycle.INSTANTIATED
@@ -162,7 +163,7 @@ class Slave:
             return
         try:
             values = self.spec.outputs(self._model[1], self._inputs)
-            self._vals[self._out] = [float(y) for y in values]
+            self._vals[self._out] = [cast(y) for cast, y in zip(self._out_cast, values)]
         except Exception as e:  # noqa: BLE001
             self._log(f"output evaluation failed: {type(e).__name__}: {e}", ERROR)
 
@@ -245,7 +246,7 @@ class Slave:
             self._model = None
             return reason
         self._model = (settings, model)
-        self._vals[self._out] = [float(y) for y in self.spec.outputs(model, self._inputs)]
+        self._vals[self._out] = [cast(y) for cast, y in zip(self._out_cast, self.spec.outputs(model, self._inputs))]
         return None
 
     # --- FMI callbacks ------------------------------------------------------------------------------
