@@ -87,7 +87,11 @@ class Var:
 
     @property
     def variability(self) -> str:
-        return "fixed" if self.role == "parameter" else "continuous"
+        """fixed parameters; continuous Real inputs and outputs; discrete otherwise (FMI allows
+        Integer and Boolean variables only discrete: the contact states)."""
+        if self.role == "parameter":
+            return "fixed"
+        return "continuous" if self.kind == "real" else "discrete"
 
     def check(self, value) -> Optional[str]:
         """None when `value` is valid for this parameter, else the message (name, value, range)."""
