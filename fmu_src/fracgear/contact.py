@@ -14,8 +14,9 @@ Between events (a flank opens or closes, the force limit engages or releases, a 
 changes) the system is linear with constant coefficients and is advanced exactly with the matrix
 exponential of its mode. Events are located by bisection on cached propagators of h/2^k, down to
 the event tolerance, so the cost per step does not depend on the history. The transmission error
-enters as a known displacement, linear in time over each internal step (aimed at e at the
-predicted roll position), which is second order in the internal step.
+enters as a known displacement, quadratic in time over each internal step (its value and rate at
+the start, aimed at e at the predicted roll position at the end), which is second order in the
+internal step for the motion and for the force (its viscous part sees the rate).
 """
 from __future__ import annotations
 
@@ -42,8 +43,9 @@ _MAX_LEVEL = 52
 class ContactStepper(MemoryStepper):
     """The memory solver (`MemoryStepper`) with backlash, a mesh-stiffness wave and a transmission error.
 
-    Augmented state y = (e (ne), off (2), off' (2), τ (3), g0 (2), 1): e = (δ, v, φ) as in
-    `MemoryStepper`, off the transmission error and off' its rate over the internal step, g0 the
+    Augmented state y = (e (ne), off (2), off' (2), off'' (2), τ (3), g0 (2), 1): e = (δ, v, φ) as
+    in `MemoryStepper`, off the transmission error, off' its rate, off'' (held) its second
+    derivative over the internal step, g0 the
     contact deflection at t = 0 (where the kernel's slow part is measured from). A mode is
     (side, transmits, stiffness level) per mesh; the propagators are cached per (mode, level k,
     step size), with the 9-digit rounding rule of `MemoryStepper._propagator`.
@@ -98,8 +100,9 @@ class ContactStepper(MemoryStepper):
         c, ca = tr.stiffnesses, tr.c_alphas
         sizes = [len(k.rates) for k in self.kernels]
         ne = 4 + sum(sizes)
-        self.ne, self.na = ne, ne + 10
-        self.OFF, self.RATE, self.TAU, self.G0 = ne, ne + 2, ne + 4, ne + 7
+        self.ne, self.na = ne, ne + 12
+        self.OFF, self.RATE, self.CURV, self.TAU, self.G0 = ne, ne + 2, ne + 4, ne + 6, ne + 9
+        self.nprop = ne + 4             # propagated rows: e, off, off
         self.phi = []
         # fel[i][side]: F_el of mesh i against that flank (side +1 front, −1 back), unit stiffness factor
         self.fel = np.zeros((2, 2, self.na))
@@ -147,10 +150,11 @@ class ContactStepper(MemoryStepper):
             if side != 0:               # the element follows g' = v − off' while a flank touches
                 A[sl, 2 + i], A[sl, self.RATE + i] = 1.0, -1.0
         A[self.OFF:self.OFF + 2, self.RATE:self.RATE + 2] = np.eye(2)
+        A[self.RATE:self.RATE + 2, self.CURV:self.CURV + 2] = np.eye(2)
         return A
 
     def _propagator(self, mode, level, h):
-        """Rows of y ↦ y(t + h/2^level) for e and off in `mode` (cached, LRU)."""
+        """Rows of y ↦ y(t + h/2^level) for e, off and off' in `mode` (cached, LRU)."""
         k = (mode, level, h)
         P = self._props.get(k)
         if P is not None:
@@ -161,7 +165,7 @@ class ContactStepper(MemoryStepper):
         E = self._maps.get(mk)
         if E is None:
             A = self._generator(mode)
-            E = scipy.linalg.expm(A * math.ldexp(key, -level))[:self.ne + 2]
+            E = scipy.linalg.expm(A * math.ldexp(key, -level))[:self.nprop]
             self._maps[mk] = E
             if len(self._maps) > self._CACHE_SIZE:
                 self._maps.popitem(last=False)
@@ -210,7 +214,8 @@ class ContactStepper(MemoryStepper):
         return min(level, _MAX_LEVEL)
 
     def _aim_error(self, y, theta_r, dt):
-        """Set off' so that off reaches e at the roll position predicted for t + dt."""
+        """Set off' to the rate of e now and off'' so that off reaches e at the roll position
+        predicted for t + dt (from θ, ω and the acceleration now)."""
         ne = self.ne
         F = self._force_rows(self.mode) @ y
         acc = -self.H @ F + self.MinvG.T @ y[self.TAU:self.TAU + 3]
@@ -221,7 +226,9 @@ class ContactStepper(MemoryStepper):
                 omega = self.rigid_mode[sh] * self.omega_r + self.W[sh] @ y[2:4]
                 alpha = self.rigid_mode[sh] * self.f + self.W[sh] @ acc
                 target = m.error(m.position(theta + dt * omega + 0.5 * dt * dt * alpha))
-                y[self.RATE + i] = (target - y[ne + i]) / dt
+                rate = m.error_slope(m.position(theta)) * m.teeth * omega / (2 * math.pi)
+                y[self.RATE + i] = rate
+                y[self.CURV + i] = 2.0 * (target - y[ne + i] - rate * dt) / (dt * dt)
 
     # --- stepping --------------------------------------------------------------------------
     def _advance(self, h, tau):
@@ -249,7 +256,7 @@ class ContactStepper(MemoryStepper):
             self._aim_error(y, self.theta_r, dt)
         P = self._propagator(self.mode, level, h)
         ynew = y.copy()
-        ynew[:ne + 2] = P @ y
+        ynew[:self.nprop] = P @ y
         theta_r = self.theta_r + dt * self.omega_r + 0.5 * dt * dt * self.f
         mode = self._classify(ynew, theta_r)
         if mode == self.mode or level >= deepest or not np.isfinite(ynew[0]):

@@ -61,6 +61,10 @@ class MeshExcitation:
         """Static transmission error e(x) (m)."""
         return sum(a * math.sin(TWO_PI * k * x) for k, a in enumerate(self.ste, 1) if a)
 
+    def error_slope(self, x: float) -> float:
+        """de/dx (m per mesh cycle)."""
+        return sum(a * TWO_PI * k * math.cos(TWO_PI * k * x) for k, a in enumerate(self.ste, 1) if a)
+
 
 def excitations(train: GearTrain) -> tuple[MeshExcitation, MeshExcitation]:
     """The excitation of both meshes from the train's parameters."""

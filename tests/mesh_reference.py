@@ -1,0 +1,219 @@
+"""Independent references for the nonlinear mesh (backlash, stiffness wave, transmission error).
+
+Written apart from fracgear's contact solver: plain numbers in SI units, no fracgear import.
+- `elastic_backlash`: α = 0 (elastic meshes) with backlash, piecewise closed form. In each phase
+  (which meshes touch which flank) the train is M θ'' + K θ = f, solved in its modes (cos/sin, and
+  t² for the rigid ones); the phase ends where a mesh deflection reaches a flank, found on the
+  closed form by bracketing and Brent's method.
+- `ode_mesh`: α ∈ {0, 1} (elastic or viscous element, no memory) with backlash, force limit,
+  rectangular stiffness wave and transmission error, by scipy's DOP853 at tight tolerances with
+  every discontinuity (flank reached, force limit, stiffness level change) located as an event.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+import scipy.optimize
+
+
+class Train:
+    """The train's data: M (3), G (3×2), per mesh c, cα, backlash b, driver (shaft, teeth), phase,
+    contact ratio ε, stiffness ratio, STE amplitudes (3)."""
+
+    def __init__(self, J, r, c, c_alpha, backlash=(0.0, 0.0), teeth=(51, 19), phase=(0.0, 0.257),
+                 contact_ratio=(1.7, 1.7), stiffness_ratio=(1.0, 1.0), ste=((0, 0, 0), (0, 0, 0))):
+        self.M = np.array([J[0], J[1] + J[2], J[3]], float)
+        self.G = np.array([[r[0], 0.0], [-r[1], r[2]], [0.0, -r[3]]])
+        self.c, self.ca = np.asarray(c, float), np.asarray(c_alpha, float)
+        self.b = np.asarray(backlash, float)
+        self.teeth, self.phase = teeth, phase
+        self.levels = []
+        for eps, ratio in zip(contact_ratio, stiffness_ratio):
+            s1 = 1.0 / (1.0 + (eps - 1.0) * (ratio - 1.0))
+            self.levels.append((eps - 1.0, s1, ratio * s1))   # (double-pair fraction, s one pair, s two pairs)
+        self.ste = [np.asarray(a, float) for a in ste]
+
+    def roll(self, i, theta, omega):
+        """Roll position x (cycles) and its rate of mesh i."""
+        sh = (0, 1)[i]
+        z = self.teeth[i]
+        return z * theta[sh] / (2 * math.pi) + self.phase[i], z * omega[sh] / (2 * math.pi)
+
+    def factor(self, i, x):
+        frac, s1, s2 = self.levels[i]
+        return s2 if (x - math.floor(x)) < frac and s2 != s1 else s1
+
+    def error(self, i, x):
+        k = np.arange(1, 4)
+        return float(self.ste[i] @ np.sin(2 * math.pi * k * x)), float(self.ste[i] @ (2 * math.pi * k * np.cos(2 * math.pi * k * x)))
+
+
+def _modal(M, K):
+    """Mass-normalised modes of K φ = w² M φ; w² below a relative 1e-9 set to 0 (rigid)."""
+    w2, phi = scipy.linalg.eigh(K, np.diag(M))
+    w2 = np.where(w2 < 1e-9 * max(w2.max(), 1.0), 0.0, w2)
+    return w2, phi
+
+
+def elastic_backlash(train: Train, tau, t_out, theta0, omega0, events_out=None):
+    """θ, ω, δ, F (rows at t_out) of the α = 0 train (element stiffness c + cα) with backlash."""
+    M, G = train.M, train.G
+    k = train.c + train.ca
+    b2 = train.b / 2
+    tau = np.asarray(tau, float)
+
+    def phase_of(d, v):
+        """Per mesh +1 front, 0 gap, −1 back; on a flank edge the side the motion goes to."""
+        out = []
+        for i in range(2):
+            if b2[i] == 0:
+                out.append(1)
+            elif d[i] > b2[i] or (d[i] == b2[i] and v[i] > 0):
+                out.append(1)
+            elif d[i] < -b2[i] or (d[i] == -b2[i] and v[i] < 0):
+                out.append(-1)
+            else:
+                out.append(0)
+        return tuple(out)
+
+    def solution(sides, th0, om0):
+        K = np.zeros((3, 3))
+        f = tau.copy()
+        for i, s in enumerate(sides):
+            if s != 0:
+                K += k[i] * np.outer(G[:, i], G[:, i])
+                f += G[:, i] * k[i] * s * b2[i]          # F = k (δ − s b/2)
+        w2, phi = _modal(M, K)
+        q0, v0, p = phi.T @ (M * th0), phi.T @ (M * om0), phi.T @ f
+        w = np.sqrt(w2)
+
+        def at(t):
+            t = np.atleast_1d(t)[:, None]
+            rigid = w2 == 0
+            ws = np.where(rigid, 1.0, w)
+            qs = np.where(rigid, 0.0, p / np.where(rigid, 1.0, w2))
+            q = np.where(rigid, q0 + v0 * t + p * t * t / 2, qs + (q0 - qs) * np.cos(ws * t) + v0 / ws * np.sin(ws * t))
+            qd = np.where(rigid, v0 + p * t, -(q0 - qs) * ws * np.sin(ws * t) + v0 * np.cos(ws * t))
+            return q @ phi.T, qd @ phi.T
+        return at, w.max()
+
+    def forces(sides, d):
+        return np.array([k[i] * (d[i] - s * b2[i]) if s != 0 else 0.0 for i, s in enumerate(sides)])
+
+    t_out = np.asarray(t_out, float)
+    out = np.zeros((len(t_out), 10))
+    t0, th, om = 0.0, np.asarray(theta0, float), np.asarray(omega0, float)
+    sides = phase_of(G.T @ th, G.T @ om)
+    j = 0
+    while j < len(t_out):
+        at, wmax = solution(sides, th, om)
+        # the end of the phase: the first time a mesh with backlash reaches one of its flank edges
+        dt = 0.05 / max(wmax, 1e3)
+        grid = np.arange(dt / 64, t_out[-1] - t0 + 2 * dt, dt)
+        d = at(grid)[0] @ G
+        t_event = None
+        for i in range(2):
+            for edge in ((b2[i], -b2[i]) if b2[i] > 0 else ()):
+                f = d[:, i] - edge
+                hit = np.nonzero(np.sign(f) != np.sign(f[0]))[0]
+                if len(hit):
+                    te = scipy.optimize.brentq(lambda t: (G.T @ at(t)[0][0])[i] - edge, grid[hit[0] - 1],
+                                               grid[hit[0]], xtol=1e-16, rtol=1e-15)
+                    t_event = te if t_event is None else min(t_event, te)
+        stop = math.inf if t_event is None else t0 + t_event
+        while j < len(t_out) and t_out[j] <= stop:
+            x, v = at(t_out[j] - t0)
+            dj = G.T @ x[0]
+            out[j] = [*x[0], *v[0], *dj, *forces(sides, dj)]
+            j += 1
+        if t_event is None:
+            break
+        x, v = at(t_event)
+        t0, th, om = t0 + t_event, x[0], v[0]
+        xa, va = at(t_event + 1e-12)          # just past the edge: the phase the motion enters
+        sides = phase_of(G.T @ xa[0], G.T @ va[0])
+        if events_out is not None:
+            events_out.append(t0)
+    return out
+
+
+def ode_mesh(train: Train, alpha, tau, t_out, theta0, omega0, rtol=1e-12):
+    """θ, ω, δ, F and the contact state (rows at t_out) for α = 0 or 1 (per mesh) by DOP853 with events."""
+    M, G = train.M, train.G
+    b2 = train.b / 2
+    tau = np.asarray(tau, float)
+
+    def mesh(i, th, om):
+        """(d, g, g', F_el, side) of mesh i."""
+        x, xd = train.roll(i, th, om)
+        e, de = train.error(i, x)
+        d = G[:, i] @ th - e
+        v = G[:, i] @ om - de * xd
+        s = train.factor(i, x)
+        if b2[i] == 0:
+            side = 1
+            g = d
+        elif d > b2[i]:
+            side, g = 1, d - b2[i]
+        elif d < -b2[i]:
+            side, g = -1, d + b2[i]
+        else:
+            return d, 0.0, 0.0, 0.0, 0
+        fel = s * (train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else v))
+        return d, g, v, fel, side
+
+    def force(i, th, om):
+        d, g, v, fel, side = mesh(i, th, om)
+        if side == 0 or (b2[i] > 0 and side * fel < 0):
+            return 0.0
+        return fel
+
+    def rhs(t, y):
+        th, om = y[:3], y[3:]
+        F = np.array([force(0, th, om), force(1, th, om)])
+        return np.concatenate((om, (tau - G @ F) / M))
+
+    def make_events():
+        evs = []
+        for i in range(2):
+            if b2[i] > 0:
+                for edge in (b2[i], -b2[i]):
+                    evs.append(lambda t, y, i=i, edge=edge: mesh(i, y[:3], y[3:])[0] - edge)
+                # the force limit: the element's force against its flank changes sign (gap: +1)
+                evs.append(lambda t, y, i=i: (lambda m: m[4] * m[3] if m[4] else 1.0)(mesh(i, y[:3], y[3:])))
+            frac, s1, s2 = train.levels[i]
+            if s1 != s2:
+                evs.append(lambda t, y, i=i, frac=frac: math.sin(math.pi * train.roll(i, y[:3], y[3:])[0])
+                           * math.sin(math.pi * (train.roll(i, y[:3], y[3:])[0] - frac)))
+        for e in evs:
+            e.terminal = True
+        return evs
+
+    t_out = np.asarray(t_out, float)
+    y = np.concatenate((theta0, omega0)).astype(float)
+    t = 0.0
+    rows = np.zeros((len(t_out), 12))
+    j = 0
+    while j < len(t_out):
+        # step past the event just found so that it is not found again at the start
+        sol = scipy.integrate.solve_ivp(rhs, (t, t_out[-1]), y, method="DOP853", rtol=rtol, atol=1e-15,
+                                        dense_output=True, events=make_events() or None, first_step=1e-9)
+        t_stop = sol.t[-1]
+        while j < len(t_out) and t_out[j] <= t_stop:
+            yy = sol.sol(t_out[j])
+            th, om = yy[:3], yy[3:]
+            F = [force(i, th, om) for i in range(2)]
+            sides = [mesh(i, th, om)[4] if F[i] != 0 or b2[i] == 0 else 0 for i in range(2)]
+            rows[j] = [*th, *om, *(G.T @ th), *F, *sides]
+            j += 1
+        if sol.status != 1:
+            break
+        t, y = t_stop, sol.y[:, -1]
+        # nudge past the discontinuity
+        t_next = t + 1e-13
+        y = y + 1e-13 * rhs(t, y)
+        t = t_next
+    return rows
