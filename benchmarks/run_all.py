@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Run every benchmark, then write the report (what `make bench` does).
 
-    python benchmarks/run_all.py            # full: solvers, FMU, memory ~15 min on 2 shared cores, memory solver 184 s, then sweep and native; updates docs/performance.md
+    python benchmarks/run_all.py            # full: solvers, FMU, memory ~15 min on 2 shared cores, memory solver 184 s, then sweep, native and mesh; updates docs/performance.md
     python benchmarks/run_all.py --quick    # 65 s on an idle 2-core machine; report in benchmarks/results/report_quick.md
     python benchmarks/run_all.py --smoke    # seconds; what tests/test_benchmarks.py runs
 
@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
     ap.add_argument("--out", type=Path, default=HERE / "results", help="results folder")
-    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native", help="comma-separated subset")
+    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native,mesh", help="comma-separated subset")
     args = ap.parse_args(argv)
     mode = ["--smoke"] if args.smoke else (["--quick"] if args.quick else [])
     name = "smoke" if args.smoke else ("quick" if args.quick else "full")
@@ -37,7 +37,8 @@ def main(argv=None) -> int:
     env.pop("PYTHONPATH", None)
     scripts = {"solvers": ["bench_solvers.py"], "fmu": ["bench_fmu.py", "--fmu", str(args.fmu)],
                "memory": ["bench_memory.py", "--fmu", str(args.fmu)],
-               "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"], "native": ["bench_native.py"]}
+               "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"], "native": ["bench_native.py"],
+               "mesh": ["bench_mesh.py"]}
     t0 = time.perf_counter()
     failed = []
     for key in args.only.split(","):

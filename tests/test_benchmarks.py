@@ -5,6 +5,7 @@ report renders, so they cannot rot. Timings of a smoke run mean nothing (tiny bl
 machine). pycaputo is optional here (the `bench` extra): without it its rows are skipped.
 """
 import json
+import math
 import os
 import subprocess
 import sys
@@ -60,3 +61,28 @@ def test_bench_fmu_and_memory_smoke(tmp_path, fmu2):
     mem = json.loads((results / "memory_smoke.json").read_text())
     assert set(mem["cases"]) == {"library", "fmu", "simulate"}
     assert mem["cases"]["library"]["steps"] == 20000
+
+
+def test_bench_mesh_smoke(tmp_path):
+    """bench_mesh.py runs every case and records the table's quantities (smoke timings mean nothing).
+
+    The stiffness wave alone changes level twice per mesh cycle and nothing else: its located events
+    must match the roll advance z_1·ω_in·t/(2π) of the steady run (±1 for the ends of the block)."""
+    out = run("bench_mesh.py", "--smoke", "--out", tmp_path)
+    data = json.loads((tmp_path / "mesh_smoke.json").read_text())
+    cases = data["cases"]
+    assert list(cases) == ["linear mesh, MemoryStepper", "linear mesh, ContactStepper", "backlash", "stiffness wave",
+                           "backlash + stiffness wave", "STE"]
+    assert cases["linear mesh, MemoryStepper"]["stepper"] == "MemoryStepper"
+    for name, case in cases.items():
+        assert case["us_per_step"] > 0 and case["warmup"]["expm_calls"] >= 1, name
+        assert name == "linear mesh, MemoryStepper" or case["stepper"] == "ContactStepper", name
+    for name in ("linear mesh, MemoryStepper", "linear mesh, ContactStepper", "STE"):
+        assert cases[name]["events_per_1000_steps"] == 0 and cases[name]["warmup"]["expm_calls"] == 1, name
+    assert set(cases["backlash"]["contact_1_samples"]) == {"-1", "0", "1"}      # the reversing load opens the mesh
+    assert set(cases["linear mesh, ContactStepper"]["contact_1_samples"]) == {"-1", "1"}
+    steps = data["steps_per_block"] * (data["rounds"] - 1)
+    cycles = 51 * data["omega_in"] * steps * data["h"] / (2 * math.pi)          # z_1 = 51 (Table 1)
+    events = cases["stiffness wave"]["events_per_1000_steps"] * steps / 1000
+    assert abs(events - 2 * cycles) <= 1.0 + 1e-9, (events, 2 * cycles)
+    assert "| backlash + stiffness wave |" in out
