@@ -45,7 +45,7 @@ from .fmi.models import GEAR, gear_variables
 MODEL_IDENTIFIER = "GearTransmissionNative"
 NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"
 SOURCE_DIR = NATIVE_DIR / "src"
-MODEL_SOURCES = ("gear_kernel.c", "gear_expm.c", "gear_model.c", "gear_instance.c", "gear_state.c",
+MODEL_SOURCES = ("gear_kernel.c", "gear_expm.c", "gear_model.c", "gear_contact.c", "gear_instance.c", "gear_state.c",
                  "gear_variables.c")
 HEADERS = ("gear_model.h", "gear_instance.h", "gear_variables.h")
 LAYER = {"2.0": "fmi2Functions.c", "3.0": "fmi3Functions.c"}

@@ -157,6 +157,16 @@ void gear_parameters_of(const GearInstance *inst, const double *values, GearPara
     p->alpha[0] = values[GEAR_VAR_alpha_1]; p->alpha[1] = values[GEAR_VAR_alpha_2];
     p->c_alpha[0] = values[GEAR_VAR_c_alpha_1]; p->c_alpha[1] = values[GEAR_VAR_c_alpha_2];
     p->tolerance = values[GEAR_VAR_tolerance];
+    p->contact_ratio[0] = values[GEAR_VAR_contact_ratio_1]; p->contact_ratio[1] = values[GEAR_VAR_contact_ratio_2];
+    p->stiffness_ratio[0] = values[GEAR_VAR_stiffness_ratio_1];
+    p->stiffness_ratio[1] = values[GEAR_VAR_stiffness_ratio_2];
+    p->mesh_phase[0] = values[GEAR_VAR_mesh_phase_1]; p->mesh_phase[1] = values[GEAR_VAR_mesh_phase_2];
+    p->backlash[0] = values[GEAR_VAR_backlash_1]; p->backlash[1] = values[GEAR_VAR_backlash_2];
+    p->ste[0][0] = values[GEAR_VAR_ste_amplitude_1]; p->ste[1][0] = values[GEAR_VAR_ste_amplitude_2];
+    p->ste[0][1] = values[GEAR_VAR_ste_second_1]; p->ste[1][1] = values[GEAR_VAR_ste_second_2];
+    p->ste[0][2] = values[GEAR_VAR_ste_third_1]; p->ste[1][2] = values[GEAR_VAR_ste_third_2];
+    p->event_tolerance = values[GEAR_VAR_event_tolerance];
+    p->steps_per_mesh_cycle = (int)values[GEAR_VAR_steps_per_mesh_cycle];
     p->theta0[0] = values[GEAR_VAR_theta_in_0]; p->theta0[1] = values[GEAR_VAR_theta_mid_0];
     p->theta0[2] = values[GEAR_VAR_theta_out_0];
     p->omega0[0] = values[GEAR_VAR_omega_in_0]; p->omega0[1] = values[GEAR_VAR_omega_mid_0];
@@ -359,6 +369,15 @@ GearStatus gear_terminate(GearInstance *inst)
     return GEAR_OK;
 }
 
+/* the current values of the torque inputs */
+static void torques(const GearInstance *inst, double tau[3])
+{
+    int i;
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].role == GEAR_INPUT)
+            tau[gear_variables[i].index] = inst->values[i];
+}
+
 static int bad_index(GearInstance *inst, int index, GearKind kind)
 {
     static const char *const names[4] = {"Real/Float64", "Integer/Int32", "Boolean", "String"};
@@ -382,7 +401,16 @@ GearStatus gear_get_number(GearInstance *inst, int index, GearKind kind, double 
     if (v->role == GEAR_OUTPUT) {
         if (inst->mode == GEAR_INITIALIZATION && !prepare(inst))
             return GEAR_ERROR;
-        *value = inst->sys ? inst->sys->outputs[v->index] : 0.0;
+        if (!inst->sys)
+            *value = 0.0;
+        else if (v->index < GEAR_N_OUTPUTS)
+            *value = inst->sys->outputs[v->index];
+        else {   /* the mesh outputs; before the first step of the current torques */
+            double tau[3], mesh[GEAR_N_MESH_OUTPUTS];
+            torques(inst, tau);
+            gear_mesh_outputs(inst->sys, tau, mesh);
+            *value = mesh[v->index - GEAR_N_OUTPUTS];
+        }
         return GEAR_OK;
     }
     *value = inst->values[index];
@@ -451,7 +479,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
 {
     char t[64], h[64];   /* the step's time and size, formatted for messages only */
     double tau[3];
-    int i, rc;
+    int rc;
 #define FORMAT_STEP() (format_double(t, sizeof t, current_time), format_double(h, sizeof h, step_size))
     if (inst->mode != GEAR_STEPPING) {
         gear_log(inst, GEAR_ERROR, "doStep called %s", inst->mode == GEAR_TERMINATED ? "after terminate"
@@ -478,9 +506,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
                  t, h, now);
         return GEAR_DISCARD;
     }
-    for (i = 0; i < GEAR_NVARS; i++)
-        if (gear_variables[i].role == GEAR_INPUT)
-            tau[gear_variables[i].index] = inst->values[i];
+    torques(inst, tau);
     if (!(isfinite(tau[0]) && isfinite(tau[1]) && isfinite(tau[2]))) {
         char a[64], b[64], c[64];
         FORMAT_STEP();

@@ -124,10 +124,51 @@ static double rigid_mode(const double r[4], const double m[3], double u0[3])
     return m[0] * u0[0] * u0[0] + m[1] * u0[1] * u0[1] + m[2] * u0[2] * u0[2];
 }
 
+/* the relaxed static mesh forces of torques tau: G F = tau - a M u0 with a = u0' tau / m_r,
+ * F = (G'G)^-1 G' (...) */
+static void static_forces(const double r[4], const double m[3], const double u0[3], double m_r, const double tau[3],
+                          double F[2])
+{
+    const double G[3][2] = {{r[0], 0.0}, {-r[1], r[2]}, {0.0, -r[3]}};
+    const double acc = (u0[0] * tau[0] + u0[1] * tau[1] + u0[2] * tau[2]) / m_r;
+    double rhs[3], GtG[2][2] = {{0, 0}, {0, 0}}, Gtr[2] = {0, 0}, dd;
+    int i, j, k;
+    for (k = 0; k < 3; k++)
+        rhs[k] = tau[k] - acc * m[k] * u0[k];
+    for (i = 0; i < 2; i++) {
+        for (k = 0; k < 3; k++)
+            Gtr[i] += G[k][i] * rhs[k];
+        for (j = 0; j < 2; j++)
+            for (k = 0; k < 3; k++)
+                GtG[i][j] += G[k][i] * G[k][j];
+    }
+    dd = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
+    F[0] = (GtG[1][1] * Gtr[0] - GtG[0][1] * Gtr[1]) / dd;
+    F[1] = (GtG[0][0] * Gtr[1] - GtG[1][0] * Gtr[0]) / dd;
+}
+
+/* delta0 of the quasi-static state of the static forces F with a nonlinear mesh
+ * (ContactStepper._quasi_static): F through the flank it loads, at the stiffness level and the
+ * transmission error of the initial roll positions (from the angles of the geometric deflections) */
+static void quasi_static_contact(const GearParameters *p, GearInitial *x, const double F[2])
+{
+    GearExcitation ex[2];
+    double theta[3];
+    int i;
+    gear_excitations(p, ex);
+    theta[0] = p->theta0[0];
+    theta[1] = (x->r[0] * theta[0] - x->delta_geometric[0]) / x->r[1];
+    theta[2] = (x->r[2] * theta[1] - x->delta_geometric[1]) / x->r[3];
+    for (i = 0; i < 2; i++) {
+        const double xi = gear_position(&ex[i], theta[ex[i].shaft]);
+        const double c = p->c[i] * ex[i].factors[gear_level(&ex[i], xi)];
+        x->delta0[i] += F[i] / c + copysign(p->backlash[i] / 2, F[i]) * (double)(F[i] != 0.0) + gear_error(&ex[i], xi);
+    }
+}
+
 void gear_initial(const GearParameters *p, GearInitial *x)
 {
     double m[3], u0[3], m_r;
-    int i, j, k;
     base_radii(p, x->r);
     mass_diagonal(p, m);
     m_r = rigid_mode(x->r, m, u0);
@@ -139,27 +180,20 @@ void gear_initial(const GearParameters *p, GearInitial *x)
     x->delta0[0] = x->delta_geometric[0];
     x->delta0[1] = x->delta_geometric[1];
     if (p->quasi_static) {
-        /* relaxed static forces: G F = tau - a M u0 with a = u0' tau / m_r; F = (G'G)^-1 G' (...) */
-        const double G[3][2] = {{x->r[0], 0.0}, {-x->r[1], x->r[2]}, {0.0, -x->r[3]}};
-        const double acc = (u0[0] * p->tau0[0] + u0[1] * p->tau0[1] + u0[2] * p->tau0[2]) / m_r;
-        double rhs[3], GtG[2][2] = {{0, 0}, {0, 0}}, Gtr[2] = {0, 0}, dd;
-        for (k = 0; k < 3; k++)
-            rhs[k] = p->tau0[k] - acc * m[k] * u0[k];
-        for (i = 0; i < 2; i++) {
-            for (k = 0; k < 3; k++)
-                Gtr[i] += G[k][i] * rhs[k];
-            for (j = 0; j < 2; j++)
-                for (k = 0; k < 3; k++)
-                    GtG[i][j] += G[k][i] * G[k][j];
+        double F[2];
+        static_forces(x->r, m, u0, m_r, p->tau0, F);
+        if (gear_mesh_is_linear(p)) {
+            x->delta0[0] += F[0] / p->c[0];
+            x->delta0[1] += F[1] / p->c[1];
+        } else {
+            quasi_static_contact(p, x, F);
         }
-        dd = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
-        x->delta0[0] += (GtG[1][1] * Gtr[0] - GtG[0][1] * Gtr[1]) / dd / p->c[0];
-        x->delta0[1] += (GtG[0][0] * Gtr[1] - GtG[1][0] * Gtr[0]) / dd / p->c[1];
     }
 }
 
 void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT])
 {
+    int i;
     key[0] = p->J[0]; key[1] = p->J[1]; key[2] = p->J[2]; key[3] = p->J[3];
     key[4] = p->z[0]; key[5] = p->z[1]; key[6] = p->z[2]; key[7] = p->z[3];
     key[8] = p->m_12; key[9] = p->m_34; key[10] = p->pressure_angle;
@@ -167,6 +201,17 @@ void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT])
     key[13] = p->alpha[0]; key[14] = p->alpha[1];
     key[15] = p->c_alpha[0]; key[16] = p->c_alpha[1];
     key[17] = p->tolerance;
+    for (i = 0; i < 2; i++) {
+        key[18 + 7 * i] = p->contact_ratio[i];
+        key[19 + 7 * i] = p->stiffness_ratio[i];
+        key[20 + 7 * i] = p->mesh_phase[i];
+        key[21 + 7 * i] = p->backlash[i];
+        key[22 + 7 * i] = p->ste[i][0];
+        key[23 + 7 * i] = p->ste[i][1];
+        key[24 + 7 * i] = p->ste[i][2];
+    }
+    key[32] = p->event_tolerance;
+    key[33] = p->steps_per_mesh_cycle;
 }
 
 static int map_alloc(GearMap *mp, int ne, int N)
@@ -195,6 +240,7 @@ void gear_system_free(GearSystem *g)
         map_free(&g->cache[i]);
     for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++)
         free(g->steps[i].PT);
+    gear_contact_free(g->contact);
     free(g->aug);
     free(g->fcoef);
     free(g->s);
@@ -221,6 +267,31 @@ static void outputs_of(const GearSystem *g, const double *x, double theta_r, dou
             F += f[k] * x[k];
         out[8 + i] = F;
     }
+}
+
+/* S = pinv(G) (I - M u0 u0' / m_r) (fracgear.mesh.static_force_map), pinv(G) = (G'G)^-1 G' */
+static void static_map(GearSystem *g)
+{
+    const double *r = g->r;
+    const double G[3][2] = {{r[0], 0.0}, {-r[1], r[2]}, {0.0, -r[3]}};
+    double GtG[2][2] = {{0, 0}, {0, 0}}, inv[2][2], pinv[2][3], share[3][3], det;
+    int i, j, k;
+    for (i = 0; i < 2; i++)
+        for (j = 0; j < 2; j++)
+            for (k = 0; k < 3; k++)
+                GtG[i][j] += G[k][i] * G[k][j];
+    det = GtG[0][0] * GtG[1][1] - GtG[0][1] * GtG[1][0];
+    inv[0][0] = GtG[1][1] / det; inv[1][1] = GtG[0][0] / det;
+    inv[0][1] = -GtG[0][1] / det; inv[1][0] = -GtG[1][0] / det;
+    for (i = 0; i < 2; i++)
+        for (k = 0; k < 3; k++)
+            pinv[i][k] = inv[i][0] * G[k][0] + inv[i][1] * G[k][1];
+    for (k = 0; k < 3; k++)
+        for (j = 0; j < 3; j++)
+            share[k][j] = (k == j ? 1.0 : 0.0) - g->mass[k] * g->u0[k] * g->u0[j] / g->m_r;
+    for (i = 0; i < 2; i++)
+        for (j = 0; j < 3; j++)
+            g->static_map[i][j] = pinv[i][0] * share[0][j] + pinv[i][1] * share[1][j] + pinv[i][2] * share[2][j];
 }
 
 GearSystem *gear_system_new(const GearParameters *p)
@@ -253,11 +324,22 @@ GearSystem *gear_system_new(const GearParameters *p)
         two_product(g->r[1], g->r[3], &dh, &dl);
         dd_divide(nh, nl, dh, dl, &g->u0_hi[1], &g->u0_lo[1]);
     }
+    memcpy(g->mass, m, sizeof g->mass);
+    g->teeth[0] = p->z[0];
+    g->teeth[1] = p->z[2];
+    static_map(g);
     gear_frequencies(p, w);
     fastest = w[1] > GEAR_FASTEST_FLOOR ? w[1] : GEAR_FASTEST_FLOOR;
     for (i = 0; i < 2; i++)
         if (gear_kernel_build(&kern[i], p->alpha[i], p->tolerance, fastest, GEAR_HORIZON) != 0)
             goto fail;
+    if (!gear_mesh_is_linear(p)) {
+        if (gear_contact_new(g, p, kern) != 0)
+            goto fail;
+        gear_kernel_free(&kern[0]);
+        gear_kernel_free(&kern[1]);
+        return g;
+    }
     ne = 4 + kern[0].n + kern[1].n;
     N = ne + 5;
     g->ne = ne;
@@ -475,7 +557,18 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
     }
 }
 
-int gear_system_step(GearSystem *g, double h, const double tau[3])
+/* the rigid acceleration of tau, recomputed when tau changes */
+static double rigid_acceleration_of(GearSystem *g, const double tau[3])
+{
+    if (!g->f_valid || tau[0] != g->f_tau[0] || tau[1] != g->f_tau[1] || tau[2] != g->f_tau[2]) {
+        g->f = rigid_acceleration(g, tau);
+        memcpy(g->f_tau, tau, sizeof g->f_tau);
+        g->f_valid = 1;
+    }
+    return g->f;
+}
+
+static int linear_step(GearSystem *g, double h, const double tau[3])
 {
     const int ne = g->ne, N = g->N;
     double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp, held[3];
@@ -495,12 +588,8 @@ int gear_system_step(GearSystem *g, double h, const double tau[3])
     for (i = 0; i < ne; i++)
         e_new[i] = 0.0;
     axpy_matvec(ne, N, sm->PT, g->s, e_new);
-    /* rigid mode in closed form with the exact h; its acceleration recomputed when tau changes */
-    if (!g->f_valid || tau[0] != g->f_tau[0] || tau[1] != g->f_tau[1] || tau[2] != g->f_tau[2]) {
-        g->f = rigid_acceleration(g, tau);
-        memcpy(g->f_tau, tau, sizeof g->f_tau);
-        g->f_valid = 1;
-    }
+    /* rigid mode in closed form with the exact h */
+    rigid_acceleration_of(g, tau);
     theta_r = g->theta_r + h * g->omega_r + 0.5 * h * h * g->f;
     omega_r = g->omega_r + h * g->f;
     for (i = ne; i < N; i++)
@@ -518,4 +607,14 @@ int gear_system_step(GearSystem *g, double h, const double tau[3])
     g->omega_r = omega_r;
     memcpy(g->outputs, out, sizeof out);
     return 0;
+}
+
+int gear_system_step(GearSystem *g, double h, const double tau[3])
+{
+    const int rc = g->contact ? gear_contact_step(g, h, tau, rigid_acceleration_of(g, tau)) : linear_step(g, h, tau);
+    if (rc == 0) {
+        g->stepped = 1;
+        memcpy(g->torque, tau, sizeof g->torque);
+    }
+    return rc;
 }

@@ -4,6 +4,8 @@
  *   gear_kernel.c  sum-of-exponentials kernel of the Caputo derivative (fracgear.kernels.soe_kernel)
  *   gear_expm.c    matrix exponential (scaling and squaring with Pade approximants)
  *   gear_model.c   the gear train, the assembled elastic system, the exact step, the state
+ *   gear_contact.c the nonlinear mesh (backlash, stiffness wave, transmission error): the memory
+ *                  solver with mesh events (fracgear.contact.ContactStepper) and the mesh outputs
  * The FMI 2.0 and FMI 3.0 function layers (fmi2Functions.c, fmi3Functions.c) sit on top of the
  * FMI-independent instance behaviour in gear_instance.c. No global state: every instance owns its
  * memory, so instances are independent and may run in parallel threads.
@@ -46,7 +48,10 @@ int gear_expm(int n, const double *A, double *E);
 
 /* ---- gear train and memory solver (gear_model.c) ------------------------------------------------ */
 #define GEAR_N_OUTPUTS 10   /* theta (3), omega (3), delta (2), F (2) */
-#define GEAR_N_STRUCT 18    /* the 17 gear parameters and the tolerance: what the system depends on */
+#define GEAR_N_MESH_OUTPUTS 6 /* contact (2), mesh frequency (2), dynamic factor (2) */
+/* what the system depends on: the 17 gear parameters, the tolerance, the 14 mesh parameters, the
+ * event tolerance and the steps per mesh cycle */
+#define GEAR_N_STRUCT 34
 #define GEAR_CACHE_SIZE 8        /* expm-derived maps kept per instance, per 9-digit key (LRU) */
 #define GEAR_STEP_CACHE_SIZE 16  /* step propagators kept per instance, per exact step size (LRU) */
 
@@ -56,6 +61,11 @@ typedef struct {
     double m_12, m_34, pressure_angle;
     double c[2], alpha[2], c_alpha[2];
     double tolerance;
+    /* the mesh nonlinearity per mesh (fracgear.train.MESH_PARAMETERS) and its solver settings */
+    double contact_ratio[2], stiffness_ratio[2], mesh_phase[2], backlash[2];
+    double ste[2][3];  /* amplitudes of the harmonics 1..3 of the static transmission error (m) */
+    double event_tolerance;
+    int steps_per_mesh_cycle;
     double theta0[3], omega0[3];
     int quasi_static;
     double tau0[3];   /* the torques at initialisation (quasi-static start) */
@@ -74,6 +84,8 @@ typedef struct {
     double *PT;       /* (P(key) + (h - key) dP/dh(key))^T, N x ne */
 } GearStepMap;
 
+struct GearContact;   /* the nonlinear mesh's solver (gear_contact.c) */
+
 typedef struct {
     double structure[GEAR_N_STRUCT]; /* gear parameters + tolerance this system was built for */
     int ne;            /* elastic state dimension 4 + n1 + n2 */
@@ -85,6 +97,10 @@ typedef struct {
     double f, f_tau[3];        /* rigid acceleration u0' tau / m_r of the torques f_tau */
     int f_valid;
     double W[3][2];    /* M^-1 G (G' M^-1 G)^-1 */
+    double mass[3];    /* diag M */
+    double static_map[2][3]; /* F_static = S tau (1/m): pinv(G) (I - M u0 u0' / m_r) */
+    double teeth[2];   /* z_1, z_3: the teeth of the drivers of mesh 1, 2 */
+    struct GearContact *contact; /* NULL: the linear mesh (this file's exact step) */
     double *aug;       /* N x N row-major */
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
     GearMap cache[GEAR_CACHE_SIZE];
@@ -96,6 +112,8 @@ typedef struct {
     double *s;         /* N: (e, tau, delta0) */
     double theta_r, omega_r;
     double outputs[GEAR_N_OUTPUTS];
+    int stepped;       /* a step was made: torque holds its torques (the dynamic factor) */
+    double torque[3];
 } GearSystem;
 
 /* Build the system at its initial state; NULL when out of memory. The parameters must be valid. */
@@ -125,5 +143,42 @@ void gear_structure(const GearParameters *p, double key[GEAR_N_STRUCT]);
 
 /* Round to 9 significant digits (the propagator key). */
 double gear_step_key(double h);
+
+/* ---- the nonlinear mesh (gear_contact.c) -------------------------------------------------------- */
+/* Stiffness wave and transmission error of one mesh, functions of its roll position x (cycles):
+ * fracgear.mesh.MeshExcitation. */
+typedef struct {
+    int shaft;          /* driving shaft (index into theta) */
+    double teeth;       /* teeth of the driving gear */
+    double phase;       /* x at zero driver angle */
+    double dbl;         /* fraction of a cycle with two pairs in contact; 0: constant stiffness */
+    double factors[2];  /* stiffness factor with one pair, with two pairs */
+    double ste[3];      /* A_1, A_2, A_3 (m) */
+} GearExcitation;
+
+void gear_excitations(const GearParameters *p, GearExcitation ex[2]);
+double gear_position(const GearExcitation *m, double theta_driver);
+int gear_level(const GearExcitation *m, double x);
+double gear_error(const GearExcitation *m, double x);
+
+/* 1 when every mesh parameter keeps the seed's linear constant mesh (fracgear's is_linear_mesh) */
+int gear_mesh_is_linear(const GearParameters *p);
+
+/* Build the nonlinear solver into g (whose geometry is set) from the kernels: 0, or -1 when out of
+ * memory. It sets g's initial outputs (the relaxed element at t = 0). */
+int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel kern[2]);
+void gear_contact_free(struct GearContact *c);
+/* Advance by h with torques tau (rigid acceleration f): as gear_system_step. */
+int gear_contact_step(GearSystem *g, double h, const double tau[3], double f);
+
+/* the dynamic state of the nonlinear solver for the FMU state: the number of doubles, and copies
+ * out of / into it (gear_contact_load: 0, or -1 when the values are not a valid state) */
+size_t gear_contact_state_size(const struct GearContact *c);
+void gear_contact_save(const struct GearContact *c, double *out);
+int gear_contact_load(struct GearContact *c, const double *in);
+
+/* contact_1, contact_2, mesh_frequency_1, _2, dynamic_factor_1, _2 (fracgear's Stepper.mesh_outputs):
+ * the dynamic factor refers to the torques of the last step, before the first step to tau_now */
+void gear_mesh_outputs(const GearSystem *g, const double tau_now[3], double out[GEAR_N_MESH_OUTPUTS]);
 
 #endif

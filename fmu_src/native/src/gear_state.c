@@ -14,10 +14,46 @@
 /* ---- FMU state --------------------------------------------------------------------------------- */
 /* Layout (native byte order, all fields 8 bytes): magic, version, fmi version, number of variables,
  * mode, t_free, has system, ne, start_time, t_comm, values[GEAR_NVARS], then the strings and the
- * error message (length, bytes padded to 8), then with a system: s (ne + 5), theta_r, omega_r,
- * outputs (10). */
+ * error message (length, bytes padded to 8), then with a system: stepped, the torques of the last
+ * step (3), the solver state (linear mesh: s (ne + 5), theta_r, omega_r; nonlinear mesh:
+ * gear_contact_save), outputs (10). */
 #define STATE_MAGIC 0x31454752414547ULL   /* "GEARGE1" */
-#define STATE_VERSION 1
+#define STATE_VERSION 2
+
+/* the solver state of the system as n doubles (malloc'ed): linear mesh s (ne + 5), theta_r, omega_r;
+ * nonlinear mesh gear_contact_save */
+static size_t solver_size(const GearSystem *g)
+{
+    return g->contact ? gear_contact_state_size(g->contact) : (size_t)g->N + 2;
+}
+
+static double *solver_state(const GearSystem *g, size_t *n)
+{
+    double *x;
+    *n = solver_size(g);
+    x = (double *)malloc(sizeof(double) * *n);
+    if (!x)
+        return NULL;
+    if (g->contact) {
+        gear_contact_save(g->contact, x);
+    } else {
+        memcpy(x, g->s, sizeof(double) * (size_t)g->N);
+        x[g->N] = g->theta_r;
+        x[g->N + 1] = g->omega_r;
+    }
+    return x;
+}
+
+/* the solver state back into the system (its size is solver_state's); 0, or -1 when invalid */
+static int load_solver_state(GearSystem *g, const double *x)
+{
+    if (g->contact)
+        return gear_contact_load(g->contact, x);
+    memcpy(g->s, x, sizeof(double) * (size_t)g->N);
+    g->theta_r = x[g->N];
+    g->omega_r = x[g->N + 1];
+    return 0;
+}
 
 typedef struct {
     unsigned char *p;
@@ -45,9 +81,10 @@ static void put_str(Buf *b, const char *s)
     }
 }
 
-static void write_state(const GearInstance *inst, Buf *b)
+static void write_state(const GearInstance *inst, const double *solver, size_t n, Buf *b)
 {
     int i;
+    size_t k;
     const GearSystem *g = inst->sys;
     put_u64(b, STATE_MAGIC);
     put_u64(b, STATE_VERSION);
@@ -66,10 +103,11 @@ static void write_state(const GearInstance *inst, Buf *b)
             put_str(b, inst->strings[i]);
     put_str(b, inst->error);
     if (g) {
-        for (i = 0; i < g->N; i++)
-            put_f64(b, g->s[i]);
-        put_f64(b, g->theta_r);
-        put_f64(b, g->omega_r);
+        put_u64(b, (uint64_t)g->stepped);
+        for (i = 0; i < 3; i++)
+            put_f64(b, g->torque[i]);
+        for (k = 0; k < n; k++)
+            put_f64(b, solver[k]);
         for (i = 0; i < GEAR_N_OUTPUTS; i++)
             put_f64(b, g->outputs[i]);
     }
@@ -78,15 +116,23 @@ static void write_state(const GearInstance *inst, Buf *b)
 GearStatus gear_state_save(GearInstance *inst, unsigned char **blob, size_t *size)
 {
     Buf b = {NULL, 0, 0};
-    write_state(inst, &b);
+    double *solver = NULL;
+    size_t n = 0;
+    if (inst->sys && !(solver = solver_state(inst->sys, &n))) {
+        gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+        return GEAR_ERROR;
+    }
+    write_state(inst, solver, n, &b);
     b.size = b.pos;
     b.p = (unsigned char *)malloc(b.size);
     if (!b.p) {
+        free(solver);
         gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
         return GEAR_ERROR;
     }
     b.pos = 0;
-    write_state(inst, &b);
+    write_state(inst, solver, n, &b);
+    free(solver);
     *blob = b.p;
     *size = b.size;
     return GEAR_OK;
@@ -139,9 +185,10 @@ static char *get_str(Reader *r, int *present)
 GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t size)
 {
     Reader r = {NULL, 0, 0, 0};
-    double values[GEAR_NVARS], start_time, t_comm, theta_r = 0.0, omega_r = 0.0, outputs[GEAR_N_OUTPUTS];
+    double values[GEAR_NVARS], start_time, t_comm, outputs[GEAR_N_OUTPUTS], torque[3];
     char *strings[GEAR_NVARS] = {0}, *error;
-    uint64_t mode, t_free, has_sys, ne;
+    uint64_t mode, t_free, has_sys, ne, stepped = 0;
+    GearSystem *target = NULL;
     GearSystem *sys = NULL;
     double *s = NULL;
     int i, present;
@@ -207,23 +254,27 @@ GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t
             r.bad = 1;
         }
         if (!r.bad) {
-            size_t N = (size_t)ne + 5;
-            s = (double *)malloc(sizeof(double) * N);
+            size_t n, k;
+            target = sys ? sys : inst->sys;
+            stepped = get_u64(&r);
+            for (i = 0; i < 3; i++)
+                torque[i] = get_f64(&r);
+            n = solver_size(target);
+            s = (double *)malloc(sizeof(double) * n);
             if (!s) {
                 why = "out of memory";
                 r.bad = 1;
             } else {
-                size_t k;
-                for (k = 0; k < N; k++)
+                for (k = 0; k < n; k++)
                     s[k] = get_f64(&r);
-                theta_r = get_f64(&r);
-                omega_r = get_f64(&r);
                 for (i = 0; i < GEAR_N_OUTPUTS; i++)
                     outputs[i] = get_f64(&r);
             }
         }
     }
-    if (!r.bad && r.pos != r.size)
+    if (!r.bad && (r.pos != r.size || stepped > 1))
+        r.bad = 1;
+    if (!r.bad && has_sys && load_solver_state(target, s) != 0)   /* checks before it changes anything */
         r.bad = 1;
     if (r.bad) {
         gear_system_free(sys);
@@ -240,9 +291,8 @@ GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t
             gear_system_free(inst->sys);
             inst->sys = sys;
         }
-        memcpy(inst->sys->s, s, sizeof(double) * ((size_t)ne + 5));
-        inst->sys->theta_r = theta_r;
-        inst->sys->omega_r = omega_r;
+        inst->sys->stepped = (int)stepped;
+        memcpy(inst->sys->torque, torque, sizeof torque);
         memcpy(inst->sys->outputs, outputs, sizeof outputs);
         free(s);
     } else {
