@@ -59,7 +59,7 @@ CASES = {                   # name: (stepper, mesh parameters)
     "STE": ("memory", dict(ste_amplitude_1=1e-6)),
 }
 LINEAR = "linear mesh, MemoryStepper"
-SIZES = {"smoke": (2, 600), "quick": (6, 2000), "full": (10, 10000)}   # rounds, steps per block
+SIZES = {"smoke": (4, 300, 2), "quick": (60, 200, 10), "full": (100, 1000, 10)}   # rounds, steps per block, blocks per window
 WARM_STEPS = (1, 10, 100)
 CONTACT_EVERY = 20          # steps between samples of contact_1 (outside the timed part)
 
@@ -161,67 +161,86 @@ def step_costs(run, skip):
     return out
 
 
-def warmup(run):
-    """Construction, the first steps, expm calls in them, the step after which no expm came."""
+def windows(blocks, per_window, instrumentation_us):
+    """Consecutive blocks merged into windows of `per_window` blocks: steps, µs/step (CPU), events, expm calls."""
+    out = []
+    for i in range(0, len(blocks), per_window):
+        part = blocks[i:i + per_window]
+        steps = sum(b["steps"] for b in part)
+        out.append({"steps": steps, "us_per_step": sum(b["cpu_s"] for b in part) / steps * 1e6 - instrumentation_us,
+                    "events": sum(b["events"] for b in part), "expm_calls": sum(b["expm_calls"] for b in part)})
+    return out
+
+
+def warmup(run, first_steps):
+    """Construction, the first steps, expm calls in them and after the first window, the step of the last expm."""
     t, ex = np.array(run.times) * 1e6, np.array(run.expms)
     first = {str(n): {"us": float(t[:n].sum()), "expm_calls": int(ex[:n].sum())} for n in WARM_STEPS if n <= t.size}
     with_expm = np.flatnonzero(ex)
     return {"setup_ms": run.setup_s * 1e3, "first_steps": first,
             "last_expm_step": int(with_expm[-1]) + 1 if with_expm.size else 0,
-            "expm_calls": int(ex.sum()), "expm_calls_after_first_block": int(ex[run.blocks[0]["steps"]:].sum()),
+            "expm_calls": int(ex.sum()), "expm_calls_after_first_window": int(ex[first_steps:].sum()),
             "expm_s": float(sum(b["expm_s"] for b in run.blocks))}
 
 
-def flatness(blocks, linear_blocks):
-    """Blocks 2.. (steady): spread of µs/step, and the trend of the ratio to the linear mesh over the run
-    (least-squares slope, relative change from the first to the last steady block)."""
-    us = np.array([b["us_per_step"] for b in blocks[1:]])
-    ratio = us / np.array([b["us_per_step"] for b in linear_blocks[1:]])
-    out = {"max_over_min": float(us.max() / us.min()), "last_over_first": float(us[-1] / us[0])}
+def flatness(wins, linear_wins):
+    """Windows 2.. (steady): spread of µs/step and of the ratio to the linear mesh, and the trend of the ratio
+    over the run (least-squares line: its change from the first to the last steady window, relative)."""
+    us = np.array([w["us_per_step"] for w in wins[1:]])
+    ratio = us / np.array([w["us_per_step"] for w in linear_wins[1:]])
+    out = {"max_over_min": float(us.max() / us.min()), "ratio_max_over_min": float(ratio.max() / ratio.min())}
     if ratio.size > 1:
         slope = np.polyfit(np.arange(ratio.size), ratio, 1)[0]
         out["ratio_trend_over_run"] = float(slope * (ratio.size - 1) / ratio.mean())
     return out
 
 
-def summarise(runs, instrumentation_us):
-    """Per case; a block's µs/step is its CPU time per step less the instrumentation's."""
+def summarise(runs, instrumentation_us, per_window):
+    """Per case. A block's µs/step is its CPU time per step less the instrumentation's; the steady part
+    is everything after the first window (which holds the warm-up). µs/step and × linear: medians over
+    the steady windows (each holds whole load periods, so its events and expm calls are a fair share;
+    a median over short blocks would hide them)."""
     for run in runs.values():
         for b in run.blocks:
             b["us_per_step"] = b["cpu_us_per_step"] - instrumentation_us
     linear = runs[LINEAR]
+    linear_wins = windows(linear.blocks, per_window, instrumentation_us)
     out = {}
     for name, run in runs.items():
         if name == "instrumentation":
             continue
-        blocks, steady = run.blocks, run.blocks[1:]
-        ratios = [b["us_per_step"] / lb["us_per_step"] for b, lb in zip(steady, linear.blocks[1:])]
-        steps = sum(b["steps"] for b in steady)
+        steady = run.blocks[per_window:]
+        wins = [{**w, "ratio_to_linear": w["us_per_step"] / lw["us_per_step"]}
+                for w, lw in zip(windows(run.blocks, per_window, instrumentation_us), linear_wins)]
         st = run.st
         out[name] = {
             "parameters": CASES[name][1], "stepper": type(st).__name__,
-            "us_per_step": statistics.median(b["us_per_step"] for b in steady),
-            "ratio_to_linear": statistics.median(ratios),
-            "first_block_us_per_step": blocks[0]["us_per_step"],
-            "events_per_1000_steps": 1000.0 * sum(b["events"] for b in steady) / steps,
-            "step_costs": step_costs(run, blocks[0]["steps"]),
-            "warmup": warmup(run),
-            "flatness": flatness(blocks, linear.blocks),
+            "us_per_step": statistics.median(w["us_per_step"] for w in wins[1:]),
+            "ratio_to_linear": statistics.median(w["ratio_to_linear"] for w in wins[1:]),
+            "first_window_us_per_step": wins[0]["us_per_step"],
+            "events_per_1000_steps": 1000.0 * sum(b["events"] for b in steady) / sum(b["steps"] for b in steady),
+            "step_costs": step_costs(run, wins[0]["steps"]),
+            "warmup": warmup(run, wins[0]["steps"]),
+            "flatness": flatness(wins, linear_wins),
+            "windows": wins,
             "contact_1_samples": {str(k): v for k, v in sorted(run.contacts.items())},
             "cached_propagators": len(getattr(st, "_maps", getattr(st, "_expm_cache", {}))),
             "cache_size": getattr(type(st), "_CACHE_SIZE", None),
-            "blocks": blocks,
+            "blocks": run.blocks,
         }
     return out
 
 
-def markdown(summary, instrumentation_us, steps_per_block, rounds):
-    """Two tables: the steady cost per step, and the warm-up."""
-    lines = [f"h = {H:g} s; {rounds} rounds of {steps_per_block} steps per case, interleaved; µs/step = CPU time "
-             f"(thread) per step of the rounds 2–{rounds}, less the instrumentation ({instrumentation_us:.2f} µs); "
-             "step costs: medians of the single steps (wall clock) without an expm.", "",
+def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
+    """Three tables: the steady cost per step, the warm-up, µs/step per window over the run."""
+    window = steps_per_block * per_window
+    lines = [f"h = {H:g} s; {rounds} rounds of {steps_per_block} steps per case, interleaved; windows of {window} "
+             f"steps; µs/step = CPU time (thread) per step of a window, less the instrumentation "
+             f"({instrumentation_us:.2f} µs), median over the windows after the first; × linear = median of the "
+             "windows' ratios; step costs: "
+             "medians of the single steps (wall clock) without an expm, after the first window.", "",
              "| case | µs/step | × linear | events / 1000 steps | step without event (µs) | step with event (µs) "
-             "| per event (µs) | steady blocks max/min | trend over the run |",
+             "| per event (µs) | steady windows: µs/step max/min, × linear max/min | trend of × linear over the run |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
         c, f = s["step_costs"], s["flatness"]
@@ -229,18 +248,24 @@ def markdown(summary, instrumentation_us, steps_per_block, rounds):
         lines.append("| " + " | ".join([
             name, f"{s['us_per_step']:.1f}", f"{s['ratio_to_linear']:.2f}", f"{s['events_per_1000_steps']:.1f}",
             med["without_event_us"], med["with_event_us"], f"{c['per_event_us']:.0f}" if "per_event_us" in c else "–",
-            f"{f['max_over_min']:.2f}", f"{f['ratio_trend_over_run']:+.1%}" if "ratio_trend_over_run" in f else "–"]) + " |")
-    lines += ["", "| case | set-up (ms) | first step (ms) | first 100 steps (ms) | first block µs/step | expm calls "
-              "(after the first block) | time in expm (ms) | last new expm at step | propagators cached / cache size |",
+            f"{f['max_over_min']:.2f}, {f['ratio_max_over_min']:.2f}",
+            f"{f['ratio_trend_over_run']:+.1%}" if "ratio_trend_over_run" in f else "–"]) + " |")
+    lines += ["", f"| case | set-up (ms) | first step (ms) | first 100 steps (ms) | first window µs/step | expm calls "
+              "(after the first window) | time in expm (ms) | last expm at step | propagators cached / cache size |",
               "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
         w = s["warmup"]
         first = w["first_steps"]
         lines.append("| " + " | ".join([
             name, f"{w['setup_ms']:.1f}", f"{first['1']['us'] / 1e3:.1f}",
-            f"{first['100']['us'] / 1e3:.1f}" if "100" in first else "–", f"{s['first_block_us_per_step']:.1f}",
-            f"{w['expm_calls']} ({w['expm_calls_after_first_block']})", f"{w['expm_s'] * 1e3:.0f}",
+            f"{first['100']['us'] / 1e3:.1f}" if "100" in first else "–", f"{s['first_window_us_per_step']:.1f}",
+            f"{w['expm_calls']} ({w['expm_calls_after_first_window']})", f"{w['expm_s'] * 1e3:.0f}",
             f"{w['last_expm_step']}", f"{s['cached_propagators']} / {s['cache_size']}"]) + " |")
+    count = len(next(iter(summary.values()))["windows"])
+    lines += ["", "| µs/step in window (of " + f"{window} steps) | " + " | ".join(str(i + 1) for i in range(count)) + " |",
+              "|---|" + "---:|" * count]
+    for name, s in summary.items():
+        lines.append(f"| {name} | " + " | ".join(f"{w['us_per_step']:.1f}" for w in s["windows"]) + " |")
     return "\n".join(lines)
 
 
@@ -252,10 +277,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
-    rounds, n = SIZES[mode]
+    rounds, n, per_window = SIZES[mode]
     t_start = time.perf_counter()
     results = {"mode": mode, "machine": machine_info(), "h": H, "omega_in": OMEGA_IN, "load_N_m": LOAD,
-               "load_frequency_Hz": LOAD_FREQUENCY, "rounds": rounds, "steps_per_block": n}
+               "load_frequency_Hz": LOAD_FREQUENCY, "rounds": rounds, "steps_per_block": n,
+               "blocks_per_window": per_window}
     log(f"bench_mesh ({mode}): {len(CASES)} cases, {rounds} rounds of {n} steps, interleaved ...")
     meter = ExpmMeter()
     scipy.linalg.expm = meter          # the library calls scipy.linalg.expm through the module
@@ -266,12 +292,13 @@ def main(argv=None) -> int:
     for r in range(rounds):
         for run in runs.values():
             run.block(tau, n)
-        log(f"  round {r + 1}/{rounds}: " + ", ".join(f"{k} {v.blocks[-1]['cpu_us_per_step']:.1f}" for k, v in runs.items())
-            + " µs/step")
+        if (r + 1) % per_window == 0:
+            log(f"  round {r + 1}/{rounds}: " + ", ".join(f"{k} {v.blocks[-1]['cpu_us_per_step']:.1f}"
+                                                          for k, v in runs.items()) + " µs/step (CPU)")
     inst = statistics.median(b["cpu_us_per_step"] for b in runs["instrumentation"].blocks)
     results["instrumentation_us_per_step"] = inst
-    results["cases"] = summarise(runs, inst)
-    results["table"] = markdown(results["cases"], inst, n, rounds)
+    results["cases"] = summarise(runs, inst, per_window)
+    results["table"] = markdown(results["cases"], inst, rounds, n, per_window)
     log(results["table"])
     return finish("bench_mesh", "mesh", mode, results, args.out, t_start)
 

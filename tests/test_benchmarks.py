@@ -67,7 +67,7 @@ def test_bench_mesh_smoke(tmp_path):
     """bench_mesh.py runs every case and records the table's quantities (smoke timings mean nothing).
 
     The stiffness wave alone changes level twice per mesh cycle and nothing else: its located events
-    must match the roll advance z_1·ω_in·t/(2π) of the steady run (±1 for the ends of the block)."""
+    must match the roll advance z_1·ω_in·t/(2π) of the steady part (±1 for its ends)."""
     out = run("bench_mesh.py", "--smoke", "--out", tmp_path)
     data = json.loads((tmp_path / "mesh_smoke.json").read_text())
     cases = data["cases"]
@@ -81,7 +81,7 @@ def test_bench_mesh_smoke(tmp_path):
         assert cases[name]["events_per_1000_steps"] == 0 and cases[name]["warmup"]["expm_calls"] == 1, name
     assert set(cases["backlash"]["contact_1_samples"]) == {"-1", "0", "1"}      # the reversing load opens the mesh
     assert set(cases["linear mesh, ContactStepper"]["contact_1_samples"]) == {"-1", "1"}
-    steps = data["steps_per_block"] * (data["rounds"] - 1)
+    steps = data["steps_per_block"] * (data["rounds"] - data["blocks_per_window"])    # after the first window
     cycles = 51 * data["omega_in"] * steps * data["h"] / (2 * math.pi)          # z_1 = 51 (Table 1)
     events = cases["stiffness wave"]["events_per_1000_steps"] * steps / 1000
     assert abs(events - 2 * cycles) <= 1.0 + 1e-9, (events, 2 * cycles)
