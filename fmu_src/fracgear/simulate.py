@@ -6,21 +6,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE
 from .steppers import TOLERANCE, make_stepper
 from .train import GearTrain
 
 
 @dataclass
 class Result:
-    """Outputs on the time grid, t = 0 included. Units: s, rad, rad/s, m, N."""
+    """Outputs on the time grid, t = 0 included. Units: s, rad, rad/s, m, N, Hz, 1."""
 
     time: np.ndarray    # (N,)
     theta: np.ndarray   # (N, 3): θ_in, θ_mid, θ_out
     omega: np.ndarray   # (N, 3): ω_in, ω_mid, ω_out
     delta: np.ndarray   # (N, 2): mesh deflections δ_1, δ_2 along the line of action
-    force: np.ndarray   # (N, 2): tooth forces F_i = c_i δ_i + cα_i D^α_i δ_i
+    force: np.ndarray   # (N, 2): tooth forces F_i (linear mesh: c_i δ_i + cα_i D^α_i δ_i)
     torque: np.ndarray  # (N, 3): torques applied over [t_k, t_k+1) (last row repeats)
     solver: str
+    # the mesh outputs of `Stepper.mesh_outputs` (the FMUs' contact_i, mesh_frequency_i, dynamic_factor_i)
+    contact: np.ndarray         # (N, 2) int: 1 front flanks in contact, 0 separated, −1 back flanks
+    mesh_frequency: np.ndarray  # (N, 2): z_1|ω_in|/2π, z_3|ω_mid|/2π (Hz)
+    dynamic_factor: np.ndarray  # (N, 2): F_i / F_static,i of the torques of the step just taken (row 0: of torque[0])
 
 
 def _torque_samples(name, value, time):
@@ -53,22 +58,31 @@ def step_count(t_end: float, step: float) -> int:
 
 
 def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.0, tau_out=0.0,
-             solver: str = "memory", *, tolerance: float = TOLERANCE.default, theta0=(0.0, 0.0, 0.0),
+             solver: str = "memory", *, tolerance: float = TOLERANCE.default,
+             event_tolerance: float = EVENT_TOLERANCE.default,
+             steps_per_mesh_cycle: int = STEPS_PER_MESH_CYCLE.default, theta0=(0.0, 0.0, 0.0),
              omega0=(0.0, 0.0, 0.0), quasi_static: bool = False, progress: bool = False) -> Result:
     """Simulate the train from t = 0 to t_end with output and torque-hold step `step`.
 
     Torques (N·m) may be constants, callables of t, or arrays on the output grid; the value at
     t_k is held over [t_k, t_k + step). quasi_static starts in the quasi-static state of the
-    torques at t = 0. progress shows a tqdm progress bar.
+    torques at t = 0. event_tolerance (s) and steps_per_mesh_cycle set the memory solver for a
+    nonlinear mesh (`contact.ContactStepper`); they are checked for every train, so that a bad
+    value is refused before it matters. progress shows a tqdm progress bar.
     """
+    event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
+    steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
     n = step_count(t_end, step)
     time = np.arange(n + 1) * float(step)
     torque = np.column_stack([_torque_samples(k, v, time)
                               for k, v in (("tau_in", tau_in), ("tau_mid", tau_mid), ("tau_out", tau_out))])
-    stepper = make_stepper(train, solver, tolerance=tolerance, theta0=theta0, omega0=omega0,
+    stepper = make_stepper(train, solver, tolerance=tolerance, event_tolerance=event_tolerance,
+                           steps_per_mesh_cycle=steps_per_mesh_cycle, theta0=theta0, omega0=omega0,
                            quasi_static_tau=torque[0] if quasi_static else None)
     out = np.empty((n + 1, 10))
+    mesh = np.empty((n + 1, 6))
     out[0] = stepper.outputs
+    mesh[0] = stepper.mesh_outputs(torque[0])
     steps = range(1, n + 1)
     if progress:
         from tqdm import tqdm
@@ -76,4 +90,6 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     for k in steps:
         stepper.step(step, torque[k - 1])
         out[k] = stepper.outputs
-    return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver)
+        mesh[k] = stepper.mesh_outputs()
+    return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver,
+                  mesh[:, 0:2].astype(int), mesh[:, 2:4], mesh[:, 4:6])
