@@ -91,7 +91,8 @@ class ContactStepper(MemoryStepper):
                            bool(self.two_sided[i] or g0[i] != 0), m.level(x[i]))
                           for i, m in enumerate(self.excitations))
         self.events = 0                # mesh events located so far (diagnostics)
-        self._write_outputs(train.stiffnesses * g0)
+        self._write_outputs([m.factors[level] * c * g if transmits else 0.0 for m, c, g, (_, transmits, level)
+                             in zip(self.excitations, train.stiffnesses, g0, self.mode)])
 
     # --- the system ------------------------------------------------------------------------
     def _build_rows(self):
@@ -307,5 +308,5 @@ class ContactStepper(MemoryStepper):
         v = [int(x) for x in m["mode"]]
         self.mode = tuple((v[3 * i], bool(v[3 * i + 1]), v[3 * i + 2]) for i in range(2))
         self.events = int(m["events"])
-        self._huge_state = True         # unknown magnitude: the next step checks it
+        self._huge_state = not np.abs(self.y).max() < _HUGE
 
