@@ -37,7 +37,7 @@ from typing import Callable, Mapping, Optional, Sequence
 import numpy as np
 
 from .simulate import Result, simulate, step_count
-from .steppers import OUTPUT_NAMES
+from .steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES
 from .train import PARAMETER_BY_NAME, GearTrain
 
 TORQUE_NAMES = ("tau_in", "tau_mid", "tau_out")
@@ -205,14 +205,19 @@ def _simulate_fmu(path: str, train: GearTrain, gear: Sequence[str], tau, t_end, 
     unzipdir, md = _FMU_CACHE[key]
     start = {name: getattr(train, name) for name in gear}
     start.update(solver=solver, **dict(zip(TORQUE_NAMES, tau)))
+    names = OUTPUT_NAMES + MESH_OUTPUT_NAMES
+    missing = [name for name in names if name not in {v.name for v in md.modelVariables}]
+    if missing:
+        raise ValueError(f"{path} has no output(s) {', '.join(missing)}: not a GearTransmission FMU of this version")
     out = simulate_fmu(unzipdir, validate=False, model_description=md, start_time=0.0, stop_time=t_end,
-                       output_interval=step, start_values=start, output=list(OUTPUT_NAMES))
+                       output_interval=step, start_values=start, output=list(names))
     n = step_count(t_end, step) + 1
     if len(out) != n:
         raise RuntimeError(f"{path}: fmpy returned {len(out)} output rows, expected {n}")
-    y = np.column_stack([out[name] for name in OUTPUT_NAMES])
+    y = np.column_stack([out[name] for name in names])
     return Result(out["time"], y[:, 0:3], y[:, 3:6], y[:, 6:8], y[:, 8:10],
-                  np.tile(np.asarray(tau, dtype=float), (n, 1)), solver)
+                  np.tile(np.asarray(tau, dtype=float), (n, 1)), solver,
+                  y[:, 10:12].astype(int), y[:, 12:14], y[:, 14:16])
 
 
 _ONE_BLAS_THREAD = []
