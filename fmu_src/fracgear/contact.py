@@ -51,7 +51,8 @@ class ContactStepper(MemoryStepper):
     step size), with the 9-digit rounding rule of `MemoryStepper._propagator`.
     """
 
-    _CACHE_SIZE = 64
+    _CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
+    _LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
 
     def __init__(self, train, *, tolerance=TOLERANCE.default, event_tolerance=EVENT_TOLERANCE.default,
                  steps_per_mesh_cycle=STEPS_PER_MESH_CYCLE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
@@ -83,8 +84,11 @@ class ContactStepper(MemoryStepper):
         self._tau = None
         self._huge_load = self._huge_state = False   # magnitudes that can overflow (MemoryStepper._advance)
         self.has_ste = any(m.has_ste for m in self.excitations)
-        self._maps = OrderedDict()     # (mode, level, rounded h) -> expm rows
+        self._excited = [m for m in self.excitations if m.varies or m.has_ste]   # roll-indexed excitation
+        self._maps = OrderedDict()     # (mode, rounded h) -> expm rows per level (None: not yet needed)
         self._props = OrderedDict()    # (mode, level, exact h) -> propagator rows
+        self._rows = {}                # mode -> force rows
+        self._ynew = np.empty_like(y)  # the state at the end of a piece (swapped with y when accepted)
         # the element is relaxed at t = 0: its force is the spring part c·g0, so the flank with g0 ≠ 0 transmits
         g0 = y[self.G0:self.G0 + 2]
         self.mode = tuple((1 if self.two_sided[i] or g0[i] > 0 else (-1 if g0[i] < 0 else 0),
@@ -131,11 +135,14 @@ class ContactStepper(MemoryStepper):
         self.Q = Q
 
     def _force_rows(self, mode):
-        """F = rows·y (2 × na) in `mode`."""
-        rows = np.zeros((2, self.na))
-        for i, (side, transmits, level) in enumerate(mode):
-            if transmits:
-                rows[i] = self.excitations[i].factors[level] * self.fel[i, 0 if side > 0 else 1]
+        """F = rows·y (2 × na) in `mode` (cached per mode)."""
+        rows = self._rows.get(mode)
+        if rows is None:
+            rows = np.zeros((2, self.na))
+            for i, (side, transmits, level) in enumerate(mode):
+                if transmits:
+                    rows[i] = self.excitations[i].factors[level] * self.fel[i, 0 if side > 0 else 1]
+            self._rows[mode] = rows
         return rows
 
     def _generator(self, mode):
@@ -156,24 +163,27 @@ class ContactStepper(MemoryStepper):
 
     def _propagator(self, mode, level, h):
         """Rows of y ↦ y(t + h/2^level) for e, off and off' in `mode` (cached, LRU)."""
-        k = (mode, level, h)
-        P = self._props.get(k)
-        if P is not None:
-            self._props.move_to_end(k)
-            return P
         key = float(f"{h:.9g}")
-        mk = (mode, level, key)
-        E = self._maps.get(mk)
-        if E is None:
-            A = self._generator(mode)
-            E = scipy.linalg.expm(A * math.ldexp(key, -level))[:self.nprop]
-            self._maps[mk] = E
-            if len(self._maps) > self._CACHE_SIZE:
+        if h != key:
+            k = (mode, level, h)
+            P = self._props.get(k)
+            if P is not None:
+                self._props.move_to_end(k)
+                return P
+        mk = (mode, key)
+        levels = self._maps.get(mk)
+        if levels is None:
+            levels = self._maps[mk] = [None] * (_MAX_LEVEL + 1)
+            if len(self._maps) > self._LADDERS:
                 self._maps.popitem(last=False)
         else:
             self._maps.move_to_end(mk)
-        P = E if h == key else E + math.ldexp(h - key, -level) * (E @ self._generator(mode))
-        self._props[k] = P
+        E = levels[level]
+        if E is None:
+            E = levels[level] = scipy.linalg.expm(self._generator(mode) * math.ldexp(key, -level))[:self.nprop]
+        if h == key:
+            return E
+        P = self._props[k] = E + math.ldexp(h - key, -level) * (E @ self._generator(mode))
         if len(self._props) > self._CACHE_SIZE:
             self._props.popitem(last=False)
         return P
@@ -203,9 +213,7 @@ class ContactStepper(MemoryStepper):
     def _start_level(self, h):
         """Internal steps 2^level per step: a stiffness zone or 1/steps_per_mesh_cycle of a cycle at most."""
         level = 0
-        for m in self.excitations:
-            if not (m.varies or m.has_ste):
-                continue
+        for m in self._excited:
             limit = min(0.5 * m.zone(), 1.0 / self.steps_per_mesh_cycle)
             speed = abs(self.rigid_mode[m.shaft] * self.omega_r + self.W[m.shaft] @ self.y[2:4]) \
                 + abs(self.rigid_mode[m.shaft] * self.f) * h
@@ -256,14 +264,16 @@ class ContactStepper(MemoryStepper):
         if self.has_ste:
             self._aim_error(y, self.theta_r, dt)
         P = self._propagator(self.mode, level, h)
-        ynew = y.copy()
-        ynew[:self.nprop] = P @ y
+        ynew, n = self._ynew, self.nprop
+        np.dot(P, y, out=ynew[:n])
+        ynew[n:] = y[n:]
         theta_r = self.theta_r + dt * self.omega_r + 0.5 * dt * dt * self.f
         mode = self._classify(ynew, theta_r)
-        if mode == self.mode or level >= deepest or not np.isfinite(ynew[0]):
+        if mode == self.mode or level >= deepest or not math.isfinite(ynew[0]):
             if mode != self.mode:
                 self.events += 1
-            self.y, self.theta_r, self.omega_r, self.mode = ynew, theta_r, self.omega_r + dt * self.f, mode
+            self._ynew, self.y = y, ynew
+            self.theta_r, self.omega_r, self.mode = theta_r, self.omega_r + dt * self.f, mode
         else:
             self._piece(h, level + 1, deepest)
             self._piece(h, level + 1, deepest)
