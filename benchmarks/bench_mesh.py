@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Nonlinear mesh (issue 13): cost per step of the ContactStepper against the linear mesh, side by side.
 
-    python benchmarks/bench_mesh.py [--quick | --smoke] [--out DIR]
+    python benchmarks/bench_mesh.py [--quick | --smoke] [--native-fmu PATH | --no-native] [--out DIR]
 
 Table 1 at the default tolerance (1e-6), h = 1e-5 s, started at a steady speed (ω_in = 100 rad/s
 along the rigid mode: mesh frequencies 812 Hz and 214 Hz) under a reversing balanced load
@@ -16,29 +16,40 @@ for every case (parameters of mesh 1; mesh 2 stays the linear mesh):
 - backlash_1 = 20e-6 m and stiffness_ratio_1 = 1.5;
 - ste_amplitude_1 = 1e-6 m (static transmission error, no events).
 
-All steppers live in one process and run in rounds: each round gives every case one block of
-steps (interleaved, so that a change in machine load hits all of them), the first block includes
-the warm-up (first propagators). Every step is timed on its own (perf_counter), with the located
-events (`stepper.events`) and the matrix exponentials it computed (scipy.linalg.expm is wrapped by
-a counter here; the library is not changed). A do-nothing stepper in the same loop gives the cost
-of the instrumentation. Reported per case: µs per step (block time / steps, median over the steady
-rounds), the ratio to the linear mesh in the same round, events per 1000 steps, the cost of a step
-with and without an event (steps without an expm), the warm-up (construction, first steps, expm
-calls, the step of the last new expm), and each block's µs per step (flat over the history?).
+All steppers live in one process and run in rounds: each round gives every case one short block
+of steps (interleaved, so that a change in machine load hits all of them); windows of consecutive
+blocks (1e4 steps in the full run, whole load periods) show whether the cost stays flat over the
+history, the first window holds the warm-up. A block's cost is its CPU time (thread_time: time
+the process was descheduled by other jobs does not count) less that of a do-nothing stepper in
+the same loop (the instrumentation); every step is also timed on its own (perf_counter), with the
+located events (`stepper.events`) and the matrix exponentials it computed (scipy.linalg.expm is
+wrapped by a counter here; the library is not changed). Reported per case: µs per step and the
+ratio to the linear mesh (medians over the windows after the first), events per 1000 steps, the
+median step with and without an event (steps without an expm), the warm-up (construction, first
+steps, expm calls, the step of the last expm), and each window's µs per step.
 
-Results: benchmarks/results/mesh.json (mesh_quick.json, mesh_smoke.json; or --out DIR) and a
-Markdown table on stdout (docs/performance.md, "Nonlinear mesh").
+The native FMU (GearTransmissionNative, FMI 2.0; built here with fracgear.native_build unless
+--native-fmu is given) runs the same cases but the ContactStepper-on-the-linear-mesh one: under
+fmpy's FMU2Slave inside the same rounds (one step = setReal of the 3 torques + doStep + getReal
+of the 10 outputs, as in bench_native.py), and in the C host tests/native_host.c (`bench` mode:
+a constant balanced load of T with the input torque toggling by 1 N·m every step, each case in
+its own process, the cases alternating).
+
+Results: benchmarks/results/mesh.json (mesh_quick.json, mesh_smoke.json; or --out DIR) and
+Markdown tables on stdout (docs/performance.md, "Nonlinear mesh").
 """
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import _common  # noqa: F401  (sets BLAS threads)
-from _common import finish, log, machine_info
+from _common import ROOT, finish, log, machine_info
 
 import numpy as np
 import scipy.linalg
@@ -59,6 +70,9 @@ CASES = {                   # name: (stepper, mesh parameters)
     "STE": ("memory", dict(ste_amplitude_1=1e-6)),
 }
 LINEAR = "linear mesh, MemoryStepper"
+NATIVE_LINEAR = f"native, {LINEAR}"
+C_HOST_STEPS = {"smoke": 2000, "quick": 20000, "full": 100000}
+C_HOST_REPEATS = {"smoke": 1, "quick": 2, "full": 3}
 SIZES = {"smoke": (4, 300, 2), "quick": (60, 200, 10), "full": (100, 1000, 10)}   # rounds, steps per block, blocks per window
 WARM_STEPS = (1, 10, 100)
 CONTACT_EVERY = 20          # steps between samples of contact_1 (outside the timed part)
@@ -106,11 +120,88 @@ def build(kind, params):
     return st, time.perf_counter() - t0
 
 
+class FmuStepper:
+    """The native FMU (FMI 2.0) under fmpy's FMU2Slave, with the calls the rounds make: one step is
+    setReal(3 torques) + doStep + getReal(10 outputs), as in bench_native.py."""
+
+    def __init__(self, fmu, params):
+        from fmpy.fmi2 import FMU2Slave
+        md, folder = fmu["model"], fmu["dir"]
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.slave = s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                                   instanceName="gear")
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        values = native_parameters(params)
+        s.setReal([vr[k] for k in values], list(values.values()))
+        s.exitInitializationMode()
+        self.inputs = [vr[k] for k in ("tau_in", "tau_mid", "tau_out")]
+        self.outputs = list(range(vr["theta_in"], vr["theta_in"] + 10))
+        self.contacts = [vr["contact_1"], vr["contact_2"]]
+        self.t = 0.0
+
+    def step(self, h, tau):
+        self.slave.setReal(self.inputs, tau.tolist())
+        self.slave.doStep(self.t, h)
+        self.slave.getReal(self.outputs)
+        self.t += h
+
+    def contact_state(self):
+        return self.slave.getInteger(self.contacts)
+
+
+def native_parameters(params) -> dict:
+    """FMU parameter values of a case: its mesh parameters and the steady initial speeds (rad/s)."""
+    u0 = GearTrain().rigid_mode
+    return {**params, **{f"omega_{k}_0": float(OMEGA_IN * u) for k, u in zip(("in", "mid", "out"), u0)}}
+
+
+def native_setup(tmp, fmu_path):
+    """The native FMU (built here with fracgear.native_build unless given), unzipped, and the C host
+    (tests/native_host.c) compiled with cc -O2."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    from fracgear import native_build
+    if fmu_path is None:
+        fmu_path = native_build.build_native(tmp / "native", cross=False, log=lambda *a: None)[0]
+    folder = tmp / "unzipped"
+    with zipfile.ZipFile(fmu_path) as z:
+        z.extractall(folder)
+    md = read_model_description(str(folder))
+    host = tmp / "native_host"
+    proc = subprocess.run(["cc", "-std=c99", "-O2", "-isystem", str(native_build.fmi_headers()),
+                           str(ROOT / "tests" / "native_host.c"), "-ldl", "-pthread", "-o", str(host)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"cc tests/native_host.c failed:\n{proc.stderr}")
+    lib = folder / "binaries" / native_build.HOST.fmi2 / (md.coSimulation.modelIdentifier + native_build.HOST.suffix)
+    return {"fmu": str(fmu_path), "dir": str(folder), "model": md, "host": str(host), "lib": str(lib)}
+
+
+def c_host(native, params, steps) -> float:
+    """µs per set + doStep + get of the native FMU in the C host (`bench` mode: constant balanced load
+    of LOAD N·m, the input torque toggling by 1 N·m every step), at the steady initial speed."""
+    md = native["model"]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    tau = (LOAD, 0.0, -LOAD * float(GearTrain().ratios[2]))
+    args = [native["host"], "bench", "2", native["lib"], md.guid, str(steps), repr(H), str(vr["tau_in"]),
+            str(vr["theta_in"]), *map(repr, tau), *(f"{vr[k]}={v!r}" for k, v in native_parameters(params).items())]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, env={})
+    line = next((x for x in proc.stdout.splitlines() if "ns per" in x), None)
+    if line is None:
+        raise SystemExit(f"C host failed ({proc.returncode}) on {params}:\n{proc.stdout}{proc.stderr}")
+    return float(line.split()[0]) / 1e3
+
+
 class Run:
     """One case's stepper and its per-step records."""
 
-    def __init__(self, name, stepper, setup_s, meter):
-        self.name, self.st, self.setup_s, self.meter = name, stepper, setup_s, meter
+    def __init__(self, name, params, reference, stepper, setup_s, meter):
+        self.name, self.params, self.reference = name, params, reference   # reference: the run it is compared with
+        self.st, self.setup_s, self.meter = stepper, setup_s, meter
         self.k = 0
         self.times, self.events, self.expms = [], [], []   # per step: s, events located, expm calls
         self.blocks = []                                    # per block: wall s, steps, expm s
@@ -203,18 +294,17 @@ def summarise(runs, instrumentation_us, per_window):
     for run in runs.values():
         for b in run.blocks:
             b["us_per_step"] = b["cpu_us_per_step"] - instrumentation_us
-    linear = runs[LINEAR]
-    linear_wins = windows(linear.blocks, per_window, instrumentation_us)
     out = {}
     for name, run in runs.items():
-        if name == "instrumentation":
+        if run.reference is None:
             continue
+        linear_wins = windows(runs[run.reference].blocks, per_window, instrumentation_us)
         steady = run.blocks[per_window:]
         wins = [{**w, "ratio_to_linear": w["us_per_step"] / lw["us_per_step"]}
                 for w, lw in zip(windows(run.blocks, per_window, instrumentation_us), linear_wins)]
         st = run.st
         out[name] = {
-            "parameters": CASES[name][1], "stepper": type(st).__name__,
+            "parameters": run.params, "stepper": type(st).__name__, "compared_with": run.reference,
             "us_per_step": statistics.median(w["us_per_step"] for w in wins[1:]),
             "ratio_to_linear": statistics.median(w["ratio_to_linear"] for w in wins[1:]),
             "first_window_us_per_step": wins[0]["us_per_step"],
@@ -224,8 +314,6 @@ def summarise(runs, instrumentation_us, per_window):
             "flatness": flatness(wins, linear_wins),
             "windows": wins,
             "contact_1_samples": {str(k): v for k, v in sorted(run.contacts.items())},
-            "cached_propagators": len(getattr(st, "_maps", getattr(st, "_expm_cache", {}))),
-            "cache_size": getattr(type(st), "_CACHE_SIZE", None),
             "blocks": run.blocks,
         }
     return out
@@ -251,8 +339,8 @@ def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
             f"{f['max_over_min']:.2f}, {f['ratio_max_over_min']:.2f}",
             f"{f['ratio_trend_over_run']:+.1%}" if "ratio_trend_over_run" in f else "–"]) + " |")
     lines += ["", f"| case | set-up (ms) | first step (ms) | first 100 steps (ms) | first window µs/step | expm calls "
-              "(after the first window) | time in expm (ms) | last expm at step | propagators cached / cache size |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "(after the first window) | time in expm (ms) | last expm at step |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
         w = s["warmup"]
         first = w["first_steps"]
@@ -260,12 +348,30 @@ def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
             name, f"{w['setup_ms']:.1f}", f"{first['1']['us'] / 1e3:.1f}",
             f"{first['100']['us'] / 1e3:.1f}" if "100" in first else "–", f"{s['first_window_us_per_step']:.1f}",
             f"{w['expm_calls']} ({w['expm_calls_after_first_window']})", f"{w['expm_s'] * 1e3:.0f}",
-            f"{w['last_expm_step']}", f"{s['cached_propagators']} / {s['cache_size']}"]) + " |")
+            f"{w['last_expm_step']}"]) + " |")
     count = len(next(iter(summary.values()))["windows"])
     lines += ["", "| µs/step in window (of " + f"{window} steps) | " + " | ".join(str(i + 1) for i in range(count)) + " |",
               "|---|" + "---:|" * count]
     for name, s in summary.items():
         lines.append(f"| {name} | " + " | ".join(f"{w['us_per_step']:.1f}" for w in s["windows"]) + " |")
+    return "\n".join(lines)
+
+
+def native_markdown(native, library):
+    """The native FMU's table: under fmpy in the rounds (reversing load), in the C host (constant load)."""
+    lin = native[LINEAR]
+    label = {LINEAR: "linear mesh (the linear path)"}
+    lines = ["| case | native under fmpy: µs/step | × native linear | library µs/step (same rounds) | library / native "
+             "| first step (ms) | first 100 steps (ms) | C host, constant load: µs/step | × native linear |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, s in native.items():
+        first = s["warmup"]["first_steps"]
+        lines.append("| " + " | ".join([
+            label.get(name, name), f"{s['us_per_step']:.1f}", f"{s['ratio_to_linear']:.2f}",
+            f"{library[name]['us_per_step']:.1f}",
+            f"{library[name]['us_per_step'] / s['us_per_step']:.2f}", f"{first['1']['us'] / 1e3:.2f}",
+            f"{first['100']['us'] / 1e3:.1f}" if "100" in first else "–", f"{s['c_host_us_per_step']:.2f}",
+            f"{s['c_host_us_per_step'] / lin['c_host_us_per_step']:.2f}"]) + " |")
     return "\n".join(lines)
 
 
@@ -275,20 +381,32 @@ def main(argv=None) -> int:
     g.add_argument("--quick", action="store_true")
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
+    ap.add_argument("--native-fmu", type=Path, help="GearTransmissionNative.fmu to measure (default: built here)")
+    ap.add_argument("--no-native", action="store_true", help="the library only")
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     rounds, n, per_window = SIZES[mode]
     t_start = time.perf_counter()
     results = {"mode": mode, "machine": machine_info(), "h": H, "omega_in": OMEGA_IN, "load_N_m": LOAD,
                "load_frequency_Hz": LOAD_FREQUENCY, "rounds": rounds, "steps_per_block": n,
-               "blocks_per_window": per_window}
+               "blocks_per_window": per_window,
+               "library_changes": subprocess.run(["git", "status", "--porcelain", "fmu_src"], cwd=ROOT,
+                                                 capture_output=True, text=True).stdout.splitlines()}
     log(f"bench_mesh ({mode}): {len(CASES)} cases, {rounds} rounds of {n} steps, interleaved ...")
     meter = ExpmMeter()
     scipy.linalg.expm = meter          # the library calls scipy.linalg.expm through the module
     tau = load(rounds * n, GearTrain())
-    runs = {"instrumentation": Run("instrumentation", NullStepper(), 0.0, meter)}
+    runs = {"instrumentation": Run("instrumentation", {}, None, NullStepper(), 0.0, meter)}
     for name, (kind, params) in CASES.items():
-        runs[name] = Run(name, *build(kind, params), meter)
+        runs[name] = Run(name, params, LINEAR, *build(kind, params), meter)
+    tmp = tempfile.TemporaryDirectory(prefix="bench_mesh_")
+    native = None if args.no_native else native_setup(Path(tmp.name), args.native_fmu)
+    if native:
+        for name, (kind, params) in CASES.items():
+            if kind == "memory":
+                t0 = time.perf_counter()
+                st = FmuStepper(native, params)
+                runs[f"native, {name}"] = Run(name, params, NATIVE_LINEAR, st, time.perf_counter() - t0, meter)
     for r in range(rounds):
         for run in runs.values():
             run.block(tau, n)
@@ -297,9 +415,27 @@ def main(argv=None) -> int:
                                                           for k, v in runs.items()) + " µs/step (CPU)")
     inst = statistics.median(b["cpu_us_per_step"] for b in runs["instrumentation"].blocks)
     results["instrumentation_us_per_step"] = inst
-    results["cases"] = summarise(runs, inst, per_window)
+    summary = summarise(runs, inst, per_window)
+    results["cases"] = {k: v for k, v in summary.items() if not k.startswith("native, ")}
     results["table"] = markdown(results["cases"], inst, rounds, n, per_window)
     log(results["table"])
+    if native:
+        results["native"] = {"fmu": native["fmu"], "c_host_steps": C_HOST_STEPS[mode],
+                             "cases": {k[len("native, "):]: v for k, v in summary.items() if k.startswith("native, ")}}
+        log("C host (constant load) ...")
+        host = {name: [] for name in results["native"]["cases"]}
+        for _ in range(C_HOST_REPEATS[mode]):     # the cases alternate, each in its own process
+            for name, case in results["native"]["cases"].items():
+                host[name].append(c_host(native, case["parameters"], C_HOST_STEPS[mode]))
+        for name, case in results["native"]["cases"].items():
+            case["c_host_us_per_step"] = statistics.median(host[name])
+            case["c_host_runs_us"] = host[name]
+        results["native"]["table"] = native_markdown(results["native"]["cases"], results["cases"])
+        log(results["native"]["table"])
+    else:
+        results["native"] = None
+        log("native FMU: not measured (--no-native)")
+    tmp.cleanup()
     return finish("bench_mesh", "mesh", mode, results, args.out, t_start)
 
 

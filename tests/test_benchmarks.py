@@ -63,12 +63,13 @@ def test_bench_fmu_and_memory_smoke(tmp_path, fmu2):
     assert mem["cases"]["library"]["steps"] == 20000
 
 
-def test_bench_mesh_smoke(tmp_path):
-    """bench_mesh.py runs every case and records the table's quantities (smoke timings mean nothing).
+def test_bench_mesh_smoke(tmp_path, fmu_dir):
+    """bench_mesh.py runs every case, the library's and the native FMU's, and records the table's
+    quantities (smoke timings mean nothing).
 
     The stiffness wave alone changes level twice per mesh cycle and nothing else: its located events
     must match the roll advance z_1·ω_in·t/(2π) of the steady part (±1 for its ends)."""
-    out = run("bench_mesh.py", "--smoke", "--out", tmp_path)
+    out = run("bench_mesh.py", "--smoke", "--native-fmu", fmu_dir / "GearTransmissionNative.fmu", "--out", tmp_path)
     data = json.loads((tmp_path / "mesh_smoke.json").read_text())
     cases = data["cases"]
     assert list(cases) == ["linear mesh, MemoryStepper", "linear mesh, ContactStepper", "backlash", "stiffness wave",
@@ -86,3 +87,9 @@ def test_bench_mesh_smoke(tmp_path):
     events = cases["stiffness wave"]["events_per_1000_steps"] * steps / 1000
     assert abs(events - 2 * cycles) <= 1.0 + 1e-9, (events, 2 * cycles)
     assert "| backlash + stiffness wave |" in out
+    native = data["native"]["cases"]
+    assert list(native) == [n for n in cases if n != "linear mesh, ContactStepper"]
+    for name, case in native.items():
+        assert case["us_per_step"] > 0 and case["c_host_us_per_step"] > 0, name
+    assert set(native["backlash"]["contact_1_samples"]) == {"-1", "0", "1"}        # the native FMU opens it too
+    assert "| linear mesh (the linear path) |" in out
