@@ -7,31 +7,45 @@ from . import __version__
 
 
 # ------------------------------------------------------------------------------------------
-# gear-train parameters as options (generated from train.PARAMETERS, same names as the library)
+# gear-train parameters as options (generated from train.PARAMETERS and MESH_PARAMETERS, same
+# names as the library)
 # ------------------------------------------------------------------------------------------
-def add_train_options(parser):
-    """Add one option per GearTrain parameter (`--J_1`, `--c_alpha_1`, …; dashes also accepted)."""
-    from .train import PARAMETERS
+def add_train_options(parser, mesh_note: str = ""):
+    """Add one option per GearTrain parameter (`--J_1`, `--c_alpha_1`, …, `--backlash_1`, …;
+    dashes also accepted), the mesh-nonlinearity parameters in a group of their own titled with
+    `mesh_note` (what the command does with them)."""
+    from .train import MESH_PARAMETERS, PARAMETERS
 
-    group = parser.add_argument_group("gear-train parameters (defaults: Table 1 of the seed paper)")
-    for p in PARAMETERS:
-        flags = [f"--{p.name}"]
-        if "_" in p.name:
-            flags.append(f"--{p.name.replace('_', '-')}")
-        group.add_argument(*flags, dest=p.name, metavar="X", type=str, default=None,
-                           help=f"{p.description} [{p.unit}], default {p.default:g}, range {p.range_text()}")
-    return group
+    groups = (("gear-train parameters (defaults: Table 1 of the seed paper)", PARAMETERS),
+              ("mesh-nonlinearity parameters (defaults: the seed's linear mesh of constant stiffness, "
+               f"docs/model.md){mesh_note}", MESH_PARAMETERS))
+    for title, parameters in groups:
+        group = parser.add_argument_group(title)
+        for p in parameters:
+            flags = [f"--{p.name}"]
+            if "_" in p.name:
+                flags.append(f"--{p.name.replace('_', '-')}")
+            group.add_argument(*flags, dest=p.name, metavar="X", type=str, default=None,
+                               help=f"{p.description} [{p.unit}], default {p.default:g}, range {p.range_text()}")
 
 
 def train_from_args(parser, args):
     """GearTrain from the parsed options; invalid values end the program with the library's message."""
-    from .train import PARAMETERS, GearTrain
+    from .train import PARAMETER_BY_NAME, GearTrain
 
-    values = {p.name: getattr(args, p.name) for p in PARAMETERS if getattr(args, p.name) is not None}
+    values = {name: getattr(args, name) for name in PARAMETER_BY_NAME if getattr(args, name, None) is not None}
     try:
         return GearTrain.from_dict(values)
     except ValueError as exc:
         parser.error(str(exc))
+
+
+def _note_linear_only(train, what):
+    """Tell on stderr that `what` uses the linear mesh of mean stiffness when mesh features are set."""
+    features = train.mesh_features()
+    if features:
+        print(f"note: {what} the linear mesh of mean stiffness c_1, c_2; {', '.join(features)} "
+              "do not enter", file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------------------
@@ -40,7 +54,9 @@ def train_from_args(parser, args):
 def _cmd_modes(parser, args):
     from .paper import format_modal_table, modal_table
 
-    table = modal_table(train_from_args(parser, args))
+    train = train_from_args(parser, args)
+    _note_linear_only(train, "the modes are those of")
+    table = modal_table(train)
     if args.json:
         json.dump(table, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -56,6 +72,7 @@ def _cmd_figures(parser, args):
     from .paper import make_figures
 
     train = train_from_args(parser, args)
+    _note_linear_only(train, "the figures reproduce the paper's modal solution with")
     try:
         paths = make_figures(args.out, train, quick=args.quick, points=args.points, dpi=args.dpi,
                              scaling=args.scaling, progress=not args.no_progress, only=args.only)
@@ -131,7 +148,8 @@ def build_parser():
                                    "normalised to the pinion, u_s = ω_s²/ω0², ω_s, ω_αs, strain-energy share per "
                                    "mesh, and whether the fractional coupling is proportional (modes decouple).")
     p.add_argument("--json", action="store_true", help="print a JSON object instead of a table")
-    add_train_options(p)
+    add_train_options(p, ": the modes are those of the mean stiffness; backlash, stiffness wave and "
+                         "transmission error do not enter them")
     p.set_defaults(func=_cmd_modes, subparser=p)
 
     p = sub.add_parser("figures", help="write PNG figures reproducing Figures 2–7 of the seed paper",
@@ -149,7 +167,8 @@ def build_parser():
     p.add_argument("--only", nargs="+", metavar="FIG", default=None,
                    help="write only these figures (e.g. 2 4 7 caputo)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_train_options(p)
+    add_train_options(p, ": the paper's figures are linear modal solutions; backlash, stiffness wave and "
+                         "transmission error do not enter them")
     p.set_defaults(func=_cmd_figures, subparser=p)
 
     p = sub.add_parser("sweep", help="parameter study (grid or Monte Carlo) on a Dask cluster, one CSV row per run",
