@@ -1,5 +1,5 @@
 """The mesh nonlinearity through both Python FMUs, the way a user runs them: plain `fmpy simulate`
-(exit status, CSV) and fmpy's FMU2Slave / FMU3Slave for FMU states.
+(exit status, CSV), and fmpy's FMU2Slave / FMU3Slave for FMU states.
 
 - defaults: the FMU equals the library's memory solver bit for bit, the new outputs included, and
   the mesh outputs agree with closed forms computed here (mesh frequency, static mesh force);
@@ -8,7 +8,8 @@
 - backlash (backlash_1 = 20 µm) under a reversing torque: contact_1 runs through 1, 0 and -1, the
   tooth force is 0 while separated and never pulls, and the rigid-body momentum equals the impulse;
 - invalid mesh settings exit with status 1 and a message naming parameter, value and range;
-- an FMU state taken in the middle of a nonlinear-mesh run restores exactly;
+- an FMU state taken in the middle of a nonlinear-mesh run restores exactly (fmpy's FMU2Slave /
+  FMU3Slave through fracgear.fmpy_driver);
 - the modelDescription: the seed's value references unchanged, the new variables after them.
 """
 import math
@@ -177,49 +178,6 @@ def test_invalid_mesh_settings_exit_1_with_the_reason(fmu_path, tmp_path, start,
 
 
 # --- FMU state of a nonlinear-mesh run --------------------------------------------------------------------------
-class Slave:
-    """fmpy's FMU2Slave / FMU3Slave, the calls of both versions under one name."""
-
-    def __init__(self, path, md, unzip):
-        from fmpy.fmi2 import FMU2Slave
-        from fmpy.fmi3 import FMU3Slave
-
-        self.fmi3 = md.fmiVersion.startswith("3")
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.real = [self.vr[n] for n in OUTPUTS + MESH_OUTPUTS[2:]]
-        self.integer = [self.vr[n] for n in MESH_OUTPUTS[:2]]
-        self.fmu = (FMU3Slave if self.fmi3 else FMU2Slave)(guid=md.guid, unzipDirectory=unzip,
-                                                          modelIdentifier=md.coSimulation.modelIdentifier)
-        self.fmu.instantiate()
-
-    def initialize(self, real, integer):
-        f = self.fmu
-        if self.fmi3:
-            f.enterInitializationMode(startTime=0.0)
-        else:
-            f.setupExperiment(startTime=0.0)
-            f.enterInitializationMode()
-        (f.setFloat64 if self.fmi3 else f.setReal)([self.vr[n] for n in real], list(real.values()))
-        (f.setInt32 if self.fmi3 else f.setInteger)([self.vr[n] for n in integer], list(integer.values()))
-        f.exitInitializationMode()
-
-    def run(self, t, n, h):
-        """n steps of h from t: the Real and the Integer outputs after each step."""
-        f, rows = self.fmu, []
-        for k in range(n):
-            f.doStep(t + k * h, h)
-            rows.append(list((f.getFloat64 if self.fmi3 else f.getReal)(self.real))
-                        + list((f.getInt32 if self.fmi3 else f.getInteger)(self.integer)))
-        return np.array(rows)
-
-    def deserialize(self, data):
-        return self.fmu.deserializeFMUState(data) if self.fmi3 else self.fmu.deSerializeFMUstate(data)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
 @pytest.fixture
 def one_blas_thread():
     """The Python FMUs run in this process: one BLAS thread, as for the `fmpy simulate` runs (ENV)."""
@@ -229,34 +187,35 @@ def one_blas_thread():
         yield
 
 
-def test_fmu_state_restores_a_nonlinear_mesh_run(fmu_path, one_blas_thread):
+def test_fmu_state_restores_a_nonlinear_mesh_run(fmu_path, open_fmu, one_blas_thread):
     """Backlash and a stiffness wave (the ContactStepper), 12 steps, getFMUstate, 14 more steps; then
     setFMUstate in the same instance, and the serialised state in a fresh instance: both continue
-    with exactly the same outputs (contact states included)."""
-    from fmpy import extract, read_model_description
-
-    md = read_model_description(str(fmu_path))
-    unzip = extract(str(fmu_path))
-    real = {"backlash_1": 20e-6, "stiffness_ratio_1": 1.5, "mesh_phase_1": 0.3, "event_tolerance": 1e-7,
-            "tau_in": 100.0, "tau_out": -258.4}
+    with exactly the same outputs (contact states included, each read with its own getter)."""
+    start = {"backlash_1": 20e-6, "stiffness_ratio_1": 1.5, "mesh_phase_1": 0.3, "event_tolerance": 1e-7,
+             "steps_per_mesh_cycle": 16, "tau_in": 100.0, "tau_out": -258.4}
     h, k0, n = 1e-5, 12, 14
-    g = Slave(fmu_path, md, unzip)
-    g.initialize(real, {"steps_per_mesh_cycle": 16})
-    g.run(0.0, k0, h)
-    state = g.fmu.getFMUState()
-    data = g.fmu.serializeFMUState(state)
-    first = g.run(k0 * h, n, h)
-    assert len(set(first[:, -2])) >= 2          # the contact of mesh 1 changes after the saved point
-    g.fmu.setFMUState(state)
-    again = g.run(k0 * h, n, h)
-    g.fmu.freeFMUState(state)
-    g.close()
-    fresh = Slave(fmu_path, md, unzip)
-    fresh.initialize(real, {"steps_per_mesh_cycle": 16})
-    fresh.fmu.setFMUState(fresh.deserialize(data))
-    restored = fresh.run(k0 * h, n, h)
-    fresh.close()
+
+    def run(g):
+        rows = []
+        for _ in range(n):
+            g.step(h)
+            rows.append([g.get(name) for name in OUTPUTS + MESH_OUTPUTS])
+        return np.array(rows)
+
+    g = open_fmu(fmu_path).initialize(**start)
+    for _ in range(k0):
+        g.step(h)
+    state = g.state()
+    data = g.serialize(state)
+    first = run(g)
+    assert len(set(first[:, len(OUTPUTS)])) >= 2          # the contact of mesh 1 changes after the saved point
+    g.restore(state, time=k0 * h)
+    again = run(g)
+    fresh = open_fmu(fmu_path).initialize(**start)
+    fresh.restore(fresh.deserialize(data), time=k0 * h)
+    restored = run(fresh)
     assert np.array_equal(again, first) and np.array_equal(restored, first)
+    assert not [m for m in g.messages + fresh.messages if m[0] > 1], g.messages + fresh.messages
 
 
 # --- modelDescription ------------------------------------------------------------------------------------------
