@@ -13,6 +13,7 @@ from conftest import load_module
 
 from fracgear import PARAMETERS
 from fracgear.fmi import GEAR
+from fracgear.fmi.models import MESH_SETTINGS
 from fracgear.fmi.variables import BASE_UNITS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,6 +21,10 @@ INPUTS = ("tau_in", "tau_mid", "tau_out")
 OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
            "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 OUTPUT_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("m", "m", "N", "N")
+# the mesh outputs (issue 13), after the seed's: name -> (variability, unit; None: Integer)
+MESH_OUTPUTS = {"contact_1": ("discrete", None), "contact_2": ("discrete", None),
+                "mesh_frequency_1": ("continuous", "Hz"), "mesh_frequency_2": ("continuous", "Hz"),
+                "dynamic_factor_1": ("continuous", "1"), "dynamic_factor_2": ("continuous", "1")}
 SETTINGS = {"solver": "String", "tolerance": "Real", "start_quasi_static": "Boolean",
             **{f"theta_{k}_0": "Real" for k in ("in", "mid", "out")},
             **{f"omega_{k}_0": "Real" for k in ("in", "mid", "out")}}
@@ -81,7 +86,8 @@ def test_variables_follow_the_contract(fmu_path):
     real, integer = ("Float64", "Int32") if fmi3 else ("Real", "Integer")
     vs = variables(root)
     units = {u.get("name"): u for u in root.find("UnitDefinitions")}
-    expected = {p.name for p in PARAMETERS} | set(SETTINGS) | set(INPUTS) | set(OUTPUTS) | ({"time"} if fmi3 else set())
+    expected = ({p.name for p in PARAMETERS} | set(SETTINGS) | set(INPUTS) | set(OUTPUTS) | set(MESH_OUTPUTS)
+                | {p.name for p in MESH_SETTINGS} | ({"time"} if fmi3 else set()))
     assert set(vs) == expected
     for name, (el, t, tag) in vs.items():
         assert el.get("description"), name
@@ -110,6 +116,10 @@ def test_variables_follow_the_contract(fmu_path):
     for name, unit in zip(OUTPUTS, OUTPUT_UNITS):
         el, t, tag = vs[name]
         assert (el.get("causality"), el.get("variability"), t.get("unit")) == ("output", "continuous", unit)
+    for name, (variability, unit) in MESH_OUTPUTS.items():
+        el, t, tag = vs[name]
+        assert (el.get("causality"), el.get("variability"), t.get("unit")) == ("output", variability, unit)
+        assert tag == (integer if unit is None else real)
     for name in ("omega_in", "omega_mid", "omega_out", "omega_in_0"):
         assert vs[name][1].get("displayUnit") == "rpm"
     # unit definitions: base units where FMI can express them, rpm display unit for speeds
@@ -135,8 +145,9 @@ def test_model_structure_lists_every_output(fmu_path):
         outs = [names[int(e.get("index")) - 1] for e in ms.find("Outputs")]
         init = [names[int(e.get("index")) - 1] for e in ms.find("InitialUnknowns")]
         deps = [e.get("dependencies") for e in ms.find("Outputs")]
-    assert outs == list(OUTPUTS) and init == list(OUTPUTS)
-    assert deps == [""] * len(OUTPUTS)     # no direct feed-through from the torque inputs
+    every = list(OUTPUTS) + list(MESH_OUTPUTS)
+    assert outs == every and init == every
+    assert deps == [""] * len(every)       # no direct feed-through from the torque inputs
 
 
 def test_resources_bundle_the_package_and_requirements(fmu_path):

@@ -85,7 +85,7 @@ def test_libcosim_instances_match_separate_fmpy_runs(fmu2, open_fmu):
         assert np.array_equal(together[i], apart[i]), i
         g = open_fmu(fmu2, name=f"alone{i}")
         g.initialize(**values)
-        alone = np.array([g.step(1e-5) for _ in range(steps)])
+        alone = np.array([g.step(1e-5)[:len(OUTPUTS)] for _ in range(steps)])   # the Real outputs observed
         # libcosim's step sizes (differences of nanosecond time points in seconds) differ from
         # 1e-5 in the last bit now and then: the modal solver evaluates at the exact times, the
         # memory solver corrects its propagator to first order in the difference (steppers.py)

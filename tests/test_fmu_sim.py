@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from fracgear import GearTrain, simulate
+from fracgear.steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
-OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
-           "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+OUTPUTS = OUTPUT_NAMES + MESH_OUTPUT_NAMES   # every output, the mesh outputs (issue 13) last
 H = 2.0 ** -17          # ≈ 7.6 µs: binary-exact, so fmpy's time grid gives exactly this step every time
 N = 128                 # t_end = 2**-10 s ≈ 0.98 ms
 
@@ -24,7 +24,8 @@ SUBPROCESS_ENV = {**os.environ, **{v: os.environ.get(v, "1") for v in
 
 
 def reference(res):
-    return np.column_stack([res.theta, res.omega, res.delta, res.force])
+    return np.column_stack([res.theta, res.omega, res.delta, res.force, res.contact, res.mesh_frequency,
+                            res.dynamic_factor])
 
 
 def rel_err(a, b):
@@ -123,7 +124,7 @@ def test_results_do_not_depend_on_the_communication_steps(fmu2, open_fmu):
             tau = np.array([50.0, 3.0, -258.4])
         st.step(h, tau)
         t += h
-        lib.append(st.outputs.copy())
+        lib.append(st.outputs.tolist() + st.mesh_outputs())
     assert rel_err(var, np.array(lib)) <= 1e-10
 
 
@@ -186,9 +187,9 @@ def test_libcosim_matches_library(fmu2):
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     assert ex.step(step_count=100)
-    got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUTS]))
+    got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUT_NAMES]))
     res = simulate(GearTrain(J_4=0.02), 1e-3, 1e-5, tau_in=100.0, tau_out=-258.4)
-    assert rel_err(got[None, :], reference(res)[-1:]) <= 1e-10
+    assert rel_err(got[None, :], reference(res)[-1:, :len(OUTPUT_NAMES)]) <= 1e-10
 
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -240,9 +241,9 @@ def test_libcosim_runs_an_ssp_with_parameter_bindings(fmu2, tmp_path):
     obs = CosimObserver.create_last_value()
     ex.add_observer(obs)
     assert ex.step(step_count=50)
-    got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUTS]))
+    got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUT_NAMES]))
     res = simulate(GearTrain(J_4=0.02, z_1=50), 5e-4, 1e-5, tau_in=100.0, tau_out=-258.4, solver="modal")
-    assert rel_err(got[None, :], reference(res)[-1:]) <= 1e-10
+    assert rel_err(got[None, :], reference(res)[-1:, :len(OUTPUT_NAMES)]) <= 1e-10
 
 
 @pytest.mark.slow
@@ -259,7 +260,7 @@ def test_demo_script(fmu2, tmp_path):
     assert png.exists() and png.stat().st_size > 10_000
     data = np.genfromtxt(tmp_path / "demo_result.csv", delimiter=",", names=True)
     assert data["time"][-1] == pytest.approx(0.01)
-    assert np.all(np.isfinite([data[n] for n in OUTPUTS]))
+    assert np.all(np.isfinite([data[n] for n in OUTPUT_NAMES]))
 
 
 def test_fmi3_time_variable_follows_the_steps(fmu3, open_fmu):

@@ -69,6 +69,10 @@ class Instance:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.output_names = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.output_vrs = [self.vr[n] for n in self.output_names]
+        # outputs read per type (Real/Float64 and Integer/Int32 ones, e.g. the contact states)
+        kinds = [self.variables[n].type in _INTEGER for n in self.output_names]
+        self._real_out = [k for k, i in enumerate(kinds) if not i]
+        self._int_out = [k for k, i in enumerate(kinds) if i]
         self.messages: list[tuple[int, str]] = []
         self.time = 0.0
         self.name = f"{name}-{next(_COUNTER)}"
@@ -120,8 +124,13 @@ class Instance:
         raise TypeError(f"{name}: type {v.type} is not supported")
 
     def outputs(self) -> np.ndarray:
-        f = self.fmu
-        return np.array((f.getFloat64 if self.fmi3 else f.getReal)(self.output_vrs))
+        """All outputs in the order of ``output_names`` (integers as floats)."""
+        f, vrs = self.fmu, self.output_vrs
+        out = np.empty(len(vrs))
+        out[self._real_out] = (f.getFloat64 if self.fmi3 else f.getReal)([vrs[k] for k in self._real_out])
+        if self._int_out:
+            out[self._int_out] = (f.getInt32 if self.fmi3 else f.getInteger)([vrs[k] for k in self._int_out])
+        return out
 
     # --- life cycle -------------------------------------------------------------------------------
     def initialize(self, start_time: float = 0.0, **values) -> "Instance":

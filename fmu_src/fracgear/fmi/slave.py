@@ -81,7 +81,7 @@ class Slave:
         for k, v in enumerate(table):
             self._kinds[k + off] = v.kind
             self._var[k + off] = v
-            self._vals[k + off] = v.start if v.role != "output" else 0.0
+            self._vals[k + off] = v.start if v.role != "output" else (0 if v.kind == "integer" else 0.0)
         self._vr = {v.name: k + off for k, v in enumerate(table)}
         self._input_slot = {k + off: v.index for k, v in enumerate(table) if v.role == "input"}
         self._inputs = [float(v.start) for v in table if v.role == "input"]
@@ -453,9 +453,9 @@ class Slave:
         self._large = True                # recomputed by the next step
         self._outputs_stale = model is None and lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)
         if model is None:
-            self._vals[self._out] = [0.0] * self._n_out
+            self._vals[self._out] = [cast(0) for cast in self._out_cast]
         else:
-            self._vals[self._out] = [float(y) for y in spec.outputs(model[1], inputs)]
+            self._vals[self._out] = [cast(y) for cast, y in zip(self._out_cast, spec.outputs(model[1], inputs))]
         self._set_time()
 
     _get_fmu_state, _set_fmu_state = get_fmu_state, set_fmu_state     # the names pythonfmu calls
