@@ -5,8 +5,10 @@ with the system cc and the FMI headers fmpy ships) in a process with an empty en
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
 relative at the default tolerance and at 1e-9, see RTOL_PYTHON) and against the exact
 solutions of tests/exact/ with the bounds of tests/test_solvers_exact.py (1e-6 at the default
-tolerance, 1e-9 at tolerance 1e-9). Error measure: max over the grid of |FMU − reference| divided
-by the largest |reference| of each quantity (θ, ω, δ, F).
+tolerance, 1e-9 at tolerance 1e-9); with a nonlinear mesh (backlash, stiffness wave, transmission
+error) against fracgear's ContactStepper (≤ 1e-9 relative, RTOL_MESH), contact states equal. Error
+measure: max over the grid of |FMU − reference| divided by the largest |reference| of each quantity
+(θ, ω, δ, F, mesh frequency, dynamic factor).
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from fracgear import GearTrain, simulate
 from fracgear import native_build
 from fracgear.fmi.bindings import FMI2, FMI3
 from fracgear.fmi.models import GEAR
-from fracgear.steppers import make_stepper
+from fracgear.steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES, make_stepper
 from test_solvers_exact import CASES, QUANTITIES, TORQUE, exact_response
 
 HERE = Path(__file__).resolve().parent
@@ -196,6 +198,9 @@ def test_generated_header_matches_the_table(unpacked):
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name, value, message", [
     ("alpha_1", "1.5", "alpha_1 = 1.5 is out of range; valid range [0, 1]"),
+    ("backlash_1", "-1", "backlash_1 = -1.0 is out of range; valid range [0, 0.001] m"),
+    ("mesh_phase_2", "1", "mesh_phase_2 = 1.0 is out of range; valid range [0, 1)"),
+    ("steps_per_mesh_cycle", "0", "steps_per_mesh_cycle = 0 is out of range; valid range integer in [1, 4096]"),
     ("solver", "modal", "solver = 'modal' is unknown; valid values: memory (the 'modal' and 'reference' solvers "
                         "are in the Python FMU GearTransmission.fmu)"),
 ])
@@ -203,7 +208,7 @@ def test_invalid_parameter_fails_initialisation_under_plain_fmpy(native_dir, ver
     proc = subprocess.run([str(Path(sys.executable).parent / "fmpy"), "simulate", str(fmu_path(native_dir, version)),
                            "--start-values", name, value], capture_output=True, text=True, cwd=tmp_path)
     text = proc.stdout + proc.stderr
-    assert proc.returncode != 0, text
+    assert proc.returncode == 1, text
     assert f"invalid parameters: {message}" in text, text
     assert "ExitInitializationMode failed" in text, text
 
@@ -489,14 +494,19 @@ def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_valgrind_clean(unpacked, host, version):
-    """Run, FMU state round trip and an invalid parameter set under valgrind (memcheck): no error, no
-    leak; four instances in four threads under helgrind: no data race."""
+    """Run, FMU state round trips (linear and nonlinear mesh) and an invalid parameter set under
+    valgrind (memcheck): no error, no leak; four instances in four threads under helgrind: no data race."""
     lib, tok = binary(unpacked[version], version), token(unpacked[version])
     vg = ["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
           "-q"]
     env = {"PATH": os.environ.get("PATH", "")}
+    # the nonlinear mesh with few bisection levels (event_tolerance 1e-7): matrix exponentials are slow
+    # under valgrind
+    mesh = {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5, "ste_amplitude_1": 1e-6, "omega_in_0": 200.0,
+            "event_tolerance": 1e-7}
     for args, rc in ((host_args("run", version, lib, tok, n=20), 0),
                      (host_args("state", version, lib, tok, n=20, params={"alpha_1": 0.2}), 0),
+                     (host_args("state", version, lib, tok, n=10, params=mesh), 0),
                      (host_args("run", version, lib, tok, n=1, params={"alpha_1": 1.5}), 1)):
         proc = subprocess.run([*vg, str(host), *args], capture_output=True, text=True, env=env, timeout=600)
         assert proc.returncode == rc, proc.stderr[-3000:]
@@ -614,3 +624,164 @@ def test_without_zig_the_build_says_so_and_keeps_the_host_binary(tmp_path, monke
             assert sorted({n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")}) == [folder]
     with pytest.raises(native_build.NativeBuildError, match="zig is not available"):
         native_build.build_native(tmp_path / "b", cross=True, require_cross=True, log=lines.append)
+
+
+# =================================================================================================
+# the nonlinear mesh (issue 13): the same numbers as fracgear's ContactStepper
+# =================================================================================================
+# Measured max relative differences native vs Python over these runs: 1.5e-11 (δ), 5e-12 (F), the
+# matrix exponentials (C and scipy) rounding differently; the events fall in the same pieces, so the
+# contact states are equal.
+RTOL_MESH = 1e-9
+MESH_GROUPS = {**GROUPS, "mesh_frequency": slice(12, 14), "dynamic_factor": slice(14, 16)}
+
+
+def _rigid_speed(w):
+    """Initial speeds of a rigid spin at pinion speed w (rad/s), as FMU start values and as omega0."""
+    u0 = GearTrain().rigid_mode
+    return dict(zip(("omega_in_0", "omega_mid_0", "omega_out_0"), (w * u0).tolist()))
+
+
+def _reversing(t):
+    """Drive 50 N·m for 1 ms, then -50 N·m: the pinion's teeth leave the front flank, cross the
+    backlash and hit the back flank."""
+    return (50.0 if t < 1e-3 else -50.0, 0.0, 0.0)
+
+
+MESH_CASES = {   # name: (start values, torques of t, steps of DT)
+    "backlash, reversing torque": ({"backlash_1": 20e-6}, _reversing, 300),
+    "stiffness wave at speed": ({"stiffness_ratio_1": 1.5, **_rigid_speed(300.0)}, lambda t: tuple(TORQUE), 200),
+    "transmission error at speed": ({"ste_amplitude_2": 2e-6, **_rigid_speed(100.0)}, lambda t: tuple(TORQUE), 200),
+    "everything, coarse settings": ({"backlash_2": 5e-6, "stiffness_ratio_2": 1.3, "mesh_phase_1": 0.4,
+                                     "contact_ratio_2": 1.55, "ste_amplitude_2": 2e-6, "ste_third_1": 1e-6,
+                                     "alpha_1": 0.3, "steps_per_mesh_cycle": 8, "event_tolerance": 1e-8,
+                                     **_rigid_speed(300.0)},
+                                    lambda t: (100.0 if t < 5e-4 else -80.0, 0.0, -300.0), 120),
+    "linear mesh (defaults)": ({"alpha_2": 0.7}, lambda t: (100.0 + 1e5 * t, 10.0, -300.0), 100),
+}
+_SETTINGS = ("event_tolerance", "steps_per_mesh_cycle")
+
+
+def _python_mesh_run(start: dict, torque, n: int) -> np.ndarray:
+    """(n, 16): the 10 outputs and the 6 mesh outputs of fracgear.make_stepper after each step."""
+    omega0 = tuple(start.get(k, 0.0) for k in _rigid_speed(0.0))
+    train = GearTrain(**{k: v for k, v in start.items() if k not in _SETTINGS and not k.startswith("omega_")})
+    st = make_stepper(train, "memory", omega0=omega0, **{k: start[k] for k in _SETTINGS if k in start})
+    rows = []
+    for k in range(n):
+        t = k * DT
+        st.step((k + 1) * DT - t, np.array(torque(t)))
+        rows.append(st.outputs.tolist() + st.mesh_outputs())
+    return np.array(rows)
+
+
+def _native_mesh_run(native_dir, version: str, start: dict, torque, n: int) -> np.ndarray:
+    """The same run through the native FMU with fmpy (contact_i read by getInteger / getInt32)."""
+    three = version == "3.0"
+    s, vrs = _slave(native_dir, version, "mesh")
+    md = read_model_description(str(fmu_path(native_dir, version)))
+    kinds = {v.name: v.type for v in md.modelVariables}
+    set_real, get_real = (s.setFloat64, s.getFloat64) if three else (s.setReal, s.getReal)
+    set_int, get_int = (s.setInt32, s.getInt32) if three else (s.setInteger, s.getInteger)
+    for name, x in start.items():
+        (set_real if kinds[name] in ("Real", "Float64") else set_int)([vrs[name]], [x])
+    tau = [vrs[k] for k in ("tau_in", "tau_mid", "tau_out")]
+    set_real(tau, list(torque(0.0)))
+    s.exitInitializationMode()
+    reals = [vrs[k] for k in OUTPUT_NAMES + MESH_OUTPUT_NAMES[2:]]
+    ints = [vrs[k] for k in MESH_OUTPUT_NAMES[:2]]
+    assert kinds["contact_1"] == ("Int32" if three else "Integer")
+    rows = []
+    for k in range(n):
+        t = k * DT
+        set_real(tau, list(torque(t)))
+        s.doStep(t, (k + 1) * DT - t)
+        r = get_real(reals)
+        rows.append(r[:10] + list(get_int(ints)) + r[10:])
+    s.terminate()
+    s.freeInstance()
+    return np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def mesh_references() -> dict:
+    return {}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("case", MESH_CASES)
+def test_nonlinear_mesh_as_the_python_solver(native_dir, mesh_references, case, version):
+    """The native FMU (fmpy, both FMI versions) against fracgear.make_stepper on the same steps:
+    ≤ RTOL_MESH of each quantity's largest value, the same contact states (of a two-sided mesh
+    where its force is not ~0: there the state is the sign of a rounding)."""
+    start, torque, n = MESH_CASES[case]
+    if case not in mesh_references:
+        mesh_references[case] = _python_mesh_run(start, torque, n)
+    ref = mesh_references[case]
+    got = _native_mesh_run(native_dir, version, start, torque, n)
+    err = {q: float(np.abs(got[:, s] - ref[:, s]).max() / max(np.abs(ref[:, s]).max(), 1e-300))
+           for q, s in MESH_GROUPS.items()}
+    assert max(err.values()) <= RTOL_MESH, err
+    for i in (0, 1):
+        contact, force = ref[:, 10 + i], ref[:, 8 + i]
+        clear = np.abs(force) > 1e-6 * np.abs(force).max() if f"backlash_{i + 1}" not in start else slice(None)
+        assert np.array_equal(got[clear, 10 + i], contact[clear]), (i, got[:, 10 + i], contact)
+    if case.startswith("backlash"):
+        assert set(got[:, 10]) == {1.0, 0.0, -1.0}
+        assert np.all(got[got[:, 10] == 0, 8] == 0.0)     # F_mesh_1 exactly 0 while separated
+    train = GearTrain()
+    assert np.array_equal(got[:, 12:14], np.abs(got[:, 3:5]) * [train.z_1, train.z_3] / (2 * np.pi))   # z·|ω|/2π
+    # dynamic factor F/F_static, F_static = pinv(G)(I − M u0 u0ᵀ/u0ᵀMu0)·τ of the step (rigid acceleration
+    # taken out, no stiffness)
+    M, u0 = train.mass_matrix, train.rigid_mode
+    S = np.linalg.pinv(train.mesh_vectors) @ (np.eye(3) - np.outer(M @ u0, u0) / (u0 @ M @ u0))
+    static = np.array([S @ torque(k * DT) for k in range(n)])
+    assert np.allclose(got[:, 14:16], got[:, 8:10] / static, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_quasi_static_start_with_nonlinear_mesh(native_dir, version):
+    """start_quasi_static with a stiffness wave and backlash through plain simulate_fmu: the t = 0
+    outputs of fracgear's ContactStepper (δ0 through the loaded flank at the initial stiffness level,
+    F(0) = s c g0, dynamic factors 1 to rounding), then the same run (≤ RTOL_MESH)."""
+    mesh = {"stiffness_ratio_1": 1.5, "mesh_phase_1": 0.5, "backlash_2": 4e-6}
+    tau = dict(zip(("tau_in", "tau_mid", "tau_out"), TORQUE))
+    r = simulate_fmu(str(fmu_path(native_dir, version)), stop_time=50 * DT, output_interval=DT,
+                     start_values={**mesh, **tau, "start_quasi_static": True})
+    got = np.column_stack([r[k] for k in OUTPUT_NAMES + MESH_OUTPUT_NAMES])
+    st = make_stepper(GearTrain(**mesh), "memory", quasi_static_tau=TORQUE)
+    ref = [st.outputs.tolist() + st.mesh_outputs(TORQUE)]
+    for _ in range(50):
+        st.step(DT, TORQUE)
+        ref.append(st.outputs.tolist() + st.mesh_outputs())
+    ref = np.array(ref)
+    assert np.allclose(got[0, 14:16], 1.0, rtol=1e-12, atol=0) and np.array_equal(got[0, 10:12], [1, 1])
+    err = {q: float(np.abs(got[:, s] - ref[:, s]).max() / np.abs(ref[:, s]).max())
+           for q, s in MESH_GROUPS.items()}
+    assert max(err.values()) <= RTOL_MESH, err
+
+
+def test_fmpy_simulate_with_backlash(native_dir, tmp_path):
+    """Plain `fmpy simulate` with backlash_1: runs, contact_1 in the result, F_mesh_1 = 0 where
+    contact_1 = 0."""
+    out = tmp_path / "out.csv"
+    proc = subprocess.run([str(Path(sys.executable).parent / "fmpy"), "simulate", str(fmu_path(native_dir, "2.0")),
+                           "--start-values", "backlash_1", "20e-6", "tau_in", "50", "--output-file", str(out)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    r = np.genfromtxt(out, delimiter=",", names=True)
+    assert set(r["contact_1"]) == {0.0, 1.0} and np.all(r["F_mesh_1"][r["contact_1"] == 0] == 0.0)
+    assert r["F_mesh_1"].max() > 0
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_state_replay_with_nonlinear_mesh(unpacked, host, version):
+    """The FMU state holds the mode and the new slots: restored into a fresh instance (default
+    parameters: the system is rebuilt), the replay is bit-identical (C host); four instances in
+    four threads as one by one."""
+    lib, tok = binary(unpacked[version], version), token(unpacked[version])
+    params = {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5, "ste_amplitude_1": 1e-6, "omega_in_0": 200.0}
+    proc = run_host(host, *host_args("state", version, lib, tok, n=300, params=params))
+    assert proc.stdout.startswith("identical"), proc.stdout
+    proc = run_host(host, *host_args("threads", version, lib, tok, n=100, params=params))
+    assert proc.stdout.strip() == "identical", proc.stdout

@@ -571,7 +571,7 @@ int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel ke
         c->Q[(size_t)(6 + i) * na] = g->W[c->ex[i].shaft][0];
         c->Q[(size_t)(6 + i) * na + 1] = g->W[c->ex[i].shaft][1];
     }
-    /* the initial state: the relaxed element, F(0) = c g0, the flank with g0 != 0 transmits */
+    /* the initial state: the relaxed element, F(0) = s c g0, the flank with g0 != 0 transmits */
     gear_initial(p, &init);
     c->y[0] = init.delta0[0];
     c->y[1] = init.delta0[1];
@@ -596,10 +596,10 @@ int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel ke
         c->mode.v[i][2] = gear_level(m, x[i]);
     }
     c->y[na - 1] = 1.0;
-    {
+    {   /* the spring part s c g0 through the transmitting flank */
         double F[2];
-        F[0] = p->c[0] * g0[0];
-        F[1] = p->c[1] * g0[1];
+        for (i = 0; i < 2; i++)
+            F[i] = c->mode.v[i][1] ? c->ex[i].factors[c->mode.v[i][2]] * p->c[i] * g0[i] : 0.0;
         outputs_of(g, c, F, g->outputs);
     }
     return 0;
