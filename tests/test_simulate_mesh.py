@@ -52,6 +52,22 @@ def test_dynamic_factor_refers_to_the_torques_of_the_step_just_taken():
     np.testing.assert_allclose(res.dynamic_factor[~off], res.force[~off] / static, rtol=1e-12)
 
 
+@pytest.mark.parametrize("mesh", [{}, {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5}], ids=["linear", "nonlinear"])
+def test_result_rows_are_the_steppers_mesh_outputs(mesh):
+    """simulate derives the mesh rows after the run; they are bit for bit what Stepper.mesh_outputs
+    reports after each step (what the FMUs output), for changing torques and both steppers."""
+    train = GearTrain(**mesh)
+    t = np.arange(41) * 1e-5
+    tau = np.column_stack([100.0 + 30.0 * np.sin(3e4 * t), np.zeros_like(t), np.where(t < 2e-4, -258.4, 0.0)])
+    res = simulate(train, 4e-4, 1e-5, *tau.T)
+    st = make_stepper(train)
+    rows = [st.mesh_outputs(tau[0])]
+    for k in range(40):
+        st.step(1e-5, tau[k])
+        rows.append(st.mesh_outputs())
+    assert np.array_equal(np.column_stack([res.contact, res.mesh_frequency, res.dynamic_factor]), np.array(rows))
+
+
 def test_backlash_run_reports_the_contact_states():
     """backlash_1 = 20 µm from rest, torques reversed at 0.4 ms: contact_1 passes 0 -> 1 -> 0 -> -1,
     the force is 0 exactly while separated, and the flanks touch only beyond the half clearance."""

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE
+from .mesh import dynamic_factors, mesh_frequencies
 from .steppers import TOLERANCE, make_stepper
 from .train import GearTrain
 
@@ -80,9 +81,9 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
                            steps_per_mesh_cycle=steps_per_mesh_cycle, theta0=theta0, omega0=omega0,
                            quasi_static_tau=torque[0] if quasi_static else None)
     out = np.empty((n + 1, 10))
-    mesh = np.empty((n + 1, 6))
+    contact = np.empty((n + 1, 2), dtype=int)
     out[0] = stepper.outputs
-    mesh[0] = stepper.mesh_outputs(torque[0])
+    contact[0] = stepper.contact_state()
     steps = range(1, n + 1)
     if progress:
         from tqdm import tqdm
@@ -90,6 +91,20 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     for k in steps:
         stepper.step(step, torque[k - 1])
         out[k] = stepper.outputs
-        mesh[k] = stepper.mesh_outputs()
+        contact[k] = stepper.contact_state()
+    frequency, factor = _mesh_rows(stepper, out, torque)
     return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver,
-                  mesh[:, 0:2].astype(int), mesh[:, 2:4], mesh[:, 4:6])
+                  contact, frequency, factor)
+
+
+def _mesh_rows(stepper, out, torque):
+    """Mesh frequencies and dynamic factors of every output row, as `Stepper.mesh_outputs` gives
+    them step by step (the same operations, so the same bits), at a fraction of the per-step cost:
+    row k refers to the torques held over the step that ended there, row 0 to those at t = 0."""
+    with np.errstate(over="ignore", invalid="ignore"):   # torques near the float range, as mesh_outputs
+        frequency = mesh_frequencies(stepper.train, out[:, 3:6].T).T
+        held = np.vstack([torque[:1], torque[:-1]])
+        rows, index = np.unique(held, axis=0, return_inverse=True)
+        static = np.array([stepper.static_map @ row for row in rows])[index.reshape(-1)]
+        factor = np.array([dynamic_factors(f, s) for f, s in zip(out[:, 8:10], static)])
+    return frequency, factor
