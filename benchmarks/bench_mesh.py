@@ -32,8 +32,8 @@ The native FMU (GearTransmissionNative, FMI 2.0; built here with fracgear.native
 --native-fmu is given) runs the same cases but the ContactStepper-on-the-linear-mesh one: under
 fmpy's FMU2Slave inside the same rounds (one step = setReal of the 3 torques + doStep + getReal
 of the 10 outputs, as in bench_native.py), and in the C host tests/native_host.c (`bench` mode:
-a constant balanced load of T with the input torque toggling by 1 N·m every step, each case in
-its own process, the cases alternating).
+a constant load: the input torque T + (k & 1) N·m at step k, the output torque balancing its mean;
+each case in its own process, the cases alternating).
 
 Results: benchmarks/results/mesh.json (mesh_quick.json, mesh_smoke.json; or --out DIR) and
 Markdown tables on stdout (docs/performance.md, "Nonlinear mesh").
@@ -182,11 +182,11 @@ def native_setup(tmp, fmu_path):
 
 
 def c_host(native, params, steps) -> float:
-    """µs per set + doStep + get of the native FMU in the C host (`bench` mode: constant balanced load
-    of LOAD N·m, the input torque toggling by 1 N·m every step), at the steady initial speed."""
+    """µs per set + doStep + get of the native FMU in the C host at the steady initial speed. Its `bench`
+    mode sets the input torque to LOAD + (k & 1) N·m at step k; the output torque balances the mean."""
     md = native["model"]
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    tau = (LOAD, 0.0, -LOAD * float(GearTrain().ratios[2]))
+    tau = (LOAD, 0.0, -(LOAD + 0.5) * float(GearTrain().ratios[2]))
     args = [native["host"], "bench", "2", native["lib"], md.guid, str(steps), repr(H), str(vr["tau_in"]),
             str(vr["theta_in"]), *map(repr, tau), *(f"{vr[k]}={v!r}" for k, v in native_parameters(params).items())]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=600, env={})
