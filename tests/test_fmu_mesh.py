@@ -195,24 +195,30 @@ def test_fmu_state_restores_a_nonlinear_mesh_run(fmu_path, open_fmu, one_blas_th
              "steps_per_mesh_cycle": 16, "tau_in": 100.0, "tau_out": -258.4}
     h, k0, n = 1e-5, 12, 14
 
+    def values(g):
+        return [g.get(name) for name in OUTPUTS + MESH_OUTPUTS]
+
     def run(g):
         rows = []
         for _ in range(n):
             g.step(h)
-            rows.append([g.get(name) for name in OUTPUTS + MESH_OUTPUTS])
+            rows.append(values(g))
         return np.array(rows)
 
     g = open_fmu(fmu_path).initialize(**start)
     for _ in range(k0):
         g.step(h)
+    saved = values(g)
     state = g.state()
     data = g.serialize(state)
     first = run(g)
     assert len(set(first[:, len(OUTPUTS)])) >= 2          # the contact of mesh 1 changes after the saved point
     g.restore(state, time=k0 * h)
+    assert values(g) == saved                             # read at once, the Integer outputs too
     again = run(g)
     fresh = open_fmu(fmu_path).initialize(**start)
     fresh.restore(fresh.deserialize(data), time=k0 * h)
+    assert values(fresh) == saved
     restored = run(fresh)
     assert np.array_equal(again, first) and np.array_equal(restored, first)
     assert not [m for m in g.messages + fresh.messages if m[0] > 1], g.messages + fresh.messages
