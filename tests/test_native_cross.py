@@ -23,6 +23,8 @@ pytestmark = [pytest.mark.slow,
 ARM_SYSROOT = Path("/usr/aarch64-linux-gnu")
 WINE = shutil.which("wine64") or next((w for w in ("/usr/lib/wine/wine64",) if os.path.exists(w)), None)
 CASE = {"alpha_1": 0.3, "alpha_2": 0.8, "c_alpha_2": 4e5}
+# the nonlinear mesh (gear_contact.c: events, sin/cos of the transmission error, log2 of the levels)
+MESH_CASE = {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5, "ste_amplitude_1": 1e-6, "omega_in_0": 200.0}
 
 
 def _kind(data: bytes) -> str:
@@ -82,11 +84,11 @@ def test_all_platforms_in_the_fmu(cross_dir, version):
 
 @pytest.mark.skipif(shutil.which("qemu-aarch64") is None or not (ARM_SYSROOT / "lib").is_dir(),
                     reason="qemu-user and libc6-arm64-cross not installed")
-def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path):
+@pytest.mark.parametrize("params", [CASE, MESH_CASE], ids=["linear mesh", "nonlinear mesh"])
+def test_aarch64_binary_under_qemu_is_bit_identical(cross_dir, host, tmp_path, params):
     arm_host = _cross_host("aarch64-linux-gnu", tmp_path / "native_host_aarch64")
     unpacked, tok = _unpack(cross_dir, tmp_path / "fmu")
     lib = "binaries/{}/GearTransmissionNative.so"
-    params = CASE
     arm = run_host(arm_host, *host_args("run", "2.0", unpacked / lib.format("aarch64-linux"), tok, n=150,
                                         params=params), wrapper=("qemu-aarch64", "-L", str(ARM_SYSROOT))).stdout
     x86 = run_host(host, *host_args("run", "2.0", unpacked / lib.format("linux64"), tok, n=150, params=params)).stdout

@@ -143,15 +143,6 @@ int gear_mesh_is_linear(const GearParameters *p)
 }
 
 /* ---- the system ------------------------------------------------------------------------------- */
-static double dot(int n, const double *a, const double *b)
-{
-    double s = 0.0;
-    int k;
-    for (k = 0; k < n; k++)
-        s += a[k] * b[k];
-    return s;
-}
-
 /* W[shaft] . (x0, x1) */
 static double driver(const GearSystem *g, int shaft, double x0, double x1)
 {
@@ -301,7 +292,7 @@ static void classify(const GearSystem *g, const struct GearContact *c, const dou
     double q[8];
     int i;
     for (i = 0; i < 8; i++)
-        q[i] = dot(c->na, c->Q + (size_t)i * c->na, y);
+        q[i] = gear_dot(c->na, c->Q + (size_t)i * c->na, y);
     for (i = 0; i < 2; i++) {
         const GearExcitation *m = &c->ex[i];
         int side, transmits;
@@ -394,7 +385,7 @@ static int piece(const GearSystem *g, struct GearContact *c, double h, int level
     if (!P)
         return -1;
     for (i = 0; i < rows; i++)
-        c->ynew[i] = dot(na, P + (size_t)i * na, c->y);
+        c->ynew[i] = gear_dot(na, P + (size_t)i * na, c->y);
     memcpy(c->ynew + rows, c->y + rows, sizeof(double) * (size_t)(na - rows));
     theta_r = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f;
     classify(g, c, c->ynew, theta_r, &mode);

@@ -12,7 +12,7 @@
 
 #define PI 3.14159265358979323846
 
-static double dot(int n, const double *a, const double *b)
+double gear_dot(int n, const double *a, const double *b)
 {
     double s = 0.0;
     int i;
@@ -98,15 +98,15 @@ static double radau_at_zero(int K, const double *x, const double *v, double node
         double *wj = (j < m - 1) ? Q + (size_t)(j + 1) * K : u; /* u is no longer needed at j = m-1 */
         for (i = 0; i < K; i++)
             wj[i] = x[i] * qj[i];
-        diag[j] = dot(K, qj, wj);
+        diag[j] = gear_dot(K, qj, wj);
         for (l = 0; l <= j; l++) {
             const double *ql = Q + (size_t)l * K;
-            double c = dot(K, ql, wj);
+            double c = gear_dot(K, ql, wj);
             for (i = 0; i < K; i++)
                 wj[i] -= c * ql[i];
         }
         if (j < m - 1) {
-            off[j] = sqrt(dot(K, wj, wj));
+            off[j] = sqrt(gear_dot(K, wj, wj));
             for (i = 0; i < K; i++)
                 wj[i] /= off[j];
         }

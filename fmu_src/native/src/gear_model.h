@@ -42,6 +42,9 @@ typedef struct {
 int gear_kernel_build(GearKernel *k, double alpha, double tolerance, double fastest, double horizon);
 void gear_kernel_free(GearKernel *k);
 
+/* sum_k a[k] b[k], in order */
+double gear_dot(int n, const double *a, const double *b);
+
 /* ---- matrix exponential (gear_expm.c) ----------------------------------------------------------- */
 /* E = expm(A) for the n x n row-major matrix A; 0 on success, -1 when out of memory. */
 int gear_expm(int n, const double *A, double *E);
