@@ -25,10 +25,9 @@ import math
 from collections import OrderedDict
 
 import numpy as np
-import scipy.linalg
 
 from .mesh import excitations
-from .steppers import _HUGE, MemoryStepper, Stepper, TOLERANCE, _mesh
+from .steppers import _HUGE, MemoryStepper, Stepper, TOLERANCE, _mesh, expm
 from .train import Parameter
 
 EVENT_TOLERANCE = Parameter("event_tolerance", 1e-9, "s", "largest error in the time of a mesh event (contact opens or "
@@ -180,7 +179,7 @@ class ContactStepper(MemoryStepper):
             self._maps.move_to_end(mk)
         E = levels[level]
         if E is None:
-            E = levels[level] = scipy.linalg.expm(self._generator(mode) * math.ldexp(key, -level))[:self.nprop]
+            E = levels[level] = expm(self._generator(mode) * math.ldexp(key, -level))[:self.nprop]
         if h == key:
             return E
         P = self._props[k] = E + math.ldexp(h - key, -level) * (E @ self._generator(mode))

@@ -25,6 +25,7 @@ from fractions import Fraction
 import numpy as np
 import scipy.linalg
 import scipy.special
+from threadpoolctl import threadpool_limits
 
 from . import series
 from .kernels import soe_kernel
@@ -71,6 +72,13 @@ def make_stepper(train: GearTrain, solver: str = "memory", *, tolerance: float =
                                                     else steps_per_mesh_cycle), **initial)
     kwargs = {"tolerance": tolerance} if solver == "memory" else {}
     return classes[solver](train, **initial, **kwargs)
+
+
+def expm(A):
+    """scipy.linalg.expm on one BLAS thread: the ~150×150 products gain nothing from threads, and
+    on a busy machine a multi-threaded BLAS makes them ~100× slower (measured 0.42 s against 4 ms)."""
+    with threadpool_limits(1, user_api="blas"):
+        return scipy.linalg.expm(A)
 
 
 def _mesh(G, x):
@@ -306,7 +314,7 @@ class MemoryStepper(Stepper):
         """expm(Aug·key)[:ne] and its derivative in h, Aug[:ne]·expm(Aug·key), cached per key."""
         maps = self._expm_cache.get(key)
         if maps is None:
-            E = scipy.linalg.expm(self.aug * key)
+            E = expm(self.aug * key)
             maps = (E[:self.ne], self.aug[:self.ne] @ E)
             self._expm_cache[key] = maps
             if len(self._expm_cache) > self._CACHE_SIZE:
