@@ -218,5 +218,7 @@ def test_model_description_for_another_model_identifier():
 
 def test_docs_list_every_variable():
     text = (ROOT / "docs" / "fmu.md").read_text(encoding="utf-8")
-    missing = [v.name for v in GEAR.variables if f"`{v.name}`" not in text]
+    # a per-mesh name (…_1, …_2) may be documented once as …_i
+    missing = [v.name for v in GEAR.variables if f"`{v.name}`" not in text
+               and not (v.name[-2:] in ("_1", "_2") and f"`{v.name[:-2]}_i`" in text)]
     assert not missing, f"docs/fmu.md does not mention {missing}"

@@ -27,7 +27,7 @@ from collections import OrderedDict
 import numpy as np
 
 from .mesh import excitations
-from .steppers import _HUGE, MemoryStepper, Stepper, TOLERANCE, _mesh, expm
+from .steppers import HUGE, MemoryStepper, Stepper, TOLERANCE, expm, mesh_values
 from .train import Parameter
 
 EVENT_TOLERANCE = Parameter("event_tolerance", 1e-9, "s", "largest error in the time of a mesh event (contact opens or "
@@ -70,7 +70,7 @@ class ContactStepper(MemoryStepper):
             self._quasi_static(theta_in, np.array(quasi_static_tau, dtype=float))
         ne, y = self.ne, np.zeros(self.na)
         y[0:2] = self.delta_initial
-        y[2:4] = _mesh(self.G, self.omega_initial)
+        y[2:4] = mesh_values(self.G, self.omega_initial)
         self.theta_r = theta_in - self.W[0] @ self.delta_initial
         self.omega_r = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         x = self._positions(y, self.theta_r)
@@ -245,7 +245,7 @@ class ContactStepper(MemoryStepper):
             self._tau = t
             self.f = self._rigid_acceleration(*t)
             self.y[self.TAU:self.TAU + 3] = t
-            self._huge_load = not sum(map(abs, t)) < _HUGE
+            self._huge_load = not sum(map(abs, t)) < HUGE
         huge = self._huge_load or self._huge_state
         # expected overflow near the float range (see MemoryStepper._advance): one piece, no events
         level = 0 if huge else self._start_level(h)
@@ -254,7 +254,7 @@ class ContactStepper(MemoryStepper):
             for _ in range(1 << level):
                 self._piece(h, level, max(level, deepest))
             self._write_outputs(self._force_rows(self.mode) @ self.y)
-            self._huge_state = not np.abs(self.outputs).max() < _HUGE
+            self._huge_state = not np.abs(self.outputs).max() < HUGE
 
     def _piece(self, h, level, deepest):
         """Advance by h/2^level; on a mode change inside, bisect down to `deepest`."""
@@ -317,5 +317,5 @@ class ContactStepper(MemoryStepper):
         v = [int(x) for x in m["mode"]]
         self.mode = tuple((v[3 * i], bool(v[3 * i + 1]), v[3 * i + 2]) for i in range(2))
         self.events = int(m["events"])
-        self._huge_state = not np.abs(self.y).max() < _HUGE
+        self._huge_state = not np.abs(self.y).max() < HUGE
 

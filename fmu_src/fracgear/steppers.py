@@ -37,7 +37,7 @@ TOLERANCE = Parameter("tolerance", 1e-6, "1", "target relative accuracy of the m
                       minimum=1e-12, maximum=1e-2, min_inclusive=True)
 _FLOAT64 = np.dtype(np.float64)
 _isfinite = math.isfinite
-_HUGE = 1e250         # |values| (SI units) beyond which a step's products may overflow
+HUGE = 1e250         # |values| (SI units) beyond which a step's products may overflow
 _SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                 "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
@@ -81,7 +81,7 @@ def expm(A):
         return scipy.linalg.expm(A)
 
 
-def _mesh(G, x):
+def mesh_values(G, x):
     """Gᵀx (m or m/s) with every product rounded on its own, as written (a BLAS product may fuse
     multiply-adds): then a rotation that is rigid in floating point (Gᵀu0 == 0) gives exactly 0."""
     return (G * x[:, None]).sum(axis=0)
@@ -107,14 +107,14 @@ class Stepper:
         self.r = train.base_radii
         theta0 = _vector("theta0", theta0, 3)
         self.omega_initial = _vector("omega0", omega0, 3)
-        self.delta_initial = _mesh(self.G, theta0)
+        self.delta_initial = mesh_values(self.G, theta0)
         self._check_initial("theta0", theta0, "rad", self.delta_initial, 1.0)
         if quasi_static_tau is not None:
             tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
             self.delta_initial = self.delta_initial + train.static_deflection(tau0)
             self._check_initial("quasi_static_tau", tau0, "N.m", self.delta_initial, 1.0)
         lowest = math.sqrt(train.modal_omega2[1])    # rad/s
-        self._check_initial("omega0", self.omega_initial, "rad/s", _mesh(self.G, self.omega_initial),
+        self._check_initial("omega0", self.omega_initial, "rad/s", mesh_values(self.G, self.omega_initial),
                             lowest if math.isfinite(lowest) else math.inf)
         self.theta_in_initial = float(theta0[0])
         self.static_map = static_force_map(train)
@@ -245,7 +245,7 @@ class MemoryStepper(Stepper):
         # both buffers carry δ0, f and τ are written at each step
         self.s = np.zeros(ne + 8)
         self.s[0:2] = self.delta_initial
-        self.s[2:4] = _mesh(self.G, self.omega_initial)
+        self.s[2:4] = mesh_values(self.G, self.omega_initial)
         self.s[ne] = self.theta_in_initial - self.W[0] @ self.delta_initial
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
@@ -381,7 +381,7 @@ class MemoryStepper(Stepper):
         if t != self._tau:              # new torques: into the (f, τ) slots of both buffers
             self._tau = t
             s[ne + 2:ne + 6] = snew[ne + 2:ne + 6] = [self._rigid_acceleration(*t)] + t
-            self._huge_load = not sum(map(abs, t)) < _HUGE
+            self._huge_load = not sum(map(abs, t)) < HUGE
         if self._huge_load or self._huge_state:
             # expected overflow: torques (or a state left by them) near the float range, as the
             # reliability tests feed on purpose; the step then yields inf/nan outputs, which the
@@ -389,7 +389,7 @@ class MemoryStepper(Stepper):
             with np.errstate(over="ignore", invalid="ignore"):
                 np.dot(self._P, s, out=snew[:ne + 2])
                 np.dot(self.L, snew, out=self.outputs)
-                self._huge_state = not np.abs(self.outputs).max() < _HUGE
+                self._huge_state = not np.abs(self.outputs).max() < HUGE
         else:
             np.dot(self._P, s, out=snew[:ne + 2])
             np.dot(self.L, snew, out=self.outputs)
