@@ -358,17 +358,20 @@ def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
 
 
 def native_markdown(native, library):
-    """The native FMU's table: under fmpy in the rounds (reversing load), in the C host (constant load)."""
+    """The native FMU's table: under fmpy in the rounds (reversing load), in the C host (constant load).
+    Its steps with an event are those of the library's run of the case (the same trajectory)."""
     lin = native[LINEAR]
     label = {LINEAR: "linear mesh (the linear path)"}
-    lines = ["| case | native under fmpy: µs/step | × native linear | library µs/step (same rounds) | library / native "
+    lines = ["| case | native under fmpy: µs/step | × native linear | step without / with event (µs) | per event (µs) "
+             "| library µs/step (same rounds) | library / native "
              "| first step (ms) | first 100 steps (ms) | C host, constant load: µs/step | × native linear |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in native.items():
-        first = s["warmup"]["first_steps"]
+        first, c = s["warmup"]["first_steps"], s["step_costs"]
+        med = [f"{c[k]['median']:.1f}" if k in c else "–" for k in ("without_event_us", "with_event_us")]
         lines.append("| " + " | ".join([
-            label.get(name, name), f"{s['us_per_step']:.1f}", f"{s['ratio_to_linear']:.2f}",
-            f"{library[name]['us_per_step']:.1f}",
+            label.get(name, name), f"{s['us_per_step']:.1f}", f"{s['ratio_to_linear']:.2f}", " / ".join(med),
+            f"{c['per_event_us']:.0f}" if "per_event_us" in c else "–", f"{library[name]['us_per_step']:.1f}",
             f"{library[name]['us_per_step'] / s['us_per_step']:.2f}", f"{first['1']['us'] / 1e3:.2f}",
             f"{first['100']['us'] / 1e3:.1f}" if "100" in first else "–", f"{s['c_host_us_per_step']:.2f}",
             f"{s['c_host_us_per_step'] / lin['c_host_us_per_step']:.2f}"]) + " |")
@@ -413,6 +416,9 @@ def main(argv=None) -> int:
         if (r + 1) % per_window == 0:
             log(f"  round {r + 1}/{rounds}: " + ", ".join(f"{k} {v.blocks[-1]['cpu_us_per_step']:.1f}"
                                                           for k, v in runs.items()) + " µs/step (CPU)")
+    for name, run in runs.items():   # the native FMU follows the library's trajectory (to ~1e-9): same event steps
+        if name.startswith("native, "):
+            run.events, run.expms = list(runs[run.name].events), list(runs[run.name].expms)
     inst = statistics.median(b["cpu_us_per_step"] for b in runs["instrumentation"].blocks)
     results["instrumentation_us_per_step"] = inst
     summary = summarise(runs, inst, per_window)
