@@ -25,8 +25,9 @@ mesh: no jumps) only the way up. The fractional coefficient is scaled with α as
 (`fracgear.make_stepper`) advances the train in steps of `--step` (2 µs: at least 38 per mesh cycle, so
 that the solver needs no internal steps for the stiffness wave) with the torques held over each step; the
 mesh events (contact lost and regained, stiffness level changes) are located to `--event-tolerance`
-(1e-7 s, 0.13 % of the shortest mesh cycle; the solver's default 1e-9 s needs 4 more bisection levels,
-whose propagators overflow its cache, so that a run with contact loss is many times slower).
+(1e-7 s, 0.13 % of the shortest mesh cycle: the --quick peaks agree with those at 1e-8 s and 1e-9 s
+within 0.4 %; the solver's default 1e-9 s needs 6 more bisection levels, whose propagators exceed the
+solver's cache: 3.2 s against 1.9 s of stepping for --quick on an idle machine, far more on a loaded one).
 
 Reported per mesh cycle of stage 1 (from one roll of the pinion by 2π/z_1 to the next): the peak of
 `dynamic_factor_1` (F_mesh_1 / F_static_1), its least value, the share of the cycle in which mesh 1 did
