@@ -8,8 +8,9 @@
  * second derivative over the internal step (aimed at the predicted end value), g0 the contact
  * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode
  * the system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
- * expm(A key/2^level) (key = h rounded to 9 digits, first-order corrected to h), cached per
- * (mode, level, key) and per (mode, level, h), LRU. A step makes 2^L0 pieces (L0: the start level
+ * expm(A key/2^level) (key = h rounded to 9 digits, first-order corrected to h), cached as in
+ * ContactStepper: per (mode, key) a ladder of the levels in use (64 ladders), and the corrected
+ * propagators per (mode, level, h) (256), least recently used replaced. A step makes 2^L0 pieces (L0: the start level
  * from the roll advance); a piece whose end is in another mode is split in two halves, down to the
  * level of the event tolerance, where it is accepted with the new mode. The rigid mode advances in
  * closed form as in gear_model.c.
@@ -23,19 +24,29 @@
 #define TWO_PI (2.0 * 3.141592653589793)   /* 2 math.pi */
 #define MAX_LEVEL 52
 #define HUGE_MAGNITUDE 1e250   /* |values| beyond which a step's products may overflow (steppers._HUGE) */
-#define MODE_CACHE 64          /* propagators kept per (mode, level, key) and per (mode, level, h) */
+#define LADDERS 64             /* (mode, 9-digit key) whose propagators per level are kept (LRU) */
+#define CORRECTED 256          /* propagators corrected to steps off the 9-digit grid, per (mode, level, h) (LRU) */
 
 /* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0/1), stiffness level (0/1) */
 typedef struct {
     int v[2][3];
 } Mode;
 
-typedef struct {
-    int mode, level;   /* mode code (mode_code), the piece's level */
-    double h;          /* the 9-digit key (maps) or the exact step (props) */
+/* PROP(c) x na row-major matrices: the rows of y -> y(t + h/2^level) for e, off, off' */
+typedef struct {       /* exp(A(mode) key/2^level) for the levels in use */
+    int mode;          /* mode code (mode_code); -1: empty */
+    double key;
     unsigned long used;
-    double *P;         /* PROP(c) x na row-major: the rows of y -> y(t + h/2^level) for e, off, off' */
-} ModeMap;
+    int valid[MAX_LEVEL + 1];
+    double *E[MAX_LEVEL + 1];   /* kept allocated when the ladder is reused */
+} Ladder;
+
+typedef struct {       /* E + (h - key)/2^level E A for one exact step h */
+    int mode, level;
+    double h;
+    unsigned long used;
+    double *P;         /* NULL: empty */
+} Corrected;
 
 struct GearContact {
     GearExcitation ex[2];
@@ -52,7 +63,8 @@ struct GearContact {
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
     double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
     double *A, *B, *E; /* na x na scratch: a generator, a scaled copy / product, its exponential */
-    ModeMap maps[MODE_CACHE], props[MODE_CACHE];
+    Ladder ladders[LADDERS];
+    Corrected corrected[CORRECTED];
     unsigned long clock;
     /* the dynamic state; ynew: scratch of a piece; backup: y at the start of a step */
     double *y, *ynew, *backup;
@@ -206,82 +218,92 @@ static int mode_code(const Mode *mode)
     return ((v[0][0] + 1) * 4 + v[0][1] * 2 + v[0][2]) + 12 * ((v[1][0] + 1) * 4 + v[1][1] * 2 + v[1][2]);
 }
 
-/* the entry of (code, level, h), or NULL with *victim the slot to fill (empty, else least recent) */
-static ModeMap *lookup(struct GearContact *c, ModeMap *cache, int code, int level, double h, ModeMap **victim)
+/* the ladder of (code, key), made (reusing the least recently used one) when missing */
+static Ladder *ladder(struct GearContact *c, int code, double key)
 {
+    Ladder *victim = NULL;
     int i;
-    *victim = NULL;
-    for (i = 0; i < MODE_CACHE; i++) {
-        ModeMap *m = &cache[i];
-        if (m->P && m->mode == code && m->level == level && m->h == h) {
-            m->used = ++c->clock;
-            return m;
+    for (i = 0; i < LADDERS; i++) {
+        Ladder *l = &c->ladders[i];
+        if (l->mode == code && l->key == key) {
+            l->used = ++c->clock;
+            return l;
         }
+        if (!victim || l->used < victim->used)
+            victim = l;
     }
-    for (i = 0; i < MODE_CACHE; i++) {
-        ModeMap *m = &cache[i];
-        if (!m->P) {
-            *victim = m;
-            break;
-        }
-        if (!*victim || m->used < (*victim)->used)
-            *victim = m;
-    }
-    return NULL;
+    victim->mode = code;
+    victim->key = key;
+    victim->used = ++c->clock;
+    memset(victim->valid, 0, sizeof victim->valid);
+    return victim;
 }
 
-static int claim(struct GearContact *c, ModeMap *m, int code, int level, double h)
-{
-    if (!m->P && !(m->P = (double *)malloc(sizeof(double) * (size_t)PROP(c) * c->na)))
-        return -1;
-    m->mode = code;
-    m->level = level;
-    m->h = h;
-    m->used = ++c->clock;
-    return 0;
-}
-
-/* rows of y -> y(t + h/2^level) for e, off and off' in `mode` (ContactStepper._propagator); NULL when out
- * of memory */
+/* rows of y -> y(t + h/2^level) for e, off and off' in `mode` (ContactStepper._propagator: per
+ * (mode, key) a ladder of levels, corrected to first order in h - key when h is off the 9-digit grid);
+ * NULL when out of memory */
 static const double *propagator(struct GearContact *c, const Mode *mode, int level, double h)
 {
     const int na = c->na, rows = PROP(c);
     const size_t nn = (size_t)na * na, nr = (size_t)rows * na;
     const int code = mode_code(mode);
-    ModeMap *p, *pv, *m, *mv;
-    double key;
-    size_t k;
-    if ((p = lookup(c, c->props, code, level, h, &pv)) != NULL)
-        return p->P;
-    key = gear_step_key(h);
-    if ((m = lookup(c, c->maps, code, level, key, &mv)) == NULL) {
+    const double key = gear_step_key(h);
+    Corrected *victim = NULL;
+    Ladder *l;
+    double *E;
+    int i, j, q;
+    if (h != key)
+        for (i = 0; i < CORRECTED; i++) {
+            Corrected *p = &c->corrected[i];
+            if (p->P && p->mode == code && p->level == level && p->h == h) {
+                p->used = ++c->clock;
+                return p->P;
+            }
+            if (!victim || (victim->P && (!p->P || p->used < victim->used)))
+                victim = p;
+        }
+    l = ladder(c, code, key);
+    if (!l->valid[level]) {
         const double dt = ldexp(key, -level);
+        size_t k;
+        if (!l->E[level] && !(l->E[level] = (double *)malloc(sizeof(double) * nr)))
+            return NULL;
         generator(c, mode, c->A);
         for (k = 0; k < nn; k++)
             c->B[k] = c->A[k] * dt;
-        if (gear_expm(na, c->B, c->E) != 0 || claim(c, mv, code, level, key) != 0)
+        if (gear_expm(na, c->B, c->E) != 0)
             return NULL;
-        m = mv;
-        memcpy(m->P, c->E, sizeof(double) * nr);
+        memcpy(l->E[level], c->E, sizeof(double) * nr);
+        l->valid[level] = 1;
     }
-    if (claim(c, pv, code, level, h) != 0)
+    E = l->E[level];
+    if (h == key)
+        return E;
+    if (!victim->P && !(victim->P = (double *)malloc(sizeof(double) * nr)))
         return NULL;
-    if (h == key) {
-        memcpy(pv->P, m->P, sizeof(double) * nr);
-    } else {   /* first order in h - key: E + (h - key)/2^level E A */
+    {   /* E + (h - key)/2^level E A; each sum over q in ascending order */
         const double dh = ldexp(h - key, -level);
-        int i, j;
+        double *row = c->B;
         generator(c, mode, c->A);
-        for (i = 0; i < rows; i++)
-            for (j = 0; j < na; j++) {
-                double s = 0.0;
-                int q;
-                for (q = 0; q < na; q++)
-                    s += m->P[(size_t)i * na + q] * c->A[(size_t)q * na + j];
-                pv->P[(size_t)i * na + j] = m->P[(size_t)i * na + j] + dh * s;
+        for (i = 0; i < rows; i++) {
+            const double *e = E + (size_t)i * na;
+            for (j = 0; j < na; j++)
+                row[j] = 0.0;
+            for (q = 0; q < na; q++) {
+                const double *a = c->A + (size_t)q * na;
+                if (e[q] != 0.0)
+                    for (j = 0; j < na; j++)
+                        row[j] += e[q] * a[j];
             }
+            for (j = 0; j < na; j++)
+                victim->P[(size_t)i * na + j] = e[j] + dh * row[j];
+        }
     }
-    return pv->P;
+    victim->mode = code;
+    victim->level = level;
+    victim->h = h;
+    victim->used = ++c->clock;
+    return victim->P;
 }
 
 /* ---- events ------------------------------------------------------------------------------------ */
@@ -470,13 +492,14 @@ int gear_contact_step(GearSystem *g, double h, const double tau[3], double f)
 /* ---- construction ------------------------------------------------------------------------------ */
 void gear_contact_free(struct GearContact *c)
 {
-    int i;
+    int i, k;
     if (!c)
         return;
-    for (i = 0; i < MODE_CACHE; i++) {
-        free(c->maps[i].P);
-        free(c->props[i].P);
-    }
+    for (i = 0; i < LADDERS; i++)
+        for (k = 0; k <= MAX_LEVEL; k++)
+            free(c->ladders[i].E[k]);
+    for (i = 0; i < CORRECTED; i++)
+        free(c->corrected[i].P);
     free(c->rates);
     free(c->fel);
     free(c->Q);
@@ -505,6 +528,8 @@ int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel ke
     nn = (size_t)na * na;
     c->ne = g->ne = ne;
     c->na = na;
+    for (i = 0; i < LADDERS; i++)
+        c->ladders[i].mode = -1;
     c->event_tolerance = p->event_tolerance;
     c->steps_per_mesh_cycle = p->steps_per_mesh_cycle;
     for (i = 0; i < 2; i++) {
