@@ -38,7 +38,7 @@ clean:
 	rm -rf dist build .pytest_cache
 
 # Benchmarks (docs/performance.md): `make bench` runs them all (~15 min on 2 shared cores) and
-# refreshes the tables and figures of docs/performance.md; `make bench-quick` is a short run (65 s measured on an idle machine)
+# refreshes the tables and figures of docs/performance.md; `make bench-quick` is a short run (65 s measured on an idle machine, plus 14 s for bench_mesh)
 # whose report goes to benchmarks/results/report_quick.md. The `bench` extra adds pycaputo.
 BENCH_STAMP := $(VENV)/.installed-bench
 
