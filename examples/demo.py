@@ -37,6 +37,10 @@ Try next (first `. .venv/bin/activate`, or write .venv/bin/fmpy, .venv/bin/pytho
   fmpy simulate dist/GearTransmission_fmi3.fmu --start-values solver reference --show-plot
   fmpy simulate dist/GearTransmissionNative.fmu --stop-time 1 --output-interval 1e-5 \\
       --output-file out/native.csv        # the native C FMU (no Python needed by the importer)
+  fmpy simulate dist/GearTransmission.fmu --input-file examples/demo_input.csv \\
+      --start-values backlash_1 20e-6 stiffness_ratio_1 1.5 --output-file out/backlash.csv
+                                          # 20 um backlash and a stiffness wave: contact_1, dynamic_factor_1
+  python examples/mesh_resonance.py --quick   # run-up through the mesh resonances, out/mesh_resonance.png
   examples/gear_alone.sh                  # load impact on the output shaft, out/gear_alone.csv
   python examples/cosim_master.py         # drive - gear - load, scripted master, out/cosim_master.png
   python examples/cosim_libcosim.py       # the same system in libcosim, out/cosim_libcosim.png
