@@ -32,7 +32,8 @@ typedef struct {
     int v[2][3];
 } Mode;
 
-/* PROP(c) x na row-major matrices: the rows of y -> y(t + h/2^level) for e, off, off' */
+/* the rows of y -> y(t + h/2^level) for e, off, off' (PROP(c) x na), kept transposed (na x PROP(c)
+ * row-major: column j of the rows contiguous) for gear_axpy_matvec */
 typedef struct {       /* exp(A(mode) key/2^level) for the levels in use */
     int mode;          /* mode code (mode_code); -1: empty */
     double key;
@@ -273,7 +274,9 @@ static const double *propagator(struct GearContact *c, const Mode *mode, int lev
             c->B[k] = c->A[k] * dt;
         if (gear_expm(na, c->B, c->E) != 0)
             return NULL;
-        memcpy(l->E[level], c->E, sizeof(double) * nr);
+        for (i = 0; i < rows; i++)          /* kept transposed: column j of the rows contiguous */
+            for (j = 0; j < na; j++)
+                l->E[level][(size_t)j * rows + i] = c->E[(size_t)i * na + j];
         l->valid[level] = 1;
     }
     E = l->E[level];
@@ -286,17 +289,17 @@ static const double *propagator(struct GearContact *c, const Mode *mode, int lev
         double *row = c->B;
         generator(c, mode, c->A);
         for (i = 0; i < rows; i++) {
-            const double *e = E + (size_t)i * na;
             for (j = 0; j < na; j++)
                 row[j] = 0.0;
             for (q = 0; q < na; q++) {
                 const double *a = c->A + (size_t)q * na;
-                if (e[q] != 0.0)
+                const double eq = E[(size_t)q * rows + i];
+                if (eq != 0.0)
                     for (j = 0; j < na; j++)
-                        row[j] += e[q] * a[j];
+                        row[j] += eq * a[j];
             }
             for (j = 0; j < na; j++)
-                victim->P[(size_t)i * na + j] = e[j] + dh * row[j];
+                victim->P[(size_t)j * rows + i] = E[(size_t)j * rows + i] + dh * row[j];
         }
     }
     victim->mode = code;
@@ -407,7 +410,8 @@ static int piece(const GearSystem *g, struct GearContact *c, double h, int level
     if (!P)
         return -1;
     for (i = 0; i < rows; i++)
-        c->ynew[i] = gear_dot(na, P + (size_t)i * na, c->y);
+        c->ynew[i] = 0.0;
+    gear_axpy_matvec(rows, na, P, c->y, c->ynew);
     memcpy(c->ynew + rows, c->y + rows, sizeof(double) * (size_t)(na - rows));
     theta_r = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f;
     classify(g, c, c->ynew, theta_r, &mode);

@@ -557,6 +557,13 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
     }
 }
 
+/* the contact stepper's entry (a plain function: an exported ifunc would escape -fvisibility=hidden) */
+void gear_axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+                      double *restrict y)
+{
+    axpy_matvec(rows, cols, AT, x, y);
+}
+
 /* the rigid acceleration of tau, recomputed when tau changes */
 static double rigid_acceleration_of(GearSystem *g, const double tau[3])
 {
