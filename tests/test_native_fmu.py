@@ -391,6 +391,35 @@ def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
 
 
 @pytest.mark.parametrize("version", VERSIONS)
+def test_a_step_needing_too_many_internal_steps_is_refused(native_dir, version):
+    """A stiffness wave at 1000 rad/s needs 2^18 internal steps for h = 1 s: Discard with a message,
+    state unchanged (a short step then gives what a fresh instance gives), as the library refuses it."""
+    from fmpy.fmi1 import FMICallException
+    three = version == "3.0"
+    u0 = GearTrain().rigid_mode
+    start = {"stiffness_ratio_1": 1.5, "omega_in_0": 1000.0, "omega_mid_0": 1000.0 * u0[1],
+             "omega_out_0": 1000.0 * u0[2]}
+    runs = []
+    for name, refuse in (("refusing", True), ("fresh", False)):
+        s, vrs = _slave(native_dir, version, name)
+        (s.setFloat64 if three else s.setReal)([vrs[k] for k in start], list(start.values()))
+        s.exitInitializationMode()
+        if refuse:
+            with pytest.raises(FMICallException, match="status 2"):
+                s.doStep(0.0, 1.0)
+        s.doStep(0.0, 1e-5)
+        runs.append((s.getFloat64 if three else s.getReal)([vrs["F_mesh_1"], vrs["omega_in"]]))
+        s.terminate()
+        s.freeInstance()
+    assert runs[0] == runs[1]
+    st = make_stepper(GearTrain(stiffness_ratio_1=1.5), omega0=tuple(1000.0 * u0))
+    with pytest.raises(ValueError, match=r"h = 1.0 s: .* need 262144 internal steps .*valid: at most 65536"):
+        st.step(1.0, np.zeros(3))
+    st.step(1e-5, np.zeros(3))
+    assert np.allclose(st.force[0], runs[1][0], rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
 def test_variable_steps_and_reset(native_dir, version):
     """Communication steps of changing size follow the Python memory solver stepped with the same
     sizes (≤ 1e-12 relative); after reset and a new initialisation the instance repeats the run

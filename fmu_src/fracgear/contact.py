@@ -50,6 +50,7 @@ class ContactStepper(MemoryStepper):
     step size), with the 9-digit rounding rule of `MemoryStepper._propagator`.
     """
 
+    MAX_PIECES = 65536  # internal steps per step at most (gear_model.h GEAR_MAX_PIECES): beyond, refused
     _CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
     _LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
 
@@ -249,6 +250,11 @@ class ContactStepper(MemoryStepper):
         huge = self._huge_load or self._huge_state
         # expected overflow near the float range (see MemoryStepper._advance): one piece, no events
         level = 0 if huge else self._start_level(h)
+        if (1 << level) > self.MAX_PIECES:
+            raise ValueError(f"step size h = {h!r} s: at this speed the stiffness wave or transmission error would "
+                             f"need {1 << level} internal steps (steps_per_mesh_cycle = {self.steps_per_mesh_cycle} "
+                             f"per mesh cycle); valid: at most {self.MAX_PIECES}, i.e. steps of about "
+                             f"{h * self.MAX_PIECES / (1 << level):.3g} s or less")
         deepest = 0 if huge or h <= self.event_tolerance else min(_MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance)))
         with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
             for _ in range(1 << level):

@@ -459,6 +459,8 @@ int gear_contact_step(GearSystem *g, double h, const double tau[3], double f)
     /* expected overflow near the float range (torques or a state left by them): one piece, no events */
     huge = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < HUGE_MAGNITUDE) || c->huge_state;
     level = huge ? 0 : start_level(g, c, h, f);
+    if (ldexp(1.0, level) > GEAR_MAX_PIECES)
+        return 2;   /* nothing changed but the torque slots, which every step rewrites */
     deepest = 0;
     if (!huge && h > c->event_tolerance) {
         const double d = ceil(log2(h / c->event_tolerance));

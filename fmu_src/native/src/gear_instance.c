@@ -526,6 +526,12 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
                  "be finite (torques, step size or state too large for this parameter set)", t, h);
         return GEAR_DISCARD;
     }
+    if (rc == 2) {
+        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: at this speed the "
+                 "stiffness wave or transmission error would need more than %d internal steps (steps_per_mesh_cycle "
+                 "per mesh cycle); take shorter communication steps", t, h, GEAR_MAX_PIECES);
+        return GEAR_DISCARD;
+    }
     if (rc != 0) {
         gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) failed, state unchanged: out of memory", t, h);
         return GEAR_ERROR;

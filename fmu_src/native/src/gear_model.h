@@ -128,7 +128,9 @@ GearSystem *gear_system_new(const GearParameters *p);
 void gear_system_free(GearSystem *g);
 
 /* Advance by h with torques tau held. 0: done; 1: the result would not be finite (state unchanged);
- * -1: out of memory (state unchanged). h must be finite and > 0, tau finite. */
+ * 2: the step would need more than GEAR_MAX_PIECES internal steps for a roll-indexed mesh excitation
+ * (state unchanged); -1: out of memory (state unchanged). h must be finite and > 0, tau finite. */
+#define GEAR_MAX_PIECES 65536   /* internal steps per communication step (ContactStepper.MAX_PIECES) */
 int gear_system_step(GearSystem *g, double h, const double tau[3]);
 
 /* Lowest and highest elastic natural angular frequencies (rad/s) of the train; not finite when the
