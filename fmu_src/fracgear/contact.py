@@ -297,8 +297,7 @@ class ContactStepper(MemoryStepper):
     def _quasi_static(self, theta_in, tau):
         """δ0 of the quasi-static state of torques tau on top of theta0: the static force through the
         flank it loads, at the stiffness and transmission error of the initial roll positions."""
-        from .mesh import static_force_map
-        F = static_force_map(self.train) @ tau
+        F = self.static_map @ tau
         theta = self._angles(theta_in, self.delta_initial)
         for i, m in enumerate(self.excitations):
             x = m.position(theta[m.shaft])

@@ -96,8 +96,9 @@ def mesh_frequencies(train: GearTrain, omega) -> np.ndarray:
 
 
 def dynamic_factors(force, static) -> np.ndarray:
-    """F_i / F_static_i (1); 0 where the static force is 0 (no load to refer to)."""
+    """F_i / F_static_i (1), elementwise (one step or rows of steps); 0 where the static force is 0
+    (no load to refer to)."""
     force, static = np.asarray(force, dtype=float), np.asarray(static, dtype=float)
-    out = np.zeros(2)
+    out = np.zeros(np.broadcast(force, static).shape)
     np.divide(force, static, out=out, where=static != 0.0)
     return out

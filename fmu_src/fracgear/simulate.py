@@ -106,5 +106,5 @@ def _mesh_rows(stepper, out, torque):
         held = np.vstack([torque[:1], torque[:-1]])
         rows, index = np.unique(held, axis=0, return_inverse=True)
         static = np.array([stepper.static_map @ row for row in rows])[index.reshape(-1)]
-        factor = np.array([dynamic_factors(f, s) for f, s in zip(out[:, 8:10], static)])
+        factor = dynamic_factors(out[:, 8:10], static)
     return frequency, factor
