@@ -22,7 +22,7 @@ test: $(STAMP)
 # FMUs (FMI 2.0 + FMI 3.0), rebuilt when the slaves, the library or the build script change;
 # build_fmu.py validates them (fmpy validate, fmutool -check, smoke run) and fails loudly.
 FMU_STAMP := dist/.fmus-built
-FMU_DEPS  := build_fmu.py pyproject.toml $(wildcard fmu_src/*.py fmu_src/fracgear/*.py fmu_src/native/*/*)
+FMU_DEPS  := build_fmu.py pyproject.toml tools/smoke_run.py $(shell find fmu_src -name "*.py" -o -name "*.c" -o -name "*.h")
 
 $(FMU_STAMP): $(STAMP) $(FMU_DEPS)
 	$(PY) build_fmu.py --dest dist

@@ -13,10 +13,10 @@ GearTransmission_fmi3.fmu (FMI 3.0), ``drive`` DriveMotor.fmu and ``load`` LoadM
 2.0), ``system`` DriveGearLoad.ssp (SSP 1.0: the three FMI 2.0 FMUs and SystemStructure.ssd) and
 OspSystemStructure.xml (libcosim; it references the FMUs next to it). ``system`` builds the FMUs
 it needs when they are not in the destination yet. ``native`` GearTransmissionNative.fmu and
-GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.native_build``: linux64 with
+GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.tooling.native_build``: linux64 with
 cc, Windows/macOS/aarch64 with zig unless ``--no-cross``).
 
-Each Python FMU bundles its slave script, the ``fracgear`` package and ``requirements.txt`` (the
+Each Python FMU bundles its slave script, the runtime part of the ``fracgear`` package (``RUNTIME``) and ``requirements.txt`` (the
 package's runtime dependencies, for ``pythonfmu deploy``) in its ``resources/`` folder. The steps:
 
 1. build every target;
@@ -40,14 +40,16 @@ import sys
 import tempfile
 from pathlib import Path
 
-from fracgear import system
+from fracgear.tooling import system
 
 HERE = Path(__file__).resolve().parent
 SRC = HERE / "fmu_src"
 PACKAGE = SRC / "fracgear"
 SMOKE = HERE / "tools" / "smoke_run.py"
-# modules of the package an FMU does not need (they drive FMUs from outside)
-NOT_BUNDLED = ("__pycache__", "*.pyc", "*.egg-info", "fmpy_driver.py")
+# the runtime part of the package, the only one an FMU carries: the tooling (CLI, figures, sweeps,
+# native build, fmpy driver) and the library driver `simulation` run around FMUs, never inside one
+RUNTIME = ("__init__.py", "parameters.py", "model", "solvers", "fmi")
+CACHES = ("__pycache__", "*.pyc")
 SLAVES = {       # target -> (slave script, FMU file, pythonfmu package)
     "fmi2": (SRC / "GearTransmission.py", "GearTransmission.fmu", "pythonfmu"),
     "fmi3": (SRC / "GearTransmission_fmi3.py", "GearTransmission_fmi3.fmu", "pythonfmu3"),
@@ -56,7 +58,7 @@ SLAVES = {       # target -> (slave script, FMU file, pythonfmu package)
 }
 SYSTEM = "system"                       # target: DriveGearLoad.ssp + OspSystemStructure.xml
 SYSTEM_NEEDS = ("fmi2", "drive", "load")
-NATIVE = "native"                       # target: the C FMUs (fracgear.native_build)
+NATIVE = "native"                       # target: the C FMUs (fracgear.tooling.native_build)
 TARGETS = (*SLAVES, SYSTEM, NATIVE)
 
 
@@ -79,9 +81,14 @@ def runtime_requirements() -> list[str]:
 
 
 def stage_resources(staging: Path) -> list[Path]:
-    """Copy the fracgear package (without caches) and write requirements.txt into `staging`."""
+    """Copy the runtime part of the fracgear package (without caches) and write requirements.txt into `staging`."""
     pkg = staging / "fracgear"
-    shutil.copytree(PACKAGE, pkg, ignore=shutil.ignore_patterns(*NOT_BUNDLED))
+    pkg.mkdir()
+    for name in RUNTIME:
+        if (PACKAGE / name).is_dir():
+            shutil.copytree(PACKAGE / name, pkg / name, ignore=shutil.ignore_patterns(*CACHES))
+        else:
+            shutil.copy2(PACKAGE / name, pkg / name)
     req = staging / "requirements.txt"
     req.write_text("# runtime dependencies of the bundled fracgear package (pythonfmu deploy -f X.fmu)\n"
                    + "\n".join(runtime_requirements()) + "\n", encoding="utf-8")
@@ -239,7 +246,7 @@ def main(argv=None) -> int:
             kinds += [k for k in SYSTEM_NEEDS if k not in kinds and not (dest / SLAVES[k][1]).exists()]
         fmus = build_fmus(dest, [k for k in SLAVES if k in kinds])
         if NATIVE in targets:
-            from fracgear.native_build import NativeBuildError, build_native
+            from fracgear.tooling.native_build import NativeBuildError, build_native
             try:
                 fmus += build_native(dest, cross=not args.no_cross)
             except NativeBuildError as e:

@@ -76,7 +76,7 @@ def fmpy_driver():
 
 
 class Slave:
-    """A GearTransmission-like FMU through fracgear.fmpy_driver, initialised, with the value references
+    """A GearTransmission-like FMU through fracgear.tooling.fmpy_driver, initialised, with the value references
     of the inputs and outputs; the timed loops call fmpy's FMU2Slave (``fmu``) directly."""
 
     def __init__(self, path: Path, name: str, start_values: dict | None = None):
@@ -210,7 +210,7 @@ def one_second(fmu_path: Path, trivial_path: Path, repeats: int, use_simulate_fm
 
 
 def main(argv=None) -> int:
-    from _common import finish, fmu_bench_arguments, machine_info   # no fracgear import
+    from _common import finish, fmu_bench_arguments, machine_info  # no fracgear import
     args, mode_name = fmu_bench_arguments(__doc__, argv)
     mode = MODES[mode_name]
     if not args.fmu.exists():
@@ -222,7 +222,7 @@ def main(argv=None) -> int:
         trivial_path = build_trivial(Path(tmp))
         gear = Slave(args.fmu.resolve(), "gear")
         trivial = Slave(trivial_path, "trivial")
-        import fracgear   # the FMU's bundled copy (already in sys.modules)
+        import fracgear  # the FMU's bundled copy (already in sys.modules)
         from fracgear import GearTrain, make_stepper
         stepper = make_stepper(GearTrain(), "memory")
         log(f"bench_fmu ({mode_name}): {args.fmu.name} runs fracgear from {Path(fracgear.__file__).parent}")

@@ -44,6 +44,7 @@ def child(case: str, n: int, h: float, fmu_path: str) -> None:
     every = max(1, n // 10)
     if case in ("library", "simulate"):
         import numpy as np
+
         from fracgear import GearTrain, make_stepper, simulate
         train = GearTrain()
         if case == "simulate":
@@ -66,6 +67,7 @@ def child(case: str, n: int, h: float, fmu_path: str) -> None:
             wall = time.perf_counter() - t0
     else:
         import shutil
+
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
         md = read_model_description(fmu_path)

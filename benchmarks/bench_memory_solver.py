@@ -23,9 +23,8 @@ import time
 from pathlib import Path
 
 import _common  # noqa: F401  (sets BLAS threads)
-from _common import ROOT, load_exact, log, machine_info, save
-
 import numpy as np
+from _common import ROOT, load_exact, log, machine_info, save
 
 from fracgear import GearTrain, make_stepper
 

@@ -28,7 +28,7 @@ ratio to the linear mesh (medians over the windows after the first), events per 
 median step with and without an event (steps without an expm), the warm-up (construction, first
 steps, expm calls, the step of the last expm), and each window's µs per step.
 
-The native FMU (GearTransmissionNative, FMI 2.0; built here with fracgear.native_build unless
+The native FMU (GearTransmissionNative, FMI 2.0; built here with fracgear.tooling.native_build unless
 --native-fmu is given) runs the same cases but the ContactStepper-on-the-linear-mesh one: under
 fmpy's FMU2Slave inside the same rounds (one step = setReal of the 3 torques + doStep + getReal
 of the 10 outputs, as in bench_native.py), and in the C host tests/native_host.c (`bench` mode:
@@ -49,13 +49,12 @@ import time
 from pathlib import Path
 
 import _common  # noqa: F401  (sets BLAS threads)
-from _common import ROOT, finish, log, machine_info
-
 import numpy as np
 import scipy.linalg
+from _common import ROOT, finish, log, machine_info
 
 from fracgear import GearTrain, make_stepper
-from fracgear.contact import ContactStepper
+from fracgear.solvers.contact import ContactStepper
 
 H = 1e-5                    # s
 OMEGA_IN = 100.0            # rad/s, initial (steady) input speed along the rigid mode
@@ -158,13 +157,13 @@ def native_parameters(params) -> dict:
 
 
 def native_setup(tmp, fmu_path):
-    """The native FMU (built here with fracgear.native_build unless given), unzipped, and the C host
+    """The native FMU (built here with fracgear.tooling.native_build unless given), unzipped, and the C host
     (tests/native_host.c) compiled with cc -O2."""
     import zipfile
 
     from fmpy import read_model_description
 
-    from fracgear import native_build
+    from fracgear.tooling import native_build
     if fmu_path is None:
         fmu_path = native_build.build_native(tmp / "native", cross=False, log=lambda *a: None)[0]
     folder = tmp / "unzipped"

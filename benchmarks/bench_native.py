@@ -57,7 +57,7 @@ def build_all(tmp: Path) -> dict:
     import fmpy
     from fmpy import read_model_description
 
-    from fracgear import native_build
+    from fracgear.tooling import native_build
     headers = Path(fmpy.__file__).parent / "c-code"
     native = native_build.build_native(tmp / "native", cross=False, log=lambda *a: None)[0]
     proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(tmp / "py"), "--only", "fmi2",

@@ -42,9 +42,8 @@ import time
 from dataclasses import dataclass
 
 import _common  # noqa: F401  (sets BLAS threads)
-from _common import finish, load_exact, log, machine_info, timed
-
 import numpy as np
+from _common import finish, load_exact, log, machine_info, timed
 
 from fracgear import GearTrain, simulate
 

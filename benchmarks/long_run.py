@@ -55,7 +55,7 @@ def torques(k: int) -> tuple[float, float, float]:
 
 # --- drivers: each returns (step(k), state_cycle(serialise), close(), last outputs())
 def driver_slave():
-    from GearTransmission import GearTransmission      # the FMI 2.0 slave class (fmu_src/, installed)
+    from GearTransmission import GearTransmission  # the FMI 2.0 slave class (fmu_src/, installed)
 
     from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
 

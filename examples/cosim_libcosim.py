@@ -32,8 +32,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 from fracgear import GearTrain  # noqa: E402
-from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
-from fracgear.system import COMPONENTS, STEP_SIZE, fmpy_parameter_set, plot_run, read_parameters  # noqa: E402
+from fracgear.solvers.base import OUTPUT_NAMES  # noqa: E402
+from fracgear.tooling.system import COMPONENTS, STEP_SIZE, fmpy_parameter_set, plot_run, read_parameters  # noqa: E402
 
 SIGNALS = ([("gear", n) for n in OUTPUT_NAMES] + [("gear", "tau_in"), ("gear", "tau_out"), ("drive", "omega"),
                                                   ("drive", "tau"), ("load", "omega"), ("load", "tau")])

@@ -6,8 +6,8 @@
                                     [--set drive.K_p=2 load.fluctuation=1 ...] [--no-progress]
 
 Three FMUs (dist/DriveMotor.fmu, dist/GearTransmission.fmu, dist/LoadMachine.fmu), connected as
-in dist/DriveGearLoad.ssp (``fracgear.system.CONNECTIONS``), with the parameters of
-``fracgear.system.SCENARIO`` (a PI speed-controlled drive starting the Table 1 train from rest
+in dist/DriveGearLoad.ssp (``fracgear.tooling.system.CONNECTIONS``), with the parameters of
+``fracgear.tooling.system.SCENARIO`` (a PI speed-controlled drive starting the Table 1 train from rest
 against a crusher load with 20 impacts per second), changed with ``--set comp.name=value``.
 
 Coupling, at a fixed communication step h:
@@ -45,9 +45,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 from fracgear import GearTrain  # noqa: E402
-from fracgear.fmpy_driver import Instance  # noqa: E402
-from fracgear.steppers import OUTPUT_NAMES  # noqa: E402
-from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO, plot_run  # noqa: E402
+from fracgear.solvers.base import OUTPUT_NAMES  # noqa: E402
+from fracgear.tooling.fmpy_driver import Instance  # noqa: E402
+from fracgear.tooling.system import COMPONENTS, CONNECTIONS, SCENARIO, plot_run  # noqa: E402
 
 ATOL_BY_UNIT = {"N.m": 1.0, "rad/s": 0.1}   # absolute part of the step-rejection test
 

@@ -90,7 +90,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 def quasi_static(input_file: Path, start_values: list[str]):
     """Quasi-static mesh deflections and forces for the final torques (library, for comparison)."""
     from fracgear import GearTrain
-    from fracgear.train import PARAMETER_BY_NAME
+    from fracgear.model.train import PARAMETER_BY_NAME
 
     params = {}
     for name, value in zip(start_values[::2], start_values[1::2]):

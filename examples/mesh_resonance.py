@@ -21,7 +21,7 @@ Each run starts in the quasi-static state at its first speed, holds that speed f
 f_1 linearly between `--f-low` and `--f-high` in `--ramp` seconds; with backlash both directions are run
 (the jump of a softening resonance depends on the direction), without backlash (the linear, time-varying
 mesh: no jumps) only the way up. The fractional coefficient is scaled with α as in the paper's figures
-(`fracgear.paper.figure_train`, "matched": κ·ω_1^α = 0.136 for every α). The memory solver
+(`fracgear.tooling.paper.figure_train`, "matched": κ·ω_1^α = 0.136 for every α). The memory solver
 (`fracgear.make_stepper`) advances the train in steps of `--step` (2 µs: at least 38 per mesh cycle, so
 that the solver needs no internal steps for the stiffness wave) with the torques held over each step; the
 mesh events (contact lost and regained, stiffness level changes) are located to `--event-tolerance`
@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 import fracgear
-from fracgear.paper import figure_train, modal_coefficients
+from fracgear.tooling.paper import figure_train, modal_coefficients
 
 BANDWIDTH = 300.0     # rad/s: speed controller gain K over the reduced inertia J_r
 SMOOTHING = 9         # mesh cycles: running median of the peaks before up and down ramps are compared

@@ -1,13 +1,14 @@
-"""DriveMotor: the electric drive (fracgear.machines.ElectricDrive) as an FMI 2.0 FMU (pythonfmu).
+"""DriveMotor: the electric drive (fracgear.model.machines.ElectricDrive) as an FMI 2.0 FMU (pythonfmu).
 
 The shared slave over the model spec ``DRIVE``: input the shaft speed ``omega`` (rad/s), output
 the drive torque ``tau`` (N.m).
 """
 from pythonfmu import Fmi2Slave
 
-from fracgear.fmi import DRIVE, FMI2
+from fracgear.fmi.bindings import FMI2
+from fracgear.fmi.machines import DRIVE
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
 from fracgear.fmi.slave import Slave
-from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class DriveMotor(Slave, Fmi2Slave):
@@ -17,4 +18,4 @@ class DriveMotor(Slave, Fmi2Slave):
 
     def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
-        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.fmi.pythonfmu_compat

@@ -5,9 +5,10 @@ binding (fmu_src/README.md). Built by ``python build_fmu.py``.
 """
 from pythonfmu import Fmi2Slave
 
-from fracgear.fmi import FMI2, GEAR
+from fracgear.fmi.bindings import FMI2
+from fracgear.fmi.gear import GEAR
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
 from fracgear.fmi.slave import Slave
-from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class GearTransmission(Slave, Fmi2Slave):
@@ -17,4 +18,4 @@ class GearTransmission(Slave, Fmi2Slave):
 
     def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
-        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.fmi.pythonfmu_compat

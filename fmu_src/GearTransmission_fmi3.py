@@ -6,9 +6,10 @@ apart from the FMI 2.0 slave when both FMUs run in one Python process.
 """
 from pythonfmu3 import Fmi3Slave
 
-from fracgear.fmi import FMI3, GEAR
+from fracgear.fmi.bindings import FMI3
+from fracgear.fmi.gear import GEAR
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
 from fracgear.fmi.slave import Slave
-from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class GearTransmission_fmi3(Slave, Fmi3Slave):
@@ -18,4 +19,4 @@ class GearTransmission_fmi3(Slave, Fmi3Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.fmi.pythonfmu_compat

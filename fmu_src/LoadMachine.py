@@ -1,13 +1,14 @@
-"""LoadMachine: the driven machine (fracgear.machines.LoadTorque) as an FMI 2.0 FMU (pythonfmu).
+"""LoadMachine: the driven machine (fracgear.model.machines.LoadTorque) as an FMI 2.0 FMU (pythonfmu).
 
 The shared slave over the model spec ``LOAD``: input the shaft speed ``omega`` (rad/s), output
 the load torque ``tau`` (N.m, negative when it resists).
 """
 from pythonfmu import Fmi2Slave
 
-from fracgear.fmi import FMI2, LOAD
+from fracgear.fmi.bindings import FMI2
+from fracgear.fmi.machines import LOAD
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
 from fracgear.fmi.slave import Slave
-from fracgear.pythonfmu_exit import release_interpreter_guard_at_exit
 
 
 class LoadMachine(Slave, Fmi2Slave):
@@ -17,4 +18,4 @@ class LoadMachine(Slave, Fmi2Slave):
 
     def __init__(self, **kwargs):   # (pythonfmu 0.7.0 crashes on a second instance of a class without one)
         super().__init__(**kwargs)
-        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.pythonfmu_exit
+        release_interpreter_guard_at_exit(self.resources)  # pythonfmu exit abort: fracgear.fmi.pythonfmu_compat

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from fracgear.fmpy_driver import Instance
+from fracgear.tooling.fmpy_driver import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_FILES = {"fmi2": "GearTransmission.fmu", "fmi3": "GearTransmission_fmi3.fmu"}
@@ -140,7 +140,7 @@ def libcosim_initial_values(ex, idx, variables, values: dict) -> None:
 
 @pytest.fixture
 def open_fmu():
-    """Factory: open_fmu(path, logging=True, name=...) -> fracgear.fmpy_driver.Instance; all closed at teardown."""
+    """Factory: open_fmu(path, logging=True, name=...) -> fracgear.tooling.fmpy_driver.Instance; all closed at teardown."""
     opened: list[Instance] = []
 
     def factory(path, *, logging: bool = True, name: str = "gear") -> Instance:

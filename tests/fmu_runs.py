@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+
 def torque(k, seed):
     """A torque history that changes every step (so the solver memory matters)."""
     return 100.0 + 30.0 * math.sin(0.7 * k + seed) + 5.0 * math.cos(3.1 * k * (seed + 1))
@@ -50,7 +51,7 @@ def run(*args, timeout=300):
 
 
 def separate(paths: dict) -> list:
-    from fracgear.fmpy_driver import Instance
+    from fracgear.tooling.fmpy_driver import Instance
     out = []
     for c in CONFIGS:
         g = Instance(paths[c["kind"]], name="separate")
@@ -65,7 +66,7 @@ def separate(paths: dict) -> list:
 
 
 def continue_jobs(jobs: list) -> list:
-    from fracgear.fmpy_driver import Instance
+    from fracgear.tooling.fmpy_driver import Instance
     out = []
     for job in jobs:
         g = Instance(job["path"], name="fresh")

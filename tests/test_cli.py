@@ -7,8 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from fracgear import __version__, cli
-from fracgear.train import PARAMETERS
+from fracgear import __version__
+from fracgear.model.train import PARAMETERS
+from fracgear.tooling import cli
 
 
 def run(capsys, *argv):
@@ -18,9 +19,9 @@ def run(capsys, *argv):
 
 
 def test_version_and_help_via_entry_point():
-    res = subprocess.run([sys.executable, "-m", "fracgear.cli", "--version"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "fracgear.tooling.cli", "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.strip() == f"fracgear {__version__}"
-    res = subprocess.run([sys.executable, "-m", "fracgear.cli", "--help"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "fracgear.tooling.cli", "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "modes" in res.stdout and "figures" in res.stdout
 
 

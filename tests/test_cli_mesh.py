@@ -3,8 +3,8 @@ import json
 
 import pytest
 
-from fracgear import cli
-from fracgear.train import MESH_PARAMETERS
+from fracgear.model.train import MESH_PARAMETERS
+from fracgear.tooling import cli
 
 
 @pytest.mark.parametrize("command", ["modes", "figures"])

@@ -1,4 +1,4 @@
-"""The memory solver with a nonlinear mesh (`fracgear.contact.ContactStepper`) against independent
+"""The memory solver with a nonlinear mesh (`fracgear.solvers.contact.ContactStepper`) against independent
 solutions: the α = 0 backlash train in piecewise closed form, DOP853 with events for α ∈ {0, 1}
 (backlash with the force limit, stiffness wave, transmission error), the exact fractional train
 (residues + branch cut) for the first impact at fractional α, conservation of energy over 1e5
@@ -11,12 +11,13 @@ import math
 
 import numpy as np
 import pytest
-
 from exact import train_response
 from mesh_reference import Train, elastic_backlash, ode_mesh
+
 from fracgear import GearTrain
-from fracgear.contact import ContactStepper
-from fracgear.steppers import MemoryStepper, make_stepper
+from fracgear.solvers import make_stepper
+from fracgear.solvers.contact import ContactStepper
+from fracgear.solvers.memory import MemoryStepper
 
 U0 = GearTrain().rigid_mode
 BALANCED = np.array([20.0, 0.0, -20.0 * U0[0] / U0[2]])   # steady running: no rigid acceleration

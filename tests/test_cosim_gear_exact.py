@@ -7,10 +7,10 @@ manipulator, so the inputs are piecewise constant, exactly what ``exact.train_re
 |FMU − exact| divided by the largest |exact| of each quantity (θ, ω, δ, F); bound 1e-6 (the
 memory solver at its default tolerance), 1e-8 at tolerance 1e-9.
 """
+import exact
 import numpy as np
 import pytest
 
-import exact
 from fracgear import GearTrain
 
 H_NS = 10_000            # libcosim step, ns (1e-5 s)

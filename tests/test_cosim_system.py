@@ -1,7 +1,7 @@
 """dist/DriveGearLoad.ssp and dist/OspSystemStructure.xml: structure, the same results under
 fmpy.ssp and libcosim, and the physics of the drive - gear - load system.
 
-The system (fracgear.system.SCENARIO): a PI speed-controlled drive (reference 150 rad/s) starts
+The system (fracgear.tooling.system.SCENARIO): a PI speed-controlled drive (reference 150 rad/s) starts
 the Table 1 train from rest against a crusher load (300 N.m + 0.25 N.m.s²·ω², 20 half-sine impacts
 of 100 N.m per second, the first at t = 0 and the second at t = 50 ms); communication step 1e-5 s,
 60 ms. Both importers couple Jacobi-style (all FMUs step from the values exchanged at the
@@ -22,11 +22,11 @@ import zipfile
 
 import numpy as np
 import pytest
-
 from conftest import exclusive
+
 from fracgear import GearTrain
-from fracgear.steppers import OUTPUT_NAMES
-from fracgear.system import COMPONENTS, CONNECTIONS, SCENARIO, fmpy_parameter_set, read_parameters
+from fracgear.solvers.base import OUTPUT_NAMES
+from fracgear.tooling.system import COMPONENTS, CONNECTIONS, SCENARIO, fmpy_parameter_set, read_parameters
 
 H = 1e-5
 N = 6000                      # 60 ms

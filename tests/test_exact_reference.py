@@ -11,13 +11,12 @@ and the static/creep limits.  Tolerances are relative to max |value| of each qua
 """
 import math
 
+import exact as ex
 import mpmath as mp
 import numpy as np
 import pytest
 import scipy.linalg
 import scipy.special
-
-import exact as ex
 
 T1 = ex.TABLE1
 R = np.array(T1["r"])

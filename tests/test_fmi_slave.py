@@ -17,18 +17,17 @@ import math
 
 import numpy as np
 import pytest
-from GearTransmission import GearTransmission           # the FMI 2.0 slave class (fmu_src/, installed)
+from GearTransmission import GearTransmission  # the FMI 2.0 slave class (fmu_src/, installed)
 from GearTransmission_fmi3 import GearTransmission_fmi3
 from hypothesis import given
 from hypothesis import strategies as st
 from strategies import examples, gear_parameters, histories, torque
 
-from fracgear.fmi import GEAR
+from fracgear.fmi.gear import GEAR
 from fracgear.fmi.slave import InvalidParameters, Lifecycle
 from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
-from fracgear.steppers import OUTPUT_NAMES
-from fracgear.train import PARAMETER_BY_NAME, PARAMETERS
-
+from fracgear.model.train import PARAMETER_BY_NAME, PARAMETERS
+from fracgear.solvers.base import OUTPUT_NAMES
 
 SLAVES = {"fmi2": GearTransmission, "fmi3": GearTransmission_fmi3}
 
@@ -184,7 +183,7 @@ def test_a_step_that_breaks_the_solver_keeps_the_last_good_outputs(kind, monkeyp
 def test_a_library_refusal_at_start_takes_the_invalid_parameter_path(kind, monkeypatch):
     """A ValueError the library raises when the stepper is built (e.g. an initial state the linear
     model cannot mean) is reported like an invalid parameter, its message passed through whole."""
-    import fracgear.fmi.models as models
+    import fracgear.fmi.gear as models
     msg = "omega_in_0 = 1e+30 is out of range; valid range [-1e+06, 1e+06] rad/s (test refusal)"
 
     def refuse(*args, **kwargs):

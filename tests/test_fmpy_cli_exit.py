@@ -1,7 +1,7 @@
 """The plain `fmpy simulate` command on both Python FMUs: exit status 0 and a complete result file.
 
 pythonfmu's binary used to corrupt the heap at process exit (a use-after-free between its static
-shared_ptr destructor and its ELF destructor, fixed in fracgear.pythonfmu_exit): the command then
+shared_ptr destructor and its ELF destructor, fixed in fracgear.fmi.pythonfmu_compat): the command then
 died with "free(): corrupted unsorted chunks" (status 134) after writing the CSV, every time with
 the reference solver and now and then with the default one. Whether glibc noticed the corruption
 depends on the heap layout; ``glibc.malloc.tcache_count=50`` made it abort every time with either

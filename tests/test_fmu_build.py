@@ -1,6 +1,5 @@
 """GearTransmission FMUs: build script, validators and the modelDescription contract."""
 import math
-import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -8,12 +7,10 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from conftest import load_module
 
 from fracgear import PARAMETERS
-from fracgear.fmi import GEAR
-from fracgear.fmi.models import MESH_SETTINGS
+from fracgear.fmi.gear import GEAR, MESH_SETTINGS
 from fracgear.fmi.variables import BASE_UNITS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -201,7 +198,9 @@ def test_fmutool_failure_is_detected(fmu2, tmp_path):
 
 def test_model_description_for_another_model_identifier():
     """The writer the native FMU uses: its identifier, no execution tool, its sources, only 'memory'."""
-    from fracgear.fmi import FMI2, FMI3, gear_variables, model_description
+    from fracgear.fmi.bindings import FMI2, FMI3
+    from fracgear.fmi.gear import gear_variables
+    from fracgear.fmi.model_description import model_description
     table = gear_variables(solvers=("memory",))
     root = model_description(GEAR, FMI2, guid="{0}", generation_tool="native test", model_identifier="GearNative",
                              variables=table, needs_execution_tool=False, source_files=("a.c", "b.c"))

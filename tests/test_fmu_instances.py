@@ -7,10 +7,9 @@ import random
 
 import fmu_runs
 import numpy as np
-import pytest
 from fmu_runs import CONFIGS, N_STEPS, torque
 
-from fracgear.steppers import OUTPUT_NAMES as OUTPUTS
+from fracgear.solvers.base import OUTPUT_NAMES as OUTPUTS
 
 
 def test_interleaved_instances_match_separate_runs(fmu2, fmu3, open_fmu):
@@ -40,12 +39,11 @@ def test_interleaved_instances_match_separate_runs(fmu2, fmu3, open_fmu):
 def _cosim_run(fmu2, setups, steps, interleave_executions=False):
     """setups: list of initial-value dicts; one slave each, in one execution (or one execution
     each, stepped alternately). Returns per slave the outputs after every step."""
+    import conftest  # tests/conftest.py
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
-
-    import conftest  # tests/conftest.py
 
     log_output_level(CosimLogLevel.ERROR)
     n_ex = len(setups) if interleave_executions else 1

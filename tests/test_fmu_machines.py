@@ -12,8 +12,9 @@ import pytest
 from conftest import load_module
 from fmpy.fmi1 import FMICallException
 
-from fracgear.fmi import DRIVE, LOAD
-from fracgear.machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque, Switch
+from fracgear.fmi.machines import DRIVE, LOAD
+from fracgear.model.machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque
+from fracgear.parameters import Switch
 
 ROOT = Path(__file__).resolve().parents[1]
 DISCARD, FATAL = 2, 4

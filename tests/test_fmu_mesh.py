@@ -9,7 +9,7 @@
   tooth force is 0 while separated and never pulls, and the rigid-body momentum equals the impulse;
 - invalid mesh settings exit with status 1 and a message naming parameter, value and range;
 - an FMU state taken in the middle of a nonlinear-mesh run restores exactly (fmpy's FMU2Slave /
-  FMU3Slave through fracgear.fmpy_driver);
+  FMU3Slave through fracgear.tooling.fmpy_driver);
 - the modelDescription: the seed's value references unchanged, the new variables after them.
 """
 import math
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from fracgear import GearTrain, simulate
-from fracgear.train import MESH_PARAMETERS
+from fracgear.model.train import MESH_PARAMETERS
 
 FMPY = Path(sys.executable).with_name("fmpy")      # the `fmpy` command of this environment
 # one BLAS thread: bit-identical comparisons, and the event search's many small matrix exponentials

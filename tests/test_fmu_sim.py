@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fracgear import GearTrain, simulate
-from fracgear.steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+from fracgear.solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUTS = OUTPUT_NAMES + MESH_OUTPUT_NAMES   # every output, the mesh outputs (issue 13) last

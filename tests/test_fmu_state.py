@@ -3,11 +3,10 @@ instance and into a fresh process, all solvers, bit for bit."""
 import json
 import math
 
+import fmu_runs
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-
-import fmu_runs
 from fmu_runs import torque
 
 from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes

@@ -1,4 +1,4 @@
-"""The drive and load models of fracgear.machines: laws, exact stepping of the drive for a held speed
+"""The drive and load models of fracgear.model.machines: laws, exact stepping of the drive for a held speed
 (against an independent fine integration), validation, state save/restore."""
 import math
 from dataclasses import fields
@@ -6,8 +6,17 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from fracgear.machines import (DC_SHUNT, DRIVE_PARAMETERS, IMPACTS, LOAD_PARAMETERS, NO_FLUCTUATION, SINE,
-                               ElectricDrive, LoadTorque, Switch)
+from fracgear.model.machines import (
+    DC_SHUNT,
+    DRIVE_PARAMETERS,
+    IMPACTS,
+    LOAD_PARAMETERS,
+    NO_FLUCTUATION,
+    SINE,
+    ElectricDrive,
+    LoadTorque,
+)
+from fracgear.parameters import Switch
 
 
 @pytest.mark.parametrize("cls, params", [(ElectricDrive, DRIVE_PARAMETERS), (LoadTorque, LOAD_PARAMETERS)])

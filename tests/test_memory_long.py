@@ -6,10 +6,10 @@ Error measure as in test_solvers_exact: per quantity (θ, ω, δ, F) the largest
 the sampled times divided by the largest |exact|. Bounds: ≤ 1e-6 at the default tolerance, ≤ 1e-8 at
 tolerance 1e-9. Samples: every step of the first 2 ms (the start-up vibration) and 200 more points.
 """
+import exact
 import numpy as np
 import pytest
 
-import exact
 from fracgear import GearTrain, make_stepper
 
 H = 1e-5

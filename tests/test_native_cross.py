@@ -14,9 +14,9 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
-from fracgear import native_build
 from test_native_fmu import FMI_HEADERS, HERE, host, host_args, run_host, token  # noqa: F401 (host: fixture)
+
+from fracgear.tooling import native_build
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(native_build.zig_command() is None, reason="ziglang not installed")]

@@ -1,5 +1,5 @@
 """The native GearTransmissionNative FMUs (issue 11): built from fmu_src/native by
-fracgear.native_build, run by fmpy and by a small C importer (tests/native_host.c, compiled here
+fracgear.tooling.native_build, run by fmpy and by a small C importer (tests/native_host.c, compiled here
 with the system cc and the FMI headers fmpy ships) in a process with an empty environment.
 
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
@@ -22,15 +22,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import fmpy
 from fmpy import read_model_description, simulate_fmu
-from fracgear import GearTrain, simulate
-from fracgear import native_build
-from fracgear.fmi.bindings import FMI2, FMI3
-from fracgear.fmi.models import GEAR
-from fracgear.steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES, make_stepper
 from test_solvers_exact import CASES, QUANTITIES, TORQUE, exact_response
+
+from fracgear import GearTrain, simulate
+from fracgear.fmi.bindings import FMI2, FMI3
+from fracgear.fmi.gear import GEAR
+from fracgear.solvers import make_stepper
+from fracgear.solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+from fracgear.tooling import native_build
 
 HERE = Path(__file__).resolve().parent
 FMI_HEADERS = native_build.fmi_headers()

@@ -9,8 +9,8 @@ import mpmath
 import numpy as np
 import pytest
 
-from fracgear import paper
-from fracgear.train import GearTrain
+from fracgear.model.train import GearTrain
+from fracgear.tooling import paper
 
 # --- Table 1, by hand -----------------------------------------------------------------------
 J1, J2, J3, J4 = 0.001837, 0.003837, 0.000071, 0.01740
@@ -253,7 +253,7 @@ def test_errata_series_coefficients():
 
     assert zeta_series(1, 0.5, 1, 4, printed=False) == pytest.approx(0.307866176073, abs=1e-11)
     assert zeta_series(1, 0.5, 1, 4, printed=True) == pytest.approx(0.90994, abs=1e-5)
-    from fracgear import series
+    from fracgear.solvers import series
     assert series.zeta(1.0, 0.5, 1.0, 4.0) == pytest.approx(0.307866176073, abs=1e-11)
 
 

@@ -4,9 +4,9 @@ A torque switched on mid-run at a grid point is held over the following steps, n
 the torque before it: the error against the exact solution (tests/exact/, residues + branch cut)
 falls at second order (observed order asserted in [1.9, 2.1]).
 """
+import exact
 import numpy as np
 
-import exact
 from fracgear import GearTrain, simulate
 
 T_END, T_SWITCH = 2e-3, 1e-3

@@ -43,7 +43,7 @@ NAN, INF = math.nan, math.inf
 # the child side
 # =================================================================================================
 def _open(path, unzip, name, logging=True):
-    from fracgear.fmpy_driver import Instance
+    from fracgear.tooling.fmpy_driver import Instance
     return Instance(path, logging=logging, name=name, unzip_dir=unzip)
 
 
@@ -182,13 +182,12 @@ def child_call(spec, kind, path, unzip):
 def child_libcosim(spec):
     """libcosim (FMI 2.0): initial values / an override of an input; then a healthy execution in the
     same process must still work."""
+    from conftest import libcosim_initial_values
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
-
-    from conftest import libcosim_initial_values
 
     log_output_level(CosimLogLevel.WARNING)
     outputs = ["omega_in", "omega_out", "F_mesh_1", "F_mesh_2"]
@@ -264,7 +263,7 @@ def zygote():
     import scipy.linalg  # noqa: F401
     import scipy.special  # noqa: F401
 
-    import fracgear.fmpy_driver  # noqa: F401
+    import fracgear.tooling.fmpy_driver  # noqa: F401
     for line in sys.stdin:
         spec = json.loads(line)
         pid = os.fork()
@@ -348,7 +347,7 @@ def _fmt(value):
 
 
 def _range_words(name):
-    from fracgear.fmi import GEAR
+    from fracgear.fmi.gear import GEAR
     meta = next(v.meta for v in GEAR.variables if v.name == name)
     if name == "solver":
         return ["valid values: memory, modal, reference"]

@@ -12,8 +12,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from strategies import examples, gear_parameters, histories
 
-from fracgear.steppers import OUTPUT_NAMES, make_stepper
-from fracgear.train import GearTrain
+from fracgear.model.train import GearTrain
+from fracgear.solvers import make_stepper
+from fracgear.solvers.base import OUTPUT_NAMES
 
 
 def run_stepper(stepper, history):

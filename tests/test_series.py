@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from fracgear import series
+from fracgear.solvers import series
 
 NAMES = ("step_response", "zeta", "eta", "eta_rate")
 ORDER = {"step_response": -1, "zeta": 0, "eta": 1, "eta_rate": 2}

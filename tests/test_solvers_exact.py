@@ -4,10 +4,10 @@ Error measure: max over the time grid of |solver − exact|, divided by the larg
 quantity (θ, ω, δ, F). Bounds: memory ≤ 1e-6 at its default tolerance and ≤ 1e-9 at
 tolerance=1e-9; modal ≤ 1e-8; reference ≤ 5e-3 at a 20× finer step (second order, phase error).
 """
+import exact
 import numpy as np
 import pytest
 
-import exact
 from fracgear import GearTrain, simulate
 
 T_END, STEP = 2e-3, 1e-5

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fracgear import GearTrain, make_stepper, simulate
-from fracgear.kernels import soe_kernel
+from fracgear.solvers.kernels import soe_kernel
 
 
 def balanced(train, tau_in=100.0):

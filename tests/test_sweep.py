@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 
 import fracgear
 from fracgear import GearTrain, simulate
-from fracgear.sweep import RESULT_COLUMNS
+from fracgear.tooling.sweep import RESULT_COLUMNS
 
 FRACGEAR = str(Path(sys.executable).with_name("fracgear"))   # the console script in .venv/bin
 ALPHAS = np.linspace(0.2, 0.8, 4)

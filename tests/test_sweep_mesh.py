@@ -2,7 +2,7 @@
 solver that cannot take a nonlinear mesh is an error row naming the parameter."""
 import numpy as np
 
-from fracgear.sweep import sweep
+from fracgear.tooling.sweep import sweep
 
 RESULTS = ("theta_in", "omega_in", "delta_1", "delta_2", "F_mesh_1", "F_mesh_2", "peak_F_mesh_1", "peak_F_mesh_2")
 

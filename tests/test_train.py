@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fracgear import PARAMETERS, GearTrain
-from fracgear.train import MESH_PARAMETERS
+from fracgear.model.train import MESH_PARAMETERS
 
 TABLE1 = dict(J=(0.001837, 0.003837, 0.000071, 0.01740), z=(51, 72, 19, 73), m=(1.405e-3, 2.2175e-3))
 

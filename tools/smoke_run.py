@@ -48,7 +48,7 @@ def system(ssp: str, osp: str, n: int = 20) -> str:
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    from fracgear.system import fmpy_parameter_set
+    from fracgear.tooling.system import fmpy_parameter_set
     r = simulate_ssp(ssp, stop_time=n * 1e-5 - 1e-12, step_size=1e-5, parameter_set=fmpy_parameter_set(ssp))
     ref = np.array([r["gear.omega_in"][-1], r["drive.tau"][-1], r["load.tau"][-1]])
     log_output_level(CosimLogLevel.ERROR)

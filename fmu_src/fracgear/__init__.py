@@ -1,13 +1,40 @@
-"""fracgear: two-stage gear train with fractional Kelvin-Voigt tooth coupling.
+"""fracgear: two-stage gear train with fractional Kelvin–Voigt tooth coupling.
 
-The physics is in `train` (GearTrain), the numerics in `series`, `kernels` and `steppers`,
-the driver in `simulate`, parameter studies on Dask in `sweep`; the FMI slave classes live next to this package in fmu_src/.
+Layers (docs/architecture.md): `parameters` (metadata), `model` (physics), `solvers` (stepping),
+`simulation` (the library driver), `fmi` (the FMU adapter), `tooling` (CLI, figures, sweeps, native
+build, fmpy driver; never bundled into an FMU). The public names below are imported on first use, so
+that an FMU that needs only a part of the package (a machine model needs neither scipy nor mpmath)
+loads only that part.
 """
+from __future__ import annotations
+
+import importlib
+
 __version__ = "0.1.0"
 
-from .simulate import Result, simulate
-from .steppers import SOLVERS, make_stepper
-from .sweep import sweep
-from .train import PARAMETERS, GearTrain
+_PUBLIC = {   # name -> module that defines it
+    "GearTrain": "fracgear.model.train",
+    "PARAMETERS": "fracgear.model.train",
+    "simulate": "fracgear.simulation",
+    "Result": "fracgear.simulation",
+    "make_stepper": "fracgear.solvers",
+    "SOLVERS": "fracgear.solvers",
+    "sweep": "fracgear.tooling.sweep",
+}
+_MODULES = {"series": "fracgear.solvers.series"}   # public modules reachable as attributes
+__all__ = [*_PUBLIC, *_MODULES, "__version__"]
 
-__all__ = ["GearTrain", "PARAMETERS", "simulate", "Result", "make_stepper", "SOLVERS", "sweep", "__version__"]
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    elif name in _MODULES:
+        value = importlib.import_module(_MODULES[name])
+    else:
+        raise AttributeError(f"module 'fracgear' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -14,7 +14,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from .. import __version__
 from .bindings import Binding
-from .models import ModelSpec
+from .spec import ModelSpec
 from .variables import BASE_UNITS, DISPLAY_UNITS, Var, units_used
 
 AUTHOR = "fracgear"

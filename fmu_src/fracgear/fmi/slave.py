@@ -29,7 +29,7 @@ from typing import Any, Optional
 
 from .bindings import DISCARD, ERROR, OK, WARNING, Binding
 from .model_description import model_description
-from .models import ModelSpec
+from .spec import ModelSpec
 from .state_codec import fmu_state_from_bytes, fmu_state_to_bytes
 
 STATE_FORMAT = "fracgear-fmu-state"

@@ -2,16 +2,18 @@
 
 A :class:`Var` is one FMU variable: name, type, causality (parameter, input or output), description,
 unit, display unit, start value and range. Parameters are made from the library's metadata
-(:class:`fracgear.train.Parameter`, :class:`fracgear.machines.Switch`, :class:`Choice`) by
+(:class:`fracgear.parameters.Parameter`, :class:`fracgear.parameters.Switch`, :class:`Choice`) by
 :func:`parameter_variable`, so a default or a range is stated once, where the physics is; the
 record keeps that metadata as ``meta`` for the value checks. The tables of the three models are
-in :mod:`fracgear.fmi.models`; the modelDescription writer in :mod:`fracgear.fmi.model_description`.
+in :mod:`fracgear.fmi.gear` and :mod:`fracgear.fmi.machines`; the modelDescription writer in :mod:`fracgear.fmi.model_description`.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from typing import Any, Optional
+
+from ..parameters import Choice
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 DEG_PER_RAD = 180.0 / math.pi
@@ -40,24 +42,6 @@ DISPLAY_UNITS: dict[str, tuple[tuple[str, float], ...]] = {
 
 KINDS = ("real", "integer", "boolean", "string")
 ROLES = ("parameter", "input", "output")
-
-
-@dataclass(frozen=True)
-class Choice:
-    """Metadata of a string setting with a fixed set of values (the solver)."""
-
-    name: str
-    default: str
-    options: tuple[str, ...]
-    description: str
-
-    def range_text(self) -> str:
-        return "one of " + ", ".join(self.options)
-
-    def check(self, value) -> str:
-        if value not in self.options:
-            raise ValueError(f"{self.name} = {value!r} is unknown; valid values: {', '.join(self.options)}")
-        return value
 
 
 @dataclass(frozen=True)

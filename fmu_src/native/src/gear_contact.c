@@ -1,6 +1,6 @@
 /* The nonlinear mesh: backlash with contact loss and a force limit, a rectangular mesh-stiffness
  * wave and a static transmission error, stepped by the memory solver with mesh events. A port of
- * fracgear.contact.ContactStepper and fracgear.mesh (docs/model.md, "Mesh nonlinearity"), step for
+ * fracgear.solvers.contact.ContactStepper and fracgear.model.mesh (docs/model.md, "Mesh nonlinearity"), step for
  * step the same algorithm, so that the events fall in the same pieces:
  *
  * Augmented state y = (e (ne), off (2), off' (2), off'' (2), tau (3), g0 (2), 1): e = (delta, v,
@@ -81,7 +81,7 @@ struct GearContact {
 #define G0(c) ((c)->ne + 9)
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
-/* ---- excitation (fracgear.mesh) ----------------------------------------------------------------- */
+/* ---- excitation (fracgear.model.mesh) ----------------------------------------------------------------- */
 void gear_excitations(const GearParameters *p, GearExcitation ex[2])
 {
     int i, k;

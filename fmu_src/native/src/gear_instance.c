@@ -250,7 +250,7 @@ static void format_triple(char *out, size_t size, const double x[3])
     snprintf(out, size, "(%s, %s, %s)", a, b, c);
 }
 
-/* One initial mesh quantity against the linear tooth model's range (as fracgear.steppers does):
+/* One initial mesh quantity against the linear tooth model's range (as fracgear.solvers does):
  * deflections (rate = 1) or relative speeds (rate = lowest elastic frequency, so |v|/rate is the
  * deflection they cause) must stay below the base radius of the mesh's pinion. */
 static void check_mesh(const char *name, const double value[3], const char *unit, const double mesh[2],

@@ -1,4 +1,4 @@
-/* Sum-of-exponentials kernel of the Caputo derivative, as fracgear.kernels.soe_kernel builds it.
+/* Sum-of-exponentials kernel of the Caputo derivative, as fracgear.solvers.kernels.soe_kernel builds it.
  *
  * For 0 < alpha < 1: t^-alpha / Gamma(1 - alpha) = (sin(pi alpha)/pi) int_0^inf z^(alpha-1) e^(-z t) dz;
  * with z = e^x the trapezoid rule in x (step h = pi^2 / ln(1/tol)) on the band [z_lo, z_hi], and the

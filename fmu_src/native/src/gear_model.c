@@ -269,7 +269,7 @@ static void outputs_of(const GearSystem *g, const double *x, double theta_r, dou
     }
 }
 
-/* S = pinv(G) (I - M u0 u0' / m_r) (fracgear.mesh.static_force_map), pinv(G) = (G'G)^-1 G' */
+/* S = pinv(G) (I - M u0 u0' / m_r) (fracgear.model.mesh.static_force_map), pinv(G) = (G'G)^-1 G' */
 static void static_map(GearSystem *g)
 {
     const double *r = g->r;

@@ -1,17 +1,17 @@
 /* GearTransmissionNative: the memory solver of fracgear in C99 (libc + libm only).
  *
  * The model part of the native FMU, independent of the FMI version:
- *   gear_kernel.c  sum-of-exponentials kernel of the Caputo derivative (fracgear.kernels.soe_kernel)
+ *   gear_kernel.c  sum-of-exponentials kernel of the Caputo derivative (fracgear.solvers.kernels.soe_kernel)
  *   gear_expm.c    matrix exponential (scaling and squaring with Pade approximants)
  *   gear_model.c   the gear train, the assembled elastic system, the exact step, the state
  *   gear_contact.c the nonlinear mesh (backlash, stiffness wave, transmission error): the memory
- *                  solver with mesh events (fracgear.contact.ContactStepper) and the mesh outputs
+ *                  solver with mesh events (fracgear.solvers.contact.ContactStepper) and the mesh outputs
  * The FMI 2.0 and FMI 3.0 function layers (fmi2Functions.c, fmi3Functions.c) sit on top of the
  * FMI-independent instance behaviour in gear_instance.c. No global state: every instance owns its
  * memory, so instances are independent and may run in parallel threads.
  *
  * The method is the one of /tmp/coord/memory_formulation.md as implemented by
- * fracgear.steppers.MemoryStepper (docs/fmu.md, section "The native FMU").
+ * fracgear.solvers.memory.MemoryStepper (docs/fmu.md, section "The native FMU").
  */
 #ifndef GEAR_MODEL_H
 #define GEAR_MODEL_H
@@ -68,7 +68,7 @@ typedef struct {
     double m_12, m_34, pressure_angle;
     double c[2], alpha[2], c_alpha[2];
     double tolerance;
-    /* the mesh nonlinearity per mesh (fracgear.train.MESH_PARAMETERS) and its solver settings */
+    /* the mesh nonlinearity per mesh (fracgear.model.train.MESH_PARAMETERS) and its solver settings */
     double contact_ratio[2], stiffness_ratio[2], mesh_phase[2], backlash[2];
     double ste[2][3];  /* amplitudes of the harmonics 1..3 of the static transmission error (m) */
     double event_tolerance;
@@ -155,7 +155,7 @@ double gear_step_key(double h);
 
 /* ---- the nonlinear mesh (gear_contact.c) -------------------------------------------------------- */
 /* Stiffness wave and transmission error of one mesh, functions of its roll position x (cycles):
- * fracgear.mesh.MeshExcitation. */
+ * fracgear.model.mesh.MeshExcitation. */
 typedef struct {
     int shaft;          /* driving shaft (index into theta) */
     double teeth;       /* teeth of the driving gear */

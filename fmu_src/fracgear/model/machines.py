@@ -1,7 +1,7 @@
 """Drive and driven machines for the gear train: an electric drive and a load machine.
 
 Plain physics, no FMI (the companion FMUs ``DriveMotor.fmu`` and ``LoadMachine.fmu`` are thin
-adapters over these classes, see the model specs ``DRIVE`` and ``LOAD`` in ``fracgear.fmi.models``). Both machines are *torque sources
+adapters over these classes, see the model specs ``DRIVE`` and ``LOAD`` in ``fracgear.fmi.machines``). Both machines are *torque sources
 driven by a shaft speed*: input ω (rad/s) of the shaft they sit on, output the torque τ (N·m)
 they put on that shaft, positive in the shaft's running direction (the sign convention of
 ``GearTrain``: a driving torque is positive, a resisting one negative). Their rotor inertias are
@@ -39,7 +39,7 @@ motor, ``J_4`` for the load) so that the gear model carries every inertia once.
     ``t_fluct_start`` on. The load is memoryless; both fluctuation shapes are continuous in time.
 
 Every parameter is validated (``ValueError`` naming the parameter, the value and the valid
-range), using the same :class:`fracgear.train.Parameter` metadata as the gear train; the Boolean
+range), using the same :class:`fracgear.parameters.Parameter` metadata as the gear train; the Boolean
 switch ``speed_control`` has its own small :class:`Switch` record.
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .train import Parameter, ParameterRecord, with_parameter_fields
+from ..parameters import Parameter, ParameterRecord, Switch, with_parameter_fields
 
 __all__ = ["Switch", "DRIVE_PARAMETERS", "LOAD_PARAMETERS", "ElectricDrive", "DriveState", "LoadTorque",
            "LoadState", "KLOSS", "DC_SHUNT", "NO_FLUCTUATION", "SINE", "IMPACTS"]
@@ -56,30 +56,6 @@ KLOSS, DC_SHUNT = 1, 2                 # ElectricDrive.characteristic
 NO_FLUCTUATION, SINE, IMPACTS = 0, 1, 2   # LoadTorque.fluctuation
 
 _INF = math.inf
-
-
-@dataclass(frozen=True)
-class Switch:
-    """Metadata of a Boolean setting (the Boolean companion of ``train.Parameter``)."""
-
-    name: str
-    default: bool
-    description: str
-    unit: str = ""
-    display_unit: str = ""
-    annotation = bool
-
-    def range_text(self) -> str:
-        return "true or false"
-
-    def check(self, value) -> bool:
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, (int, float)) and value in (0, 1):
-            return bool(value)
-        if isinstance(value, str) and value.strip().lower() in ("true", "false", "1", "0"):
-            return value.strip().lower() in ("true", "1")
-        raise ValueError(f"{self.name} = {value!r} is not a Boolean; valid values: true, false")
 
 
 def _real(name, default, unit, description, minimum=-_INF, maximum=_INF, min_inclusive=True, max_inclusive=True):
@@ -203,7 +179,7 @@ class DriveState:
 
     def __init__(self, drive: ElectricDrive):
         if not isinstance(drive, ElectricDrive):
-            raise TypeError("drive must be a fracgear.machines.ElectricDrive")
+            raise TypeError("drive must be a fracgear.model.machines.ElectricDrive")
         self.drive = drive
         self.time = 0.0
         self.tau = float(drive.tau_0)        # lag state (N.m)
@@ -340,7 +316,7 @@ class LoadState:
 
     def __init__(self, load: LoadTorque):
         if not isinstance(load, LoadTorque):
-            raise TypeError("load must be a fracgear.machines.LoadTorque")
+            raise TypeError("load must be a fracgear.model.machines.LoadTorque")
         self.load = load
         self.time = 0.0
 

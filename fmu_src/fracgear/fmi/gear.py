@@ -1,65 +1,22 @@
-"""The model specs of the FMUs: what the shared slave needs to know about each model.
+"""The gear's model spec GEAR (GearTransmission, FMI 2.0 and 3.0; the native FMU's table too).
 
-A :class:`ModelSpec` holds a model's variable table (made from the library's parameter metadata),
-how to gather its settings into one frozen value, how to start, step and read the model, and
-whether its outputs depend directly on its inputs. :data:`GEAR` (GearTransmission, FMI 2.0 and
-3.0), :data:`DRIVE` (DriveMotor) and :data:`LOAD` (LoadMachine) are the three models; the FMI
-plumbing that serves all of them is :class:`fracgear.fmi.slave.Slave`.
+The variable table is made from the library's parameter metadata and the solver settings, so each
+default and range is stated once; the spec starts a stepper of `fracgear.solvers`, steps it and
+reads its outputs. The FMI plumbing that serves it is :class:`fracgear.fmi.slave.Slave`.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Callable
 
 import numpy as np
 
-from ..machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricDrive, LoadTorque, Switch
-from ..contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE
-from ..steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES, SOLVERS, TOLERANCE, make_stepper
-from ..train import MESH_PARAMETERS, PARAMETERS, GearTrain, Parameter
-from .variables import Choice, Var, check_table, parameter_variable
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Everything a model is started from: ``model`` (what the stepper is built for: parameters,
-    solver, tolerance; a stepper state can only be restored into an equal one) and ``initial``
-    (initial conditions)."""
-
-    model: tuple
-    initial: tuple = ()
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """One model behind an FMU.
-
-    ``settings(values)`` -> :class:`Settings` from the parameter values (a dict by name) and the
-    inputs (``values["inputs"]``, a tuple); ``start(settings, t0)`` -> the model's time-stepping
-    state object (ValueError when the settings are unusable), which has ``get_state()`` /
-    ``set_state()``; ``step(state, t, h, inputs)`` advances it from t by h (ValueError: rejected,
-    state unchanged); ``outputs(state, inputs)`` -> list of output values.
-    """
-
-    name: str
-    description: str
-    variables: tuple[Var, ...]
-    settings: Callable[[dict], Settings]
-    start: Callable[[Settings, float], Any]
-    step: Callable[[Any, float, float, list], None]
-    outputs: Callable[[Any, list], list]
-    feedthrough: bool                  # outputs depend directly on the current inputs
-    stop_time: float
-    step_size: float
-    start_time: float = 0.0
-
-    def __post_init__(self):
-        object.__setattr__(self, "variables", check_table(self.variables))
-
-    def role(self, role: str) -> tuple[Var, ...]:
-        return tuple(v for v in self.variables if v.role == role)
-
+from ..model.train import MESH_PARAMETERS, PARAMETERS, GearTrain
+from ..parameters import Choice, Parameter, Switch
+from ..solvers import SOLVERS, make_stepper
+from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+from ..solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
+from .spec import ModelSpec, Settings
+from .variables import Var, check_table, parameter_variable
 
 # =================================================================================================
 # the gear
@@ -198,41 +155,3 @@ GEAR = ModelSpec(
 )
 
 
-# =================================================================================================
-# the machines: one input (the shaft speed), one output (the torque on that shaft)
-# =================================================================================================
-OMEGA = Var("omega", "real", "input", "angular speed of the shaft the machine sits on, positive in its "
-            "running direction", unit="rad/s", start=0.0, display_unit="rpm", index=0)
-
-
-def _machine_spec(name: str, description: str, cls, tau_text: str) -> ModelSpec:
-    names = tuple(p.name for p in cls.parameters)
-
-    def start(settings: Settings, t0: float):
-        state = cls(**dict(zip(names, settings.model))).start()
-        state.time = t0
-        return state
-
-    def step(state, t: float, h: float, inputs: list) -> None:
-        state.advance(h, inputs[0])
-        state.time = t + h             # the importer's clock, exactly
-
-    return ModelSpec(
-        name=name, description=description,
-        variables=(*map(parameter_variable, cls.parameters), OMEGA,
-                   Var("tau", "real", "output", tau_text, unit="N.m", index=0)),
-        settings=lambda values: Settings(tuple(values[n] for n in names)),
-        start=start, step=step, outputs=lambda state, inputs: [state.torque(inputs[0])],
-        feedthrough=True, stop_time=0.1, step_size=1e-5)
-
-
-DRIVE = _machine_spec(
-    "DriveMotor",
-    "Electric drive for the gear train: induction motor (Kloss characteristic) or DC shunt motor, optional PI "
-    "speed controller, torque limit and torque lag; input shaft speed, output shaft torque",
-    ElectricDrive, "torque of the drive on its shaft, positive in the running direction (driving)")
-LOAD = _machine_spec(
-    "LoadMachine",
-    "Driven machine for the gear train: constant, linear and quadratic speed-dependent resisting torque with a "
-    "sine or impact (crusher) fluctuation; input shaft speed, output shaft torque (negative when resisting)",
-    LoadTorque, "torque of the load on its shaft, positive in the running direction (a resisting load is negative)")

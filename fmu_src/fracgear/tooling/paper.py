@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .train import GearTrain
+from ..model.train import GearTrain
 
 MODE_NAMES = ("rigid", "elastic 1", "elastic 2")
 DOF_NAMES = ("pinion (J1)", "intermediate (J2+J3)", "output (J4)")
@@ -199,7 +199,7 @@ def time_components(t, alpha: float, a: float, b: float) -> dict:
     if a == 0.0 and b == 0.0:
         eta, zeta, step = np.ones_like(t), t.copy(), t ** 2 / 2
     else:
-        from . import series
+        from ..solvers import series
 
         step, zeta, eta = series.modal_responses(t, alpha, a, b)[:3]
         step, zeta, eta = (np.asarray(x, dtype=float) for x in (step, zeta, eta))

@@ -3,7 +3,7 @@ import argparse
 import json
 import sys
 
-from . import __version__
+from .. import __version__
 
 
 # ------------------------------------------------------------------------------------------
@@ -14,7 +14,7 @@ def add_train_options(parser, mesh_note: str = ""):
     """Add one option per GearTrain parameter (`--J_1`, `--c_alpha_1`, …, `--backlash_1`, …;
     dashes also accepted), the mesh-nonlinearity parameters in a group of their own titled with
     `mesh_note` (what the command does with them)."""
-    from .train import MESH_PARAMETERS, PARAMETERS
+    from ..model.train import MESH_PARAMETERS, PARAMETERS
 
     groups = (("gear-train parameters (defaults: Table 1 of the seed paper)", PARAMETERS),
               ("mesh-nonlinearity parameters (defaults: the seed's linear mesh of constant stiffness, "
@@ -31,7 +31,7 @@ def add_train_options(parser, mesh_note: str = ""):
 
 def train_from_args(parser, args):
     """GearTrain from the parsed options; invalid values end the program with the library's message."""
-    from .train import PARAMETER_BY_NAME, GearTrain
+    from ..model.train import PARAMETER_BY_NAME, GearTrain
 
     values = {name: getattr(args, name) for name in PARAMETER_BY_NAME if getattr(args, name, None) is not None}
     try:

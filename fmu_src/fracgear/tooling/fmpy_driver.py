@@ -26,8 +26,14 @@ def _fmi2_callbacks():
     if not _FMI2_CALLBACKS:
         from ctypes import byref
 
-        from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+        from fmpy.fmi2 import (
+            calloc,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+            free,
+        )
         from fmpy.logging import addLoggerProxy
 
         def log2(env, instance, status, category, message):

@@ -36,9 +36,9 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from .simulate import Result, simulate, step_count
-from .steppers import MESH_OUTPUT_NAMES, OUTPUT_NAMES
-from .train import PARAMETER_BY_NAME, GearTrain
+from ..model.train import PARAMETER_BY_NAME, GearTrain
+from ..simulation import Result, simulate, step_count
+from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
 
 TORQUE_NAMES = ("tau_in", "tau_mid", "tau_out")
 SWEEPABLE = (*PARAMETER_BY_NAME, *TORQUE_NAMES)

@@ -29,7 +29,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 from xml.sax.saxutils import escape, quoteattr
 
-from .steppers import OUTPUT_NAMES
+from ..solvers.base import OUTPUT_NAMES
 
 SYSTEM_NAME = "DriveGearLoad"
 SSP_FILE = f"{SYSTEM_NAME}.ssp"

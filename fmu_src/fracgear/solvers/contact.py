@@ -26,16 +26,12 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .mesh import excitations
-from .steppers import HUGE, MemoryStepper, Stepper, TOLERANCE, expm, mesh_values
-from .train import Parameter
+from ..model.mesh import excitations
+from .base import HUGE, Stepper, mesh_values
+from .linalg import expm
+from .memory import MemoryStepper
+from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
-EVENT_TOLERANCE = Parameter("event_tolerance", 1e-9, "s", "largest error in the time of a mesh event (contact opens or "
-                            "closes, stiffness level changes) located inside a step", minimum=1e-15, maximum=1e-3,
-                            min_inclusive=True)
-STEPS_PER_MESH_CYCLE = Parameter("steps_per_mesh_cycle", 32, "1", "least number of internal steps per mesh cycle "
-                                 "when the mesh has a stiffness wave or a transmission error", minimum=1,
-                                 maximum=4096, min_inclusive=True, integer=True)
 _MAX_LEVEL = 52
 
 

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contact import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE
-from .mesh import dynamic_factors, mesh_frequencies
-from .steppers import TOLERANCE, make_stepper
-from .train import GearTrain
+from .model.mesh import dynamic_factors, mesh_frequencies
+from .model.train import GearTrain
+from .solvers import make_stepper
+from .solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
 
 @dataclass

@@ -1,0 +1,49 @@
+"""What the shared slave needs to know about a model: `ModelSpec` and its `Settings`."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .variables import Var, check_table
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a model is started from: ``model`` (what the stepper is built for: parameters,
+    solver, tolerance; a stepper state can only be restored into an equal one) and ``initial``
+    (initial conditions)."""
+
+    model: tuple
+    initial: tuple = ()
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One model behind an FMU.
+
+    ``settings(values)`` -> :class:`Settings` from the parameter values (a dict by name) and the
+    inputs (``values["inputs"]``, a tuple); ``start(settings, t0)`` -> the model's time-stepping
+    state object (ValueError when the settings are unusable), which has ``get_state()`` /
+    ``set_state()``; ``step(state, t, h, inputs)`` advances it from t by h (ValueError: rejected,
+    state unchanged); ``outputs(state, inputs)`` -> list of output values.
+    """
+
+    name: str
+    description: str
+    variables: tuple[Var, ...]
+    settings: Callable[[dict], Settings]
+    start: Callable[[Settings, float], Any]
+    step: Callable[[Any, float, float, list], None]
+    outputs: Callable[[Any, list], list]
+    feedthrough: bool                  # outputs depend directly on the current inputs
+    stop_time: float
+    step_size: float
+    start_time: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "variables", check_table(self.variables))
+
+    def role(self, role: str) -> tuple[Var, ...]:
+        return tuple(v for v in self.variables if v.role == role)
+
+

@@ -1,0 +1,155 @@
+"""The stepping contract shared by every solver: `Stepper` and the output names."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model.mesh import dynamic_factors, mesh_frequencies, static_force_map
+from ..model.train import GearTrain
+
+_FLOAT64 = np.dtype(np.float64)
+_isfinite = math.isfinite
+HUGE = 1e250         # |values| (SI units) beyond which a step's products may overflow
+OUTPUT_NAMES = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
+                "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
+MESH_OUTPUT_NAMES = ("contact_1", "contact_2", "mesh_frequency_1", "mesh_frequency_2",
+                     "dynamic_factor_1", "dynamic_factor_2")   # Stepper.mesh_outputs()
+
+
+
+def mesh_values(G, x):
+    """Gᵀx (m or m/s) with every product rounded on its own, as written (a BLAS product may fuse
+    multiply-adds): then a rotation that is rigid in floating point (Gᵀu0 == 0) gives exactly 0."""
+    return (G * x[:, None]).sum(axis=0)
+
+
+def _vector(name, value, n):
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} = {value!r} must be {n} finite numbers")
+    return v
+
+
+
+class Stepper:
+    """Common interface: step(h, tau), time, outputs (θ(3), ω(3), δ(2), F(2)), get/set_state."""
+
+    solver = ""
+
+    def __init__(self, train: GearTrain, *, theta0, omega0, quasi_static_tau):
+        if not isinstance(train, GearTrain):
+            raise TypeError("train must be a fracgear.GearTrain")
+        self.train = train
+        self.G = train.mesh_vectors
+        self.r = train.base_radii
+        theta0 = _vector("theta0", theta0, 3)
+        self.omega_initial = _vector("omega0", omega0, 3)
+        self.delta_initial = mesh_values(self.G, theta0)
+        self._check_initial("theta0", theta0, "rad", self.delta_initial, 1.0)
+        if quasi_static_tau is not None:
+            tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
+            self.delta_initial = self.delta_initial + train.static_deflection(tau0)
+            self._check_initial("quasi_static_tau", tau0, "N.m", self.delta_initial, 1.0)
+        lowest = math.sqrt(train.modal_omega2[1])    # rad/s
+        self._check_initial("omega0", self.omega_initial, "rad/s", mesh_values(self.G, self.omega_initial),
+                            lowest if math.isfinite(lowest) else math.inf)
+        self.theta_in_initial = float(theta0[0])
+        self.static_map = static_force_map(train)
+        self.torque = None              # torques held over the last step (None before the first step)
+        self.time = 0.0
+        self.outputs = np.zeros(10)
+        self.theta = self.outputs[0:3]
+        self.omega = self.outputs[3:6]
+        self.delta = self.outputs[6:8]
+        self.force = self.outputs[8:10]
+
+    def _check_initial(self, name, value, unit, mesh, rate):
+        """Refuse an initial state whose mesh deflections (mesh = δ, rate = 1) or relative speeds
+        (mesh = Gᵀω, rate = lowest elastic natural frequency, so |v|/rate is the deflection it
+        causes) reach the base radius of a mesh's pinion: a relative rotation of one radian,
+        which no tooth contact can mean (the linear model is about deflections of micrometres).
+        """
+        r = self.r
+        for i, (pair, limit) in enumerate(((("r_1", "r_2"), r[0]), (("r_3", "r_4"), r[2]))):
+            if not abs(mesh[i]) < limit * rate:
+                shafts = ("in", "mid") if i == 0 else ("mid", "out")
+                what = (f"{pair[0]}·theta_{shafts[0]} − {pair[1]}·theta_{shafts[1]}" if rate == 1.0 else
+                        f"{pair[0]}·omega_{shafts[0]} − {pair[1]}·omega_{shafts[1]}")
+                where = "m" if rate == 1.0 else "m/s"
+                raise ValueError(
+                    f"{name} = {tuple(value.tolist())!r} {unit} is out of range for the linear tooth model: "
+                    f"mesh {i + 1} gets {what} = {mesh[i]:.3g} {where}"
+                    + ("" if rate == 1.0 else f" (a deflection of about {abs(mesh[i]) / rate:.3g} m)")
+                    + f"; valid range |{what}| < {limit * rate:.3g} {where} (deflections below the base "
+                    f"radius {pair[0]} = {limit:.4g} m, a relative rotation of one radian)")
+
+    def _angles(self, theta_in, delta):
+        """θ from the pinion angle and the mesh deflections (no cancellation for large rotations)."""
+        r = self.r
+        theta_mid = (r[0] * theta_in - delta[0]) / r[1]
+        return theta_in, theta_mid, (r[2] * theta_mid - delta[1]) / r[3]
+
+    def _set_outputs(self, theta_in, omega, delta, force):
+        self.theta[:] = self._angles(theta_in, delta)
+        self.omega[:] = omega
+        self.delta[:] = delta
+        self.force[:] = force
+
+    @staticmethod
+    def _check_step(h, tau):
+        h = float(h)
+        if not 0.0 < h < math.inf:   # also rejects NaN
+            raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
+        if type(tau) is np.ndarray and tau.dtype is _FLOAT64 and tau.shape == (3,):
+            # hot path (simulate, the FMUs): a float64 vector is used as is, as np.asarray would;
+            # three scalar checks cost a fraction of np.all(np.isfinite(...))
+            t0, t1, t2 = tau.tolist()
+            if _isfinite(t0) and _isfinite(t1) and _isfinite(t2):
+                return h, tau
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
+        return h, tau
+
+    def contact_state(self) -> np.ndarray:
+        """Per mesh: 1 front flank transmitting, 0 separated, −1 back flank (the linear two-sided
+        mesh is always closed: the sign of its force tells the flank)."""
+        return np.where(self.force >= 0.0, 1, -1)
+
+    def mesh_outputs(self, tau=None) -> list:
+        """contact_1, contact_2 (int), mesh_frequency_1, _2 (Hz), dynamic_factor_1, _2 (1): the
+        dynamic factor refers to the static force of the torques of the last step (before the first
+        step: of `tau`, zeros if None)."""
+        tau = self.torque if self.torque is not None else (np.zeros(3) if tau is None else np.asarray(tau, dtype=float))
+        with np.errstate(over="ignore", invalid="ignore"):   # torques near the float range (reliability tests)
+            return (self.contact_state().tolist() + mesh_frequencies(self.train, self.omega).tolist()
+                    + dynamic_factors(self.force, self.static_map @ tau).tolist())
+
+    def step(self, h, tau):
+        """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
+        h, tau = self._check_step(h, tau)
+        self._advance(h, tau)
+        self.torque = tau.copy()
+        self.time += h
+
+    # --- state ----------------------------------------------------------------------------
+    def _signature(self):
+        return {"solver": self.solver, "parameters": self.train.as_dict()}
+
+    def get_state(self) -> dict:
+        """Deep copy of the complete solver state (plain floats and numpy arrays)."""
+        return {"signature": self._signature(), "time": self.time, "outputs": self.outputs.copy(),
+                "torque": None if self.torque is None else self.torque.copy(),
+                **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._memory().items()}}
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state from get_state(); ValueError if it belongs to another solver or parameter set."""
+        if state.get("signature") != self._signature():
+            raise ValueError("the state was saved by a stepper with a different solver or different parameters")
+        self._restore({k: v for k, v in state.items() if k not in ("signature", "time", "outputs", "torque")})
+        self.time = float(state["time"])
+        torque = state.get("torque")
+        self.torque = None if torque is None else np.array(torque, dtype=float)
+        self.outputs[:] = state["outputs"]
+
