@@ -7,10 +7,10 @@ every figure is the median of repeated runs, and quantities that are compared (F
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
-import statistics
 import subprocess
 import time
 from pathlib import Path
@@ -58,11 +58,9 @@ def machine_info() -> dict:
         except metadata.PackageNotFoundError:
             versions[pkg] = None
     info["versions"] = versions
-    try:
+    with contextlib.suppress(Exception):   # no git, or not a checkout: the results go without it
         info["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                                      text=True, timeout=10).stdout.strip()
-    except Exception:  # noqa: BLE001
-        pass
     return info
 
 
@@ -73,20 +71,11 @@ def timed(fn, *args, **kwargs):
     return time.perf_counter() - t0, out
 
 
-def median_time(fn, repeats: int):
-    """Median wall time of `repeats` calls, all times and the last result."""
-    times, out = [], None
-    for _ in range(max(1, repeats)):
-        t, out = timed(fn)
-        times.append(t)
-    return statistics.median(times), times, out
-
-
-def repeats_for(seconds: float, budget: float, max_repeats: int = 5) -> int:
-    """How many repeats of a run of `seconds` fit in `budget` (at least 1, at most max_repeats)."""
-    if seconds <= 0:
-        return max_repeats
-    return int(max(1, min(max_repeats, budget // seconds)))
+def shown_path(path) -> str:
+    """A path as the results record it: relative to the repository when inside it, else the file
+    name alone (a results file names no folder of the measuring machine)."""
+    path = Path(path).resolve()
+    return path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else path.name
 
 
 def save(name: str, data: dict, out_dir: Path | None = None) -> Path:

@@ -18,7 +18,7 @@
 
 This script must not import fracgear before the FMU is loaded: the FMU runs its bundled copy of
 the library (pythonfmu puts its resources/ first on sys.path and all FMUs share sys.modules). So
-the fmpy driver, fracgear/fmpy_driver.py, is loaded by its path (it imports nothing of fracgear).
+the fmpy driver, fracgear/tooling/fmpy_driver.py, is loaded by its path (it imports nothing of fracgear).
 """
 from __future__ import annotations
 
@@ -64,11 +64,12 @@ def build_trivial(dest: Path) -> Path:
 
 
 def fmpy_driver():
-    """fracgear/fmpy_driver.py as a module of its own (importing it from the package would import
-    fracgear, and the FMU would then run the working tree's copy instead of its bundled one)."""
+    """fracgear/tooling/fmpy_driver.py as a module of its own (importing it from the package would
+    import fracgear, and the FMU would then run the working tree's copy instead of its bundled one)."""
     import importlib.util
     if "fmpy_driver" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("fmpy_driver", ROOT / "fmu_src" / "fracgear" / "fmpy_driver.py")
+        path = ROOT / "fmu_src" / "fracgear" / "tooling" / "fmpy_driver.py"
+        spec = importlib.util.spec_from_file_location("fmpy_driver", path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         sys.modules["fmpy_driver"] = module
@@ -201,7 +202,7 @@ def one_second(fmu_path: Path, trivial_path: Path, repeats: int, use_simulate_fm
            "fmu2slave_loop_median_s": statistics.median(loop_times) if loop_times else None,
            "trivial_loop_s": trivial_times,
            "trivial_loop_median_s": statistics.median(trivial_times) if trivial_times else None,
-           "final_outputs": dict(zip(OUTPUTS, last)) if last else None,
+           "final_outputs": dict(zip(OUTPUTS, last, strict=True)) if last else None,
            "loadavg": list(os.getloadavg())}
     if sim_times:
         out["simulate_fmu_s"] = sim_times
@@ -210,7 +211,7 @@ def one_second(fmu_path: Path, trivial_path: Path, repeats: int, use_simulate_fm
 
 
 def main(argv=None) -> int:
-    from _common import finish, fmu_bench_arguments, machine_info  # no fracgear import
+    from _common import finish, fmu_bench_arguments, machine_info, shown_path  # no fracgear import
     args, mode_name = fmu_bench_arguments(__doc__, argv)
     mode = MODES[mode_name]
     if not args.fmu.exists():
@@ -234,13 +235,15 @@ def main(argv=None) -> int:
             log(f"  {key:32s} {m[key]:8.2f} us")
         log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
             f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
-        results = {"mode": mode_name, "machine": machine_info(), "fmu": str(args.fmu), "h": H, "tau": TAU,
-                   "bundled_fracgear": str(Path(fracgear.__file__).parent), "step_cost": costs}
+        results = {"mode": mode_name, "machine": machine_info(), "fmu": shown_path(args.fmu), "h": H,
+                   "tau": TAU, "bundled_fracgear": "/".join(Path(fracgear.__file__).parent.parts[-2:]),
+                   "step_cost": costs}
         if mode["one_second_repeats"]:
             one = one_second(args.fmu.resolve(), trivial_path, mode["one_second_repeats"], mode["simulate_fmu"])
             results["one_second"] = one
+            sim = one.get("simulate_fmu_median_s")
             log(f"  1 s of Table 1 at h = 1e-5 (1e5 steps): FMU2Slave loop {one['fmu2slave_loop_median_s']:.2f} s"
-                + (f", fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else "")
+                + (f", fmpy.simulate_fmu {sim:.2f} s" if sim is not None else "")
                 + f" (target <= 5 s); the same loop over the trivial FMU {one['trivial_loop_median_s']:.2f} s")
     return finish("bench_fmu", "fmu", mode_name, results, args.out, t_start)
 

@@ -51,7 +51,7 @@ def child(case: str, n: int, h: float, fmu_path: str) -> None:
             simulate(train, 100 * h, h, *TAU)          # warm-up (imports, kernels)
             base = rss_mb()
             t0 = time.perf_counter()
-            res = simulate(train, n * h, h, *TAU)
+            _kept = simulate(train, n * h, h, *TAU)   # kept: its result arrays count in the sample
             wall = time.perf_counter() - t0
             samples.append((n, rss_mb()))
         else:
@@ -75,13 +75,17 @@ def child(case: str, n: int, h: float, fmu_path: str) -> None:
         vrs = {v.name: v.valueReference for v in md.modelVariables}
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
                         instanceName="mem")
-        fmu.instantiate(); fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode(); fmu.exitInitializationMode()
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
         ins = [vrs[k] for k in ("tau_in", "tau_mid", "tau_out")]
         outs = [vrs[k] for k in ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
                                  "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")]
         tau = list(TAU)
-        fmu.setReal(ins, tau); fmu.doStep(0.0, h); fmu.getReal(outs)
+        fmu.setReal(ins, tau)
+        fmu.doStep(0.0, h)
+        fmu.getReal(outs)
         base = rss_mb()
         t0 = time.perf_counter()
         t = h
@@ -93,7 +97,8 @@ def child(case: str, n: int, h: float, fmu_path: str) -> None:
             if k % every == 0:
                 samples.append((k, rss_mb()))
         wall = time.perf_counter() - t0
-        fmu.terminate(); fmu.freeInstance()
+        fmu.terminate()
+        fmu.freeInstance()
         shutil.rmtree(d, ignore_errors=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(json.dumps({"case": case, "steps": n, "h": h, "rss_after_setup_MB": base, "samples": samples,

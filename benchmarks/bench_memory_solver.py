@@ -1,40 +1,37 @@
 #!/usr/bin/env python3
-"""Memory solver after issue 14: accuracy against tolerance over long runs, and cost per step vs before.
+"""Memory solver over long runs: accuracy against tolerance, and cost per step.
 
-    python benchmarks/bench_memory_solver.py [--quick | --smoke] [--old-rev bfc6685] [--out DIR]
+    python benchmarks/bench_memory_solver.py [--quick | --smoke] [--out DIR]
 
 accuracy: MemoryStepper.step over 1e5 steps (1 s) and, in the full mode, 1e6 steps (10 s at h = 1e-5
 and 1 s at h = 1e-6) against tests/exact/ (residues + branch cut with the rigid mode in closed form;
 matrix-exponential march for α ∈ {0, 1}); error = largest over θ, ω, δ, F of max|x − x_exact| /
 max|x_exact| on 201 + 200 sampled points (every step of the first 2 ms and 200 more).
-cost: µs per MemoryStepper.step for the current formulation and for the one before issue 14 (the
-package files of `--old-rev`, taken with `git show` into a temporary package, never into fracgear),
-interleaved in one process, median of 5 runs of 20,000 steps; also the state size.
+cost: µs per MemoryStepper.step (Table 1 and the extreme α case, tolerance 1e-6 and 1e-9), the
+cases interleaved in one process, median of 5 runs of 20,000 steps; also the state size and the
+entries of the two matrices of a step's matrix-vector products.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import _common  # noqa: F401  (sets BLAS threads)
 import numpy as np
-from _common import ROOT, load_exact, log, machine_info, save
+from _common import load_exact, log, machine_info, save
 
 from fracgear import GearTrain, make_stepper
 
-ISSUE = dict(alpha_1=0.97, alpha_2=0.05, c_1=2.5e9, c_alpha_1=3e4, c_alpha_2=1e9)
+# extreme orders with a stiff first mesh: the slowest and the fastest kernel of the α range in one train
+EXTREME = dict(alpha_1=0.97, alpha_2=0.05, c_1=2.5e9, c_alpha_1=3e4, c_alpha_2=1e9)
 UNBALANCED = (100.0, 30.0, -200.0)
 SPIN = "spin"     # ω0 = 1000 rad/s along the rigid mode + 0.3 rad/s on the middle shaft
 CASES = {         # name: (parameters, torque, initial speed)
-    "issue α=(0.97,0.05), unbalanced": (ISSUE, UNBALANCED, None),
-    "issue, balanced": (ISSUE, "balanced", None),
-    "issue, unbalanced + spin": (ISSUE, UNBALANCED, SPIN),
+    "extreme α=(0.97,0.05), unbalanced": (EXTREME, UNBALANCED, None),
+    "extreme, balanced": (EXTREME, "balanced", None),
+    "extreme, unbalanced + spin": (EXTREME, UNBALANCED, SPIN),
     "Table 1, unbalanced": ({}, UNBALANCED, None),
     "α=(0.05,0.05)": (dict(alpha_1=0.05, alpha_2=0.05), UNBALANCED, None),
     "α=(0.3,0.8) + spin": (dict(alpha_1=0.3, alpha_2=0.8, c_alpha_2=4e5), UNBALANCED, SPIN),
@@ -43,25 +40,6 @@ CASES = {         # name: (parameters, torque, initial speed)
 }
 RUNS = {"smoke": [(1e-5, 0.01)], "quick": [(1e-5, 1.0)], "full": [(1e-5, 1.0), (1e-5, 10.0), (1e-6, 1.0)]}
 QUANTITIES = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
-
-
-def old_package(rev: str):
-    """The package modules of `rev` (kernels, steppers, train, series) as a temporary package."""
-    folder = Path(tempfile.mkdtemp(prefix="fracgear_old_")) / "fracgear_old"
-    folder.mkdir()
-    (folder / "__init__.py").write_text("")
-    for name in ("kernels", "steppers", "train", "series"):
-        text = subprocess.run(["git", "show", f"{rev}:fmu_src/fracgear/{name}.py"], cwd=ROOT, check=True,
-                              capture_output=True, text=True).stdout
-        (folder / f"{name}.py").write_text(text)
-    spec = importlib.util.spec_from_file_location("fracgear_old", folder / "__init__.py",
-                                                  submodule_search_locations=[str(folder)])
-    pkg = importlib.util.module_from_spec(spec)
-    sys.modules["fracgear_old"] = pkg
-    spec.loader.exec_module(pkg)
-    import fracgear_old.steppers as steppers  # noqa: E402  (registered just above)
-    import fracgear_old.train as train
-    return train.GearTrain, steppers.make_stepper
 
 
 def case_setup(kw, tau, init):
@@ -93,7 +71,8 @@ def accuracy(exact, mode):
                         out[j] = st.outputs
                         j += 1
                 wall = time.perf_counter() - t0
-                err = {q: float(np.abs(out[:, sl] - ref[q]).max() / np.abs(ref[q]).max()) for q, sl in QUANTITIES.items()}
+                err = {q: float(np.abs(out[:, sl] - ref[q]).max() / np.abs(ref[q]).max())
+                       for q, sl in QUANTITIES.items()}
                 rows.append({"case": name, "tolerance": tol, "h": h, "steps": n, "t_end": t_end, "errors": err,
                              "error": max(err.values()), "wall_s": wall})
                 log(f"  {name:34s} tol {tol:.0e} h {h:.0e} {n:>8d} steps: error {max(err.values()):.1e} "
@@ -101,35 +80,30 @@ def accuracy(exact, mode):
     return rows
 
 
-def cost(mode, old_rev):
-    OldTrain, old_make = old_package(old_rev)
+def cost(mode):
     steps, repeats = (2000, 3) if mode == "smoke" else (20000, 5)
+    tau = np.array(UNBALANCED)
+    cases = [(name, kw, tol) for name, kw in (("Table 1", {}), ("extreme α=(0.97,0.05)", EXTREME))
+             for tol in (1e-6, 1e-9)]
+    times = {k: [] for k in range(len(cases))}
+    for _ in range(repeats):                  # interleaved: a change in machine load hits every case
+        for k, (_name, kw, tol) in enumerate(cases):
+            st = make_stepper(GearTrain(**kw), tolerance=tol)
+            st.step(1e-5, tau)                # builds the propagator
+            t0 = time.perf_counter()
+            for _j in range(steps):
+                st.step(1e-5, tau)
+            times[k].append((time.perf_counter() - t0) / steps * 1e6)
     rows = []
-    for name, kw in (("Table 1", {}), ("issue α=(0.97,0.05)", ISSUE)):
-        for tol in (1e-6, 1e-9):
-            tau = np.array(UNBALANCED)
-            makers = {"new": lambda: make_stepper(GearTrain(**kw), tolerance=tol),
-                      "old": lambda: old_make(OldTrain(**kw), tolerance=tol)}
-            times = {k: [] for k in makers}
-            for _ in range(repeats):          # interleaved: a change in machine load hits both
-                for key, mk in makers.items():
-                    st = mk()
-                    st.step(1e-5, tau)        # builds the propagator
-                    t0 = time.perf_counter()
-                    for _k in range(steps):
-                        st.step(1e-5, tau)
-                    times[key].append((time.perf_counter() - t0) / steps * 1e6)
-            new, old = make_stepper(GearTrain(**kw), tolerance=tol), old_make(OldTrain(**kw), tolerance=tol)
-            row = {"case": name, "tolerance": tol,
-                   "us_per_step": {k: statistics.median(v) for k, v in times.items()},
-                   "state_size": {"new": int(new.ne + 2), "old": int(old.n + 1)}}
-            new.step(1e-5, tau)
-            old.step(1e-5, tau)
-            # entries of the two matrices of a step's matrix-vector products
-            row["matrix_entries"] = {"new": int(new._P.size + new.L.size), "old": int(old._P.size + old._LP.size)}
-            rows.append(row)
-            log(f"  {name:22s} tol {tol:.0e}: new {row['us_per_step']['new']:.2f} µs/step (state {row['state_size']['new']}), "
-                f"old {row['us_per_step']['old']:.2f} µs/step (state {row['state_size']['old']})")
+    for k, (name, kw, tol) in enumerate(cases):
+        st = make_stepper(GearTrain(**kw), tolerance=tol)
+        st.step(1e-5, tau)
+        # the two matrices of a step's matrix-vector products: the propagator P(h) and the output map L
+        row = {"case": name, "tolerance": tol, "us_per_step": statistics.median(times[k]), "runs_us": times[k],
+               "state_size": int(st.ne + 2), "matrix_entries": int(st._P.size + st.L.size)}
+        rows.append(row)
+        log(f"  {name:22s} tol {tol:.0e}: {row['us_per_step']:.2f} µs/step (state {row['state_size']}, "
+            f"{row['matrix_entries']} matrix entries)")
     return rows
 
 
@@ -138,14 +112,13 @@ def main(argv=None) -> int:
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--quick", action="store_true")
     g.add_argument("--smoke", action="store_true")
-    ap.add_argument("--old-rev", default="bfc6685", help="git revision of the formulation before issue 14")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     t_start = time.perf_counter()
-    results = {"mode": mode, "machine": machine_info(), "old_rev": args.old_rev}
-    log(f"bench_memory_solver ({mode}): cost per step, new vs {args.old_rev} ...")
-    results["cost"] = cost(mode, args.old_rev)
+    results = {"mode": mode, "machine": machine_info()}
+    log(f"bench_memory_solver ({mode}): cost per step ...")
+    results["cost"] = cost(mode)
     log("accuracy against the exact solution ...")
     results["accuracy"] = accuracy(load_exact(), mode)
     results["wall_time"] = time.perf_counter() - t_start

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Nonlinear mesh (issue 13): cost per step of the ContactStepper against the linear mesh, side by side.
+"""Nonlinear mesh: cost per step of the ContactStepper against the linear mesh, side by side.
 
     python benchmarks/bench_mesh.py [--quick | --smoke] [--native-fmu PATH | --no-native] [--out DIR]
 
@@ -51,7 +51,7 @@ from pathlib import Path
 import _common  # noqa: F401  (sets BLAS threads)
 import numpy as np
 import scipy.linalg
-from _common import ROOT, finish, log, machine_info
+from _common import ROOT, finish, log, machine_info, shown_path
 
 from fracgear import GearTrain, make_stepper
 from fracgear.solvers.contact import ContactStepper
@@ -72,7 +72,8 @@ LINEAR = "linear mesh, MemoryStepper"
 NATIVE_LINEAR = f"native, {LINEAR}"
 C_HOST_STEPS = {"smoke": 2000, "quick": 20000, "full": 100000}
 C_HOST_REPEATS = {"smoke": 1, "quick": 2, "full": 3}
-SIZES = {"smoke": (4, 300, 2), "quick": (60, 200, 10), "full": (100, 1000, 10)}   # rounds, steps per block, blocks per window
+# rounds, steps per block, blocks per window
+SIZES = {"smoke": (4, 300, 2), "quick": (60, 200, 10), "full": (100, 1000, 10)}
 WARM_STEPS = (1, 10, 100)
 CONTACT_EVERY = 20          # steps between samples of contact_1 (outside the timed part)
 
@@ -153,7 +154,7 @@ class FmuStepper:
 def native_parameters(params) -> dict:
     """FMU parameter values of a case: its mesh parameters and the steady initial speeds (rad/s)."""
     u0 = GearTrain().rigid_mode
-    return {**params, **{f"omega_{k}_0": float(OMEGA_IN * u) for k, u in zip(("in", "mid", "out"), u0)}}
+    return {**params, **{f"omega_{k}_0": float(OMEGA_IN * u) for k, u in zip(("in", "mid", "out"), u0, strict=True)}}
 
 
 def native_setup(tmp, fmu_path):
@@ -300,7 +301,7 @@ def summarise(runs, instrumentation_us, per_window):
         linear_wins = windows(runs[run.reference].blocks, per_window, instrumentation_us)
         steady = run.blocks[per_window:]
         wins = [{**w, "ratio_to_linear": w["us_per_step"] / lw["us_per_step"]}
-                for w, lw in zip(windows(run.blocks, per_window, instrumentation_us), linear_wins)]
+                for w, lw in zip(windows(run.blocks, per_window, instrumentation_us), linear_wins, strict=False)]
         st = run.st
         out[name] = {
             "parameters": run.params, "stepper": type(st).__name__, "compared_with": run.reference,
@@ -337,7 +338,7 @@ def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
             med["without_event_us"], med["with_event_us"], f"{c['per_event_us']:.0f}" if "per_event_us" in c else "–",
             f"{f['max_over_min']:.2f}, {f['ratio_max_over_min']:.2f}",
             f"{f['ratio_trend_over_run']:+.1%}" if "ratio_trend_over_run" in f else "–"]) + " |")
-    lines += ["", f"| case | set-up (ms) | first step (ms) | first 100 steps (ms) | first window µs/step | expm calls "
+    lines += ["", "| case | set-up (ms) | first step (ms) | first 100 steps (ms) | first window µs/step | expm calls "
               "(after the first window) | time in expm (ms) | last expm at step |",
               "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
@@ -349,7 +350,7 @@ def markdown(summary, instrumentation_us, rounds, steps_per_block, per_window):
             f"{w['expm_calls']} ({w['expm_calls_after_first_window']})", f"{w['expm_s'] * 1e3:.0f}",
             f"{w['last_expm_step']}"]) + " |")
     count = len(next(iter(summary.values()))["windows"])
-    lines += ["", "| µs/step in window (of " + f"{window} steps) | " + " | ".join(str(i + 1) for i in range(count)) + " |",
+    lines += ["", f"| µs/step in window (of {window} steps) | " + " | ".join(str(i + 1) for i in range(count)) + " |",
               "|---|" + "---:|" * count]
     for name, s in summary.items():
         lines.append(f"| {name} | " + " | ".join(f"{w['us_per_step']:.1f}" for w in s["windows"]) + " |")
@@ -425,7 +426,7 @@ def main(argv=None) -> int:
     results["table"] = markdown(results["cases"], inst, rounds, n, per_window)
     log(results["table"])
     if native:
-        results["native"] = {"fmu": native["fmu"], "c_host_steps": C_HOST_STEPS[mode],
+        results["native"] = {"fmu": shown_path(native["fmu"]), "c_host_steps": C_HOST_STEPS[mode],
                              "cases": {k[len("native, "):]: v for k, v in summary.items() if k.startswith("native, ")}}
         log("C host (constant load) ...")
         host = {name: [] for name in results["native"]["cases"]}

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Cost of one set + doStep + get of the native GearTransmissionNative FMU (issue 11), beside the
+"""Cost of one set + doStep + get of the native GearTransmissionNative FMU, beside the
 pythonfmu GearTransmission FMU and a do-nothing C FMU, in a C host and under fmpy, in one run.
 
     python benchmarks/bench_native.py [--steps N] [--rounds R]
@@ -16,8 +16,9 @@ bench_fmu.py; one "step" is setReal(3 torques) + doStep + getReal(10 outputs).
   of fracgear: the pythonfmu FMU runs its bundled copy), in alternating blocks of N/4 steps, R rounds;
   the cost is the median over the rounds, the ratio native / do-nothing that of the medians.
 
-Results: benchmarks/results/native.json (native_quick.json, native_smoke.json; or --out DIR) and a Markdown table on stdout (docs/performance.md,
-section "The native FMU"). Targets: native ≤ 3 µs in the C host, ≤ 2x the do-nothing FMU under fmpy.
+Results: benchmarks/results/native.json (native_quick.json, native_smoke.json; or --out DIR) and a
+Markdown table on stdout (docs/performance.md, section "The native FMU"). Targets: native ≤ 3 µs in
+the C host, ≤ 2x the do-nothing FMU under fmpy.
 """
 from __future__ import annotations
 
@@ -69,7 +70,8 @@ def build_all(tmp: Path) -> dict:
     _cc(["-std=c99", "-O2", "-fPIC", "-shared", "-isystem", str(headers), str(HERE / "null_fmu.c"),
          "-o", str(null_dir / "binaries" / "linux64" / f"{NULL_ID}.so")])
     host = tmp / "native_host"
-    _cc(["-std=c99", "-O2", "-isystem", str(headers), str(ROOT / "tests" / "native_host.c"), "-ldl", "-pthread", "-o", str(host)])
+    _cc(["-std=c99", "-O2", "-isystem", str(headers), str(ROOT / "tests" / "native_host.c"), "-ldl", "-pthread",
+         "-o", str(host)])
     fmus = {}
     for key, fmu in (("native", native), ("pythonfmu", tmp / "py" / "GearTransmission.fmu")):
         d = tmp / f"unzipped_{key}"
@@ -146,7 +148,7 @@ def fmpy_worker(setup: dict, steps: int, rounds: int) -> dict:
         for key in slaves:
             per[key].append(block(key))
     out = {key: statistics.median(v) for key, v in per.items()}
-    out["ratio_rounds"] = statistics.median(a / b for a, b in zip(per["native"], per["do-nothing"]))
+    out["ratio_rounds"] = statistics.median(a / b for a, b in zip(per["native"], per["do-nothing"], strict=True))
     sys.stdout.write(json.dumps(out) + "\n")
     sys.stdout.flush()
 
@@ -197,7 +199,8 @@ def main(argv=None) -> int:
                        ("do-nothing", "do-nothing C FMU")):
         log(f"| {label} | {host[key] / 1000:.2f} µs | {under_fmpy[key] / 1000:.2f} µs |")
     log(f"\nnative / do-nothing under fmpy: {result['fmpy_ratio_native_to_do_nothing']:.2f} "
-        f"(median of rounds {under_fmpy['ratio_rounds']:.2f}); load {info.get('loadavg_start')} -> {info['loadavg_end']}")
+        f"(median of rounds {under_fmpy['ratio_rounds']:.2f}); "
+        f"load {info.get('loadavg_start')} -> {info['loadavg_end']}")
     return 0
 
 

@@ -101,7 +101,8 @@ def main(argv=None) -> int:
                                                   check_exact=True)
                 except AssertionError:
                     identical = False
-            cases.append({"t_end_s": t_end, "batch": batch, "serial_s": serial_s, "dask_s": dask_s, "dask_busy_s": busy_s,
+            cases.append({"t_end_s": t_end, "batch": batch, "serial_s": serial_s, "dask_s": dask_s,
+                          "dask_busy_s": busy_s,
                           "run_median_serial_s": med(run_serial), "run_median_dask_s": med(run_dask),
                           "speedup": med(serial_s) / med(dask_s), "speedup_best": min(serial_s) / min(dask_s),
                           "overhead_per_run_s": (n_workers * med(dask_s) - med(busy_s)) / runs,
@@ -124,7 +125,8 @@ def main(argv=None) -> int:
           "|---|---|---|---|---|---|---|---|---|")
     for c in cases:
         C.log(f"| {1e3 * c['t_end_s']:g} ms | {c['batch']} | {med(c['serial_s']):.2f} s | {med(c['dask_s']):.2f} s "
-              f"| {c['speedup']:.2f} ({c['speedup_best']:.2f}) | {1e3 * c['run_median_serial_s']:.1f} ms | {1e3 * c['run_median_dask_s']:.1f} ms "
+              f"| {c['speedup']:.2f} ({c['speedup_best']:.2f}) | {1e3 * c['run_median_serial_s']:.1f} ms "
+              f"| {1e3 * c['run_median_dask_s']:.1f} ms "
               f"| {1e3 * c['overhead_per_run_s']:.1f} ms | {'yes' if c['identical'] else 'NO'} |")
     C.log(f"wrote {path}")
     return 0 if all(c["identical"] for c in cases) else 1

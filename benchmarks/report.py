@@ -53,7 +53,7 @@ def figures(sol: dict, out_dir: Path, prefix: str) -> list[Path]:
     paths = []
     probs = sol["problems"]
     fig, axes = plt.subplots(1, len(probs), figsize=(5.2 * len(probs), 4.6), squeeze=False)
-    for ax, (pname, entry) in zip(axes[0], probs.items()):
+    for ax, (pname, entry) in zip(axes[0], probs.items(), strict=True):
         for method, m in entry["methods"].items():
             color, marker = STYLE.get(method, ("k", "x"))
             rows = sorted(m["rows"], key=lambda r: r["n"])
@@ -166,7 +166,8 @@ def solver_tables(sol: dict) -> str:
 
 
 def at_error_table(sol: dict) -> str:
-    lines = ["| problem | method | cheapest run with error ≤ 1e-6 | N | memory (tol 1e-6) is faster by |", "|---|---|---:|---:|---:|"]
+    lines = ["| problem | method | cheapest run with error ≤ 1e-6 | N | memory (tol 1e-6) is faster by |",
+             "|---|---|---:|---:|---:|"]
     for pname, entry in sol["problems"].items():
         mem = entry["methods"].get("memory", {}).get("at_1e-6")
         for m, d in entry["methods"].items():
@@ -214,12 +215,14 @@ def targets_table(sol, fmu, mem) -> str:
     if fmu:
         c = fmu["step_cost"]
         rows.append(f"| FMU step cost ≤ 2.5× trivial pythonfmu FMU (aim 1.5×) | {c['ratio']:.2f}× "
-                    f"({c['median_us']['gear/set+doStep+get']:.1f} vs {c['median_us']['trivial/set+doStep+get']:.1f} µs) | "
+                    f"({c['median_us']['gear/set+doStep+get']:.1f} vs "
+                    f"{c['median_us']['trivial/set+doStep+get']:.1f} µs) | "
                     f"{'yes' if c['ratio'] <= 2.5 else 'NO'} |")
         one = fmu.get("one_second")
         if one:
             t = one["fmu2slave_loop_median_s"]
-            extra = f"; fmpy.simulate_fmu {one['simulate_fmu_median_s']:.2f} s" if "simulate_fmu_median_s" in one else ""
+            sim = one.get("simulate_fmu_median_s")
+            extra = f"; fmpy.simulate_fmu {sim:.2f} s" if sim is not None else ""
             worst = max([t] + ([one["simulate_fmu_median_s"]] if "simulate_fmu_median_s" in one else []))
             if one.get("trivial_loop_median_s"):
                 extra += f" (trivial FMU, same loop: {one['trivial_loop_median_s']:.2f} s)"
@@ -266,7 +269,8 @@ def fmu_tables(fmu) -> str:
                  f"{c['ratio_median_of_rounds']:.2f}.")
     one = fmu.get("one_second")
     if one:
-        lines += ["", "| 1 s of Table 1 at h = 1e-5 s (1e5 communication steps) | wall time | runs |", "|---|---:|---:|",
+        lines += ["", "| 1 s of Table 1 at h = 1e-5 s (1e5 communication steps) | wall time | runs |",
+                  "|---|---:|---:|",
                   f"| FMU2Slave loop (instantiate, init, 1e5 × setReal/doStep/getReal, outputs kept) | "
                   f"{one['fmu2slave_loop_median_s']:.2f} s | {len(one['fmu2slave_loop_s'])} |"]
         if one.get("trivial_loop_median_s"):
@@ -281,14 +285,16 @@ def fmu_tables(fmu) -> str:
 
 
 def memory_table(mem) -> str:
-    lines = [f"{fmt_n(mem['steps'])} steps of h = {mem['h']:g} s, each case in a fresh process, RSS sampled 10 times.", "",
+    lines = [f"{fmt_n(mem['steps'])} steps of h = {mem['h']:g} s, each case in a fresh process, RSS sampled 10 times.",
+             "",
              "| case | RSS after set-up | largest sample | growth | peak RSS (ru_maxrss) | wall time |",
              "|---|---:|---:|---:|---:|---:|"]
     names = {"library": "library `MemoryStepper.step`", "fmu": "GearTransmission.fmu via FMU2Slave",
              "simulate": "`simulate` (keeps its result arrays)"}
     for case, r in mem["cases"].items():
-        lines.append(f"| {names.get(case, case)} | {r['rss_after_setup_MB']:.1f} MB | {r['rss_max_sample_MB']:.1f} MB | "
-                     f"{r['growth_MB']:+.1f} MB | {r['peak_rss_MB']:.1f} MB | {r['wall_s']:.1f} s |")
+        lines.append(f"| {names.get(case, case)} | {r['rss_after_setup_MB']:.1f} MB | "
+                     f"{r['rss_max_sample_MB']:.1f} MB | {r['growth_MB']:+.1f} MB | {r['peak_rss_MB']:.1f} MB | "
+                     f"{r['wall_s']:.1f} s |")
     return "\n".join(lines)
 
 

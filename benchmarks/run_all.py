@@ -1,9 +1,13 @@
 #!/usr/bin/env python3
 """Run every benchmark, then write the report (what `make bench` does).
 
-    python benchmarks/run_all.py            # full: solvers, FMU, memory ~15 min on 2 shared cores, memory solver 184 s, then sweep, native and mesh; updates docs/performance.md
-    python benchmarks/run_all.py --quick    # 65 s on an idle 2-core machine; report in benchmarks/results/report_quick.md
+    python benchmarks/run_all.py            # the full run (below); updates docs/performance.md
+    python benchmarks/run_all.py --quick    # short runs; report in benchmarks/results/report_quick.md
     python benchmarks/run_all.py --smoke    # seconds; what tests/test_benchmarks.py runs
+
+The full run: solvers, FMU and memory (~15 min on 2 shared cores), the memory solver over long runs
+(184 s), then the sweep, the native FMU and the nonlinear mesh. The quick run: 65 s on an idle 2-core
+machine for all but the mesh benchmark, whose quick mode takes 14 s.
 
 Each script runs in its own process (the FMU benchmark must load the FMU's bundled library before
 anything imports fracgear). Options: --fmu PATH (default dist/GearTransmission.fmu), --out DIR.
@@ -28,7 +32,8 @@ def main(argv=None) -> int:
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
     ap.add_argument("--out", type=Path, default=HERE / "results", help="results folder")
-    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native,mesh", help="comma-separated subset")
+    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native,mesh",
+                    help="comma-separated subset")
     args = ap.parse_args(argv)
     mode = ["--smoke"] if args.smoke else (["--quick"] if args.quick else [])
     name = "smoke" if args.smoke else ("quick" if args.quick else "full")

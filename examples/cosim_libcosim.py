@@ -27,7 +27,7 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import numpy as np
+import numpy as np  # noqa: E402  (after the BLAS thread setting, which numpy reads when it loads)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -136,8 +136,10 @@ def main(argv=None) -> int:
         plot_run(png_path, col, train, f"libcosim: {args.system.name}")
     s = summary(col, train, args.settle)
     print(f"libcosim ({args.system.name}): {len(data) - 1} steps to t = {data[-1, 0]:g} s in {cpu:.1f} s")
-    print(f"final speeds: omega_in = {col['gear.omega_in'][-1]:.4f} rad/s, omega_out = {col['gear.omega_out'][-1]:.4f} rad/s")
-    print(f"speed ratio after t = {args.settle:g} s: max |omega_in/omega_out / {s['ratio']:.6f} - 1| = {s['ratio_err']:.2e}")
+    print(f"final speeds: omega_in = {col['gear.omega_in'][-1]:.4f} rad/s, "
+          f"omega_out = {col['gear.omega_out'][-1]:.4f} rad/s")
+    print(f"speed ratio after t = {args.settle:g} s: max |omega_in/omega_out / {s['ratio']:.6f} - 1| = "
+          f"{s['ratio_err']:.2e}")
     print(f"mesh forces at the end: F_mesh_1 / (tau_in/r_1) - 1 = {s['F1_err']:.2e}, "
           f"F_mesh_2 / (-tau_out/r_4) - 1 = {s['F2_err']:.2e}")
     print(f"energy: drive {s['W_drive']:.6g} J = load {s['W_load']:.6g} J + kinetic {s['dE_kin']:.6g} J "
@@ -153,7 +155,8 @@ def main(argv=None) -> int:
                 continue   # inputs: the importers report them at different instants
             a, b = col[key][1:], fcol[key]
             worst = max(worst, float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)))
-        print(f"fmpy.ssp vs libcosim: largest difference at matching steps {worst:.2e} (relative to each signal's maximum)")
+        print(f"fmpy.ssp vs libcosim: largest difference at matching steps {worst:.2e} "
+              "(relative to each signal's maximum)")
     print(f"wrote {csv_path}" + ("" if args.no_plot else f" and {png_path}"))
     return 0
 

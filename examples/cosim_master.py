@@ -21,7 +21,8 @@ After every step the outputs are propagated through the connections until they n
 two sweeps settle it). With ``--reject`` a step is rejected when a connected input held over the
 step differs from the source's new output by more than atol + rtol*|output| (atol 1 N.m for
 torques, 0.1 rad/s for speeds): every FMU is rolled back with fmi2SetFMUstate and the interval is
-redone as two half steps, each of which may be halved again (at most --max-halvings times, down to h/2**N). A progress bar (tqdm) shows the run.
+redone as two half steps, each of which may be halved again (at most --max-halvings times, down to
+h/2**N). A progress bar (tqdm) shows the run.
 
 Writes ``<out>/cosim_master.csv`` (one row per accepted communication point: the gear's outputs,
 the torques and speeds exchanged, the step size taken) and ``<out>/cosim_master.png`` (speeds,
@@ -40,7 +41,7 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")   # before numpy: the gear's small matrices gain nothing from threads
 
-import numpy as np
+import numpy as np  # noqa: E402  (after the BLAS thread setting, which numpy reads when it loads)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -85,7 +86,7 @@ class Master:
     # exchange
     def _read(self, name):
         if self.out_vrs[name]:
-            for y, v in zip(self.out_names[name], self.c[name].fmu.getReal(self.out_vrs[name])):
+            for y, v in zip(self.out_names[name], self.c[name].fmu.getReal(self.out_vrs[name]), strict=True):
                 self.out[name, y] = v
 
     def _write(self, name) -> bool:
@@ -298,8 +299,8 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     names, data, master = simulate(args.fmu_dir, scheme=args.scheme, step=args.step, stop=args.stop,
-                                   reject=args.reject, rtol=args.rtol, max_halvings=args.max_halvings, parameters=params,
-                                   progress=not args.no_progress)
+                                   reject=args.reject, rtol=args.rtol, max_halvings=args.max_halvings,
+                                   parameters=params, progress=not args.no_progress)
     cpu = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     csv_path, png_path = args.out / "cosim_master.csv", args.out / "cosim_master.png"
@@ -313,7 +314,8 @@ def main(argv=None) -> int:
     print(f"{args.scheme}: {master.steps} steps ({master.rejected} rejected) to t = {data[-1, 0]:g} s in {cpu:.1f} s")
     print(f"final speeds: omega_in = {data[-1, names.index('gear.omega_in')]:.4f} rad/s, "
           f"omega_out = {data[-1, names.index('gear.omega_out')]:.4f} rad/s")
-    print(f"speed ratio after t = {args.settle:g} s: max |omega_in/omega_out / {s['ratio']:.6f} - 1| = {s['ratio_err']:.2e}")
+    print(f"speed ratio after t = {args.settle:g} s: max |omega_in/omega_out / {s['ratio']:.6f} - 1| = "
+          f"{s['ratio_err']:.2e}")
     print(f"mesh forces at the end: F_mesh_1 / (tau_in/r_1) - 1 = {s['F1_err']:.2e}, "
           f"F_mesh_2 / (-tau_out/r_4) - 1 = {s['F2_err']:.2e}")
     print(f"energy: drive {s['W_drive']:.6g} J = load {s['W_load']:.6g} J + kinetic {s['dE_kin']:.6g} J "

@@ -93,7 +93,7 @@ def quasi_static(input_file: Path, start_values: list[str]):
     from fracgear.model.train import PARAMETER_BY_NAME
 
     params = {}
-    for name, value in zip(start_values[::2], start_values[1::2]):
+    for name, value in zip(start_values[::2], start_values[1::2], strict=False):
         if name in PARAMETER_BY_NAME:
             params[name] = int(value) if PARAMETER_BY_NAME[name].integer else float(value)
     train = GearTrain(**params)

@@ -14,8 +14,9 @@ of everything behind mesh 1 needs,
     tau_out = −i·(load − (J_r − J_1)·ω_ref'),
 (i = 5.4241 the train ratio, J_r the train's inertia reduced to the pinion; then u0ᵀτ = J_r·ω_ref' +
 K·(ω_ref − ω_in)), so that the static force of mesh 1 stays load/r_1 on the way up and down alike and
-the dynamic factors of the two ramps refer to the same load. The controller's bandwidth (BANDWIDTH = 300 rad/s) is far below the natural frequencies: its
-damping of the elastic modes is 0.13 % (mode 1) and 0.24 % (mode 2) of critical.
+the dynamic factors of the two ramps refer to the same load. The controller's bandwidth
+(BANDWIDTH = 300 rad/s) is far below the natural frequencies: its damping of the elastic modes is
+0.13 % (mode 1) and 0.24 % (mode 2) of critical.
 
 Each run starts in the quasi-static state at its first speed, holds that speed for `--hold` and then ramps
 f_1 linearly between `--f-low` and `--f-high` in `--ramp` seconds; with backlash both directions are run
@@ -137,7 +138,8 @@ def hysteresis(up: dict, down: dict) -> list[tuple[float, float]]:
     a, b = smoothed(up, grid), smoothed(down, grid)
     apart = np.abs(a - b) > HYSTERESIS * np.fmax(a, b)
     edges = np.flatnonzero(np.diff(np.r_[False, apart, False].astype(int)))
-    return [(grid[i], grid[j - 1]) for i, j in zip(edges[::2], edges[1::2]) if grid[j - 1] - grid[i] >= MIN_BAND]
+    return [(grid[i], grid[j - 1]) for i, j in zip(edges[::2], edges[1::2], strict=True)
+            if grid[j - 1] - grid[i] >= MIN_BAND]
 
 
 def resonances(train) -> list[tuple[str, float]]:
@@ -151,7 +153,7 @@ def resonances(train) -> list[tuple[str, float]]:
     for s in (1, 2):
         a, b = modal_coefficients(train, s)
         w0 = math.sqrt(b)
-        res = minimize_scalar(lambda w: abs(-w * w + a * (1j * w) ** alpha + b), bounds=(0.5 * w0, 2 * w0),
+        res = minimize_scalar(lambda w, a=a, b=b: abs(-w * w + a * (1j * w) ** alpha + b), bounds=(0.5 * w0, 2 * w0),
                               method="bounded", options={"xatol": 1e-3})
         out.append((f"f_{s}", res.x / (2 * math.pi)))
     f2 = out[1][1]
@@ -174,9 +176,11 @@ def main(argv=None) -> int:
     ap.add_argument("--ste", type=float, default=0.0, help="ste_amplitude_1 [m] (default 0)")
     ap.add_argument("--load", type=float, default=50.0, help="load torque at the pinion [N·m] (default 50)")
     ap.add_argument("--f-low", type=float, default=3500.0, help="lowest mesh frequency of stage 1 [Hz] (default 3500)")
-    ap.add_argument("--f-high", type=float, default=13000.0, help="highest mesh frequency of stage 1 [Hz] (default 13000)")
+    ap.add_argument("--f-high", type=float, default=13000.0,
+                    help="highest mesh frequency of stage 1 [Hz] (default 13000)")
     ap.add_argument("--ramp", type=float, default=0.3, help="duration of each ramp [s] (default 0.3)")
-    ap.add_argument("--hold", type=float, default=0.02, help="time at the first speed before the ramp [s] (default 0.02)")
+    ap.add_argument("--hold", type=float, default=0.02,
+                    help="time at the first speed before the ramp [s] (default 0.02)")
     ap.add_argument("--step", type=float, default=2e-6, help="communication step [s] (default 2e-6)")
     ap.add_argument("--event-tolerance", type=float, default=1e-7,
                     help="event_tolerance of the memory solver [s] (default 1e-7, see the module docstring)")
@@ -201,7 +205,8 @@ def main(argv=None) -> int:
                          event_tolerance=args.event_tolerance, progress=bar)
             peaks = peaks_of[alpha, backlash, direction] = cycle_peaks(result, train.z_1)
             k = int(np.argmax(peaks["peak_dynamic_factor_1"]))
-            summary.append(f"{alpha:5.2f} {1e6 * backlash:8.1f} {direction:>4} {peaks['peak_dynamic_factor_1'][k]:8.3f} "
+            summary.append(f"{alpha:5.2f} {1e6 * backlash:8.1f} {direction:>4} "
+                           f"{peaks['peak_dynamic_factor_1'][k]:8.3f} "
                            f"{peaks['mesh_frequency_1'][k]:8.0f} {peaks['least_dynamic_factor_1'].min():8.3f} "
                            f"{peaks['share_not_transmitting'].max():8.3f} {result['events']:7d}")
             for j in range(peaks["mesh_frequency_1"].size):
@@ -239,7 +244,7 @@ def plot(peaks_of: dict, bands: dict, args, path: Path) -> Path:
     styles = {(False, "up"): dict(color="0.55", lw=1.6, label="no backlash (two-sided linear mesh)"),
               (True, "up"): dict(color="C3", lw=0.8, label=f"backlash {1e6 * args.backlash:g} µm, speed up"),
               (True, "down"): dict(color="C0", lw=0.8, label=f"backlash {1e6 * args.backlash:g} µm, speed down")}
-    for ax, alpha in zip(axes[:, 0], args.alphas):
+    for ax, alpha in zip(axes[:, 0], args.alphas, strict=True):
         for (slack, direction), style in styles.items():
             peaks = peaks_of[alpha, args.backlash if slack else 0.0, direction]
             ax.plot(peaks["mesh_frequency_1"] / 1e3, peaks["peak_dynamic_factor_1"], **style)

@@ -36,7 +36,8 @@ def machine(path: str, sign: float) -> str:
     from fmpy import simulate_fmu
     r = simulate_fmu(path, stop_time=2e-3, output_interval=1e-4, start_values={"omega": 20.0})
     last = r[-1]
-    if abs(float(last["time"]) - 2e-3) > 1e-12 or not (math.isfinite(float(last["tau"])) and sign * float(last["tau"]) > 0):
+    tau = float(last["tau"])
+    if abs(float(last["time"]) - 2e-3) > 1e-12 or not (math.isfinite(tau) and sign * tau > 0):
         raise AssertionError(f"expected a finite torque of sign {sign:+g} at t = 2e-3 s: {last}")
     return f"tau={float(last['tau']):.6g}"
 
