@@ -16,7 +16,8 @@ it needs when they are not in the destination yet. ``native`` GearTransmissionNa
 GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.tooling.native_build``: linux64 with
 cc, Windows/macOS/aarch64 with zig unless ``--no-cross``).
 
-Each Python FMU bundles its slave script, the runtime part of the ``fracgear`` package (``RUNTIME``) and ``requirements.txt`` (the
+Each Python FMU bundles its slave script, the runtime part of the ``fracgear`` package (``RUNTIME``)
+and ``requirements.txt`` (the
 package's runtime dependencies, for ``pythonfmu deploy``) in its ``resources/`` folder. The steps:
 
 1. build every target;
@@ -158,7 +159,7 @@ def validate_ssd(ssp: Path) -> list[str]:
     from fmpy.ssp.ssd import read_ssd
     try:
         ssd = read_ssd(str(ssp), validate=True)
-    except Exception as e:  # noqa: BLE001 - report any parser/schema error
+    except Exception as e:
         return [f"SystemStructure.ssd: {type(e).__name__}: {e}"]
     problems = []
     names = [c.name for c in ssd.system.elements]

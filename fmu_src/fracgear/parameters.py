@@ -1,5 +1,12 @@
 """Parameter metadata: one record per parameter or setting, the single source of its default, unit,
-range and message (library, CLI, FMU variables and the native FMU's tables)."""
+range and message (library, CLI, FMU variables and the native FMU's tables).
+
+Three kinds of record, told apart by their ``kind``: :class:`Parameter` ("real" or "integer": a number
+with a unit and a range), :class:`Switch` ("boolean") and :class:`Choice` ("string": one of a fixed
+set). Each has ``name``, ``default``, ``description``, ``range_text()`` and ``check(value)``, which
+returns the value in its type or raises ValueError naming the parameter, the value and the valid
+range. :class:`ParameterRecord` and :func:`with_parameter_fields` turn a tuple of records into a
+frozen, validated dataclass (the gear train, the drive, the load)."""
 from __future__ import annotations
 
 import math
@@ -9,7 +16,7 @@ from typing import ClassVar
 
 @dataclass(frozen=True)
 class Parameter:
-    """Metadata of one gear-train parameter (shared by the library, the CLI and the FMUs)."""
+    """Metadata of one numeric parameter (shared by the library, the CLI and the FMUs)."""
 
     name: str
     default: float
@@ -21,6 +28,10 @@ class Parameter:
     max_inclusive: bool = True
     integer: bool = False
     display_unit: str = ""      # unit an importer should show (FMI displayUnit), e.g. "deg" for "rad"
+
+    @property
+    def kind(self) -> str:
+        return "integer" if self.integer else "real"
 
     @property
     def annotation(self) -> type:
@@ -44,7 +55,8 @@ class Parameter:
         if self.integer:
             ok = ok and v == int(v)
         if not ok:
-            raise ValueError(f"{self.name} = {value!r} is out of range; valid range {self.range_text()}{self.unit_text()}")
+            raise ValueError(f"{self.name} = {value!r} is out of range; "
+                             f"valid range {self.range_text()}{self.unit_text()}")
         return int(v) if self.integer else v
 
     def unit_text(self) -> str:
@@ -93,7 +105,7 @@ class ParameterRecord:
 
 @dataclass(frozen=True)
 class Switch:
-    """Metadata of a Boolean setting (the Boolean companion of ``train.Parameter``)."""
+    """Metadata of a Boolean setting."""
 
     name: str
     default: bool
@@ -101,6 +113,7 @@ class Switch:
     unit: str = ""
     display_unit: str = ""
     annotation = bool
+    kind: ClassVar[str] = "boolean"
 
     def range_text(self) -> str:
         return "true or false"
@@ -123,6 +136,7 @@ class Choice:
     default: str
     options: tuple[str, ...]
     description: str
+    kind: ClassVar[str] = "string"
 
     def range_text(self) -> str:
         return "one of " + ", ".join(self.options)

@@ -39,7 +39,8 @@ def _torque_samples(name, value, time):
         if out.ndim == 0:
             out = np.full(n, float(out))
         elif out.shape != (n,):
-            raise ValueError(f"{name}: an array of torques must have one value per output time ({n}), got shape {out.shape}")
+            raise ValueError(f"{name}: an array of torques must have one value per output time ({n}), "
+                             f"got shape {out.shape}")
     if not np.all(np.isfinite(out)):
         raise ValueError(f"{name}: torques must be finite")
     return out

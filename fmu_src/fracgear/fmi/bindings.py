@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 
@@ -30,7 +30,7 @@ class Binding:
 
     version: str
     vr_offset: int
-    time_vr: Optional[int]
+    time_vr: int | None
     types: dict
     token: str
     capabilities: tuple[str, ...]

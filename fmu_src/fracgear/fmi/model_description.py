@@ -8,7 +8,7 @@ model identifier, ``needs_execution_tool=False``, its source files and a restric
 from __future__ import annotations
 
 import datetime
-from typing import Iterable, Optional, Sequence
+from collections.abc import Iterable, Sequence
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, tostring
 
@@ -114,9 +114,9 @@ def _model_structure(variables: Sequence[Var], binding: Binding, feedthrough: bo
 
 
 def model_description(spec: ModelSpec, binding: Binding, *, guid: str, generation_tool: str,
-                      model_identifier: Optional[str] = None, variables: Optional[Sequence[Var]] = None,
+                      model_identifier: str | None = None, variables: Sequence[Var] | None = None,
                       needs_execution_tool: bool = True, source_files: Sequence[str] = (),
-                      generated_at: Optional[datetime.datetime] = None) -> Element:
+                      generated_at: datetime.datetime | None = None) -> Element:
     """The modelDescription of `spec` for `binding`'s FMI version.
 
     model_identifier: modelName and modelIdentifier (default ``spec.name``); variables: the table

@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 import math
 import sys
-from typing import Any, Optional
+from typing import Any
 
 from .bindings import DISCARD, ERROR, OK, WARNING, Binding
 from .model_description import model_description
@@ -88,16 +88,15 @@ class Slave:
         outs = [k + off for k, v in enumerate(table) if v.role == "output"]
         self._out = slice(outs[0], outs[-1] + 1)
         assert outs == list(range(outs[0], outs[-1] + 1)), "outputs must be contiguous"
-        self._n_out = len(outs)
         self._out_cast = [int if self._kinds[vr] == "integer" else float for vr in outs]
         self._of_kind = {kind: frozenset(vr for vr, x in enumerate(self._kinds) if x == kind) for kind in _CAST}
         self._parameters = [k + off for k, v in enumerate(table) if v.role == "parameter"]
         self.lifecycle = Lifecycle.INSTANTIATED
-        self.reason: Optional[str] = None
+        self.reason: str | None = None
         self._start_time = spec.start_time
-        self._t_comm: Optional[float] = None   # end of the last step; None: the next step may start anywhere
+        self._t_comm: float | None = None   # end of the last step; None: the next step may start anywhere
         self._model = None                     # (settings key, model state) of the started model
-        self._tried: Optional[str] = None      # settings key whose start failed (logged once)
+        self._tried: str | None = None      # settings key whose start failed (logged once)
         self._outputs_stale = False            # feed-through outputs to re-evaluate for new inputs
         self._large = False                    # the last step's inputs or outputs were huge: keep a rollback copy
         self._set_time()
@@ -133,7 +132,7 @@ class Slave:
             if level >= ERROR and self.binding.version == "2.0":
                 print(f"{self.spec.name} ({self.instance_name}): {msg}", file=sys.stderr, flush=True)
             self.log(msg.replace("%", "%%") if self.binding.printf_logger else msg, self.binding.status(level))
-        except Exception:   # noqa: BLE001 - never let logging raise into pythonfmu
+        except Exception:
             pass
 
     def _enter_error(self, reason: str) -> None:
@@ -164,7 +163,7 @@ class Slave:
         try:
             values = self.spec.outputs(self._model[1], self._inputs)
             self._vals[self._out] = [cast(y) for cast, y in zip(self._out_cast, values)]
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             self._log(f"output evaluation failed: {type(e).__name__}: {e}", ERROR)
 
     def _get(self, vrs, kind):
@@ -201,7 +200,8 @@ class Slave:
     def _set_parameter(self, vr, x, kind):
         v = self._var.get(vr)
         if v is None or self._kinds[vr] != kind:
-            self._enter_error(f"set {kind}: value reference {vr} is not a settable {kind} variable (value {x!r} not set)")
+            self._enter_error(f"set {kind}: value reference {vr} is not a settable {kind} variable "
+                              f"(value {x!r} not set)")
             return
         if v.role == "output":
             self._enter_error(f"{v.name} is an output and cannot be set (value {x!r} not set)")
@@ -225,7 +225,7 @@ class Slave:
         self._outputs_stale = True
 
     # --- the model --------------------------------------------------------------------------------
-    def _prepare(self) -> Optional[str]:
+    def _prepare(self) -> str | None:
         """Start the model from the current values unless it runs with these settings already; None
         when it runs, else the reason (logged once per value set with status Error)."""
         named = self._named_values(self._vals, self._inputs)
@@ -238,7 +238,7 @@ class Slave:
             if self._model is not None and self._model[0] == settings:
                 return None
             model = self.spec.start(settings, self._start_time)
-        except Exception as e:  # noqa: BLE001 - nothing may escape into pythonfmu
+        except Exception as e:
             reason = "invalid parameters: " + (str(e) if isinstance(e, ValueError) else f"{type(e).__name__}: {e}")
             if key != self._tried:
                 self._tried = key
@@ -289,7 +289,7 @@ class Slave:
     def do_step(self, current_time, step_size):
         try:
             return self._do_step(float(current_time), float(step_size))
-        except Exception as e:  # noqa: BLE001 - last line of defence: nothing may escape into pythonfmu
+        except Exception as e:
             self._enter_error(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
             return self.binding.step_result(ERROR)
 
@@ -323,7 +323,7 @@ class Slave:
             self.spec.step(model, t, h, inputs)
         except ValueError as e:
             return self._reject(t, h, e)
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             if backup is not None:
                 model.set_state(backup)
             self._enter_error(f"doStep(t = {t!r}, h = {h!r}) failed: {type(e).__name__}: {e}")
@@ -387,7 +387,7 @@ class Slave:
                 "lifecycle": self.lifecycle.name, "reason": self.reason,
                 "model_state": None if self._model is None else self._model[1].get_state(),
             }
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             self._log(f"getFMUstate failed: {type(e).__name__}: {e}", ERROR)
             return {"format": STATE_FORMAT, "invalid": f"getFMUstate failed: {e}"}
 
@@ -396,7 +396,7 @@ class Slave:
         and puts the instance into the error state (pythonfmu cannot return Error here)."""
         try:
             self._restore(state)
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             self._enter_error(f"setFMUstate failed ({type(e).__name__}: {e}), the previous state was kept")
 
     def _restore(self, state) -> None:
@@ -471,5 +471,6 @@ class Slave:
     # --- modelDescription --------------------------------------------------------------------------------
     def to_xml(self, model_options=None):
         """The whole modelDescription from the table (pythonfmu's own is not used)."""
-        return model_description(self.spec, self.binding, guid=self.guid, generation_tool=self.binding.generation_tool(),
+        return model_description(self.spec, self.binding, guid=self.guid,
+                                 generation_tool=self.binding.generation_tool(),
                                  model_identifier=self.modelName)

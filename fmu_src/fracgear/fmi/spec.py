@@ -1,8 +1,9 @@
 """What the shared slave needs to know about a model: `ModelSpec` and its `Settings`."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from .variables import Var, check_table
 

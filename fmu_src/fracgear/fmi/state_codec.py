@@ -29,7 +29,7 @@ def state_to_bytes(state: Any) -> bytes:
             return float(x)
         if isinstance(x, int):
             return int(x)
-        if isinstance(x, np.ndarray) or isinstance(x, np.generic):
+        if isinstance(x, (np.ndarray, np.generic)):
             a = np.asarray(x)
             if a.dtype.hasobject:
                 raise TypeError("object arrays cannot be serialised")
@@ -107,7 +107,7 @@ def fmu_state_to_bytes(state: Any, state_format: str) -> bytes:
     """state_to_bytes that never raises: a failure gives a serialised "invalid" state of `state_format`."""
     try:
         return state_to_bytes(state)
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         return state_to_bytes({"format": state_format, "invalid": f"serialisation failed: {e}"})
 
 
@@ -115,5 +115,5 @@ def fmu_state_from_bytes(data: bytes, state_format: str) -> Any:
     """state_from_bytes that never raises: a failure gives an "invalid" state of `state_format`."""
     try:
         return state_from_bytes(data)
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         return {"format": state_format, "invalid": f"deserialisation failed: {e}"}

@@ -2,18 +2,17 @@
 
 A :class:`Var` is one FMU variable: name, type, causality (parameter, input or output), description,
 unit, display unit, start value and range. Parameters are made from the library's metadata
-(:class:`fracgear.parameters.Parameter`, :class:`fracgear.parameters.Switch`, :class:`Choice`) by
+(:mod:`fracgear.parameters`: Parameter, Switch, Choice, told apart by their ``kind``) by
 :func:`parameter_variable`, so a default or a range is stated once, where the physics is; the
 record keeps that metadata as ``meta`` for the value checks. The tables of the three models are
-in :mod:`fracgear.fmi.gear` and :mod:`fracgear.fmi.machines`; the modelDescription writer in :mod:`fracgear.fmi.model_description`.
+in :mod:`fracgear.fmi.gear` and :mod:`fracgear.fmi.machines`; the modelDescription writer in
+:mod:`fracgear.fmi.model_description`.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
-
-from ..parameters import Choice
+from typing import Any
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 DEG_PER_RAD = 180.0 / math.pi
@@ -57,11 +56,11 @@ class Var:
     kind: str
     role: str
     description: str
-    unit: Optional[str] = None
+    unit: str | None = None
     start: Any = None
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
-    display_unit: Optional[str] = None
+    minimum: float | None = None
+    maximum: float | None = None
+    display_unit: str | None = None
     index: int = -1
     meta: Any = None
 
@@ -77,7 +76,7 @@ class Var:
             return "fixed"
         return "continuous" if self.kind == "real" else "discrete"
 
-    def check(self, value) -> Optional[str]:
+    def check(self, value) -> str | None:
         """None when `value` is valid for this parameter, else the message (name, value, range)."""
         if self.meta is None:
             return None
@@ -90,15 +89,13 @@ class Var:
 
 def parameter_variable(p) -> Var:
     """The FMU parameter of one metadata record (Parameter, Switch or Choice)."""
-    if isinstance(p, Choice):
-        return Var(p.name, "string", "parameter", p.description, start=p.default, meta=p)
-    if not hasattr(p, "minimum"):                    # a Switch
-        return Var(p.name, "boolean", "parameter", p.description, start=p.default, meta=p)
+    if p.kind in ("string", "boolean"):
+        return Var(p.name, p.kind, "parameter", p.description, start=p.default, meta=p)
     description = p.description
     if p.unit.startswith("N.s^"):
         description += (f" (unit {p.unit}: the exponent of s is fractional, so the unit has no FMI "
                         "base-unit definition)")
-    return Var(p.name, "integer" if p.integer else "real", "parameter", description,
+    return Var(p.name, p.kind, "parameter", description,
                unit=p.unit or None, start=p.default,
                minimum=p.minimum if math.isfinite(p.minimum) else None,
                maximum=p.maximum if math.isfinite(p.maximum) else None,

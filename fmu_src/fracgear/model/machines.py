@@ -1,7 +1,8 @@
 """Drive and driven machines for the gear train: an electric drive and a load machine.
 
 Plain physics, no FMI (the companion FMUs ``DriveMotor.fmu`` and ``LoadMachine.fmu`` are thin
-adapters over these classes, see the model specs ``DRIVE`` and ``LOAD`` in ``fracgear.fmi.machines``). Both machines are *torque sources
+adapters over these classes, see the model specs ``DRIVE`` and ``LOAD`` in ``fracgear.fmi.machines``).
+Both machines are *torque sources
 driven by a shaft speed*: input ω (rad/s) of the shaft they sit on, output the torque τ (N·m)
 they put on that shaft, positive in the shaft's running direction (the sign convention of
 ``GearTrain``: a driving torque is positive, a resisting one negative). Their rotor inertias are
@@ -83,7 +84,8 @@ DRIVE_PARAMETERS: tuple = (
     _real("T_breakdown", 250.0, "N.m", "breakdown (pull-out) torque of the Kloss characteristic", **_POS),
     _real("s_breakdown", 0.12, "1", "breakdown slip of the Kloss characteristic", minimum=0.0, maximum=1.0,
           min_inclusive=False),
-    _real("T_stall", 2200.0, "N.m", "stall torque of the DC shunt characteristic (at zero speed, full voltage)", **_POS),
+    _real("T_stall", 2200.0, "N.m", "stall torque of the DC shunt characteristic (at zero speed, full voltage)",
+          **_POS),
     _real("T_max", 250.0, "N.m", "torque limit of the drive (current limit): the demand of the characteristic "
           "or of the speed controller is clipped to +-T_max", **_POS),
     Switch("speed_control", False, "a PI speed controller demands the torque (inverter- or converter-fed "
@@ -164,7 +166,7 @@ class ElectricDrive(ParameterRecord):
         s = self.s_breakdown * (q - math.sqrt(q * q - 1.0))
         return self.omega_0 * (1.0 - s)
 
-    def start(self) -> "DriveState":
+    def start(self) -> DriveState:
         """Time-stepping state at t = 0: torque tau_0, controller integral tau_i_0."""
         return DriveState(self)
 
@@ -307,7 +309,7 @@ class LoadTorque(ParameterRecord):
         sat = max(-1.0, min(1.0, omega / self.omega_smooth))
         return (self.T_mean + mean_fl) * sat + self.k_linear * omega + self.k_quadratic * omega * abs(omega)
 
-    def start(self) -> "LoadState":
+    def start(self) -> LoadState:
         return LoadState(self)
 
 

@@ -75,7 +75,8 @@ def excitations(train: GearTrain) -> tuple[MeshExcitation, MeshExcitation]:
         single = 1.0 / (1.0 + double * (ratio - 1.0))
         out.append(MeshExcitation(shaft, getattr(train, teeth), getattr(train, f"mesh_phase_{i}"), double,
                                   (single, ratio * single) if double else (1.0, 1.0),
-                                  tuple(getattr(train, f"{n}_{i}") for n in ("ste_amplitude", "ste_second", "ste_third"))))
+                                  tuple(getattr(train, f"{n}_{i}")
+                                        for n in ("ste_amplitude", "ste_second", "ste_third"))))
     return out[0], out[1]
 
 

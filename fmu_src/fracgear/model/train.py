@@ -23,7 +23,8 @@ _pos = dict(minimum=0.0, min_inclusive=False)
 PARAMETERS: tuple[Parameter, ...] = (
     Parameter("J_1", 0.001837, "kg.m2", "mass moment of inertia of the pinion (gear 1)", **_pos),
     Parameter("J_2", 0.003837, "kg.m2", "mass moment of inertia of gear 2 (intermediate shaft, stage 1 wheel)", **_pos),
-    Parameter("J_3", 0.000071, "kg.m2", "mass moment of inertia of gear 3 (intermediate shaft, stage 2 pinion)", **_pos),
+    Parameter("J_3", 0.000071, "kg.m2", "mass moment of inertia of gear 3 (intermediate shaft, stage 2 pinion)",
+              **_pos),
     Parameter("J_4", 0.01740, "kg.m2", "mass moment of inertia of the output gear (gear 4)", **_pos),
     Parameter("z_1", 51, "1", "number of teeth of the pinion", minimum=1, min_inclusive=True, integer=True),
     Parameter("z_2", 72, "1", "number of teeth of gear 2", minimum=1, min_inclusive=True, integer=True),
@@ -111,11 +112,6 @@ class GearTrain(ParameterRecord):
             out += [f"{n}_{i} = {getattr(self, f'{n}_{i}')!r}" for n in ("backlash", "ste_amplitude", "ste_second",
                                                                        "ste_third") if getattr(self, f"{n}_{i}") != 0.0]
         return tuple(out)
-
-    @property
-    def is_linear_mesh(self) -> bool:
-        """True for the seed's mesh: always closed, constant stiffness, no transmission error."""
-        return not self.mesh_features()
 
     # --- geometry -------------------------------------------------------------------------
     @property

@@ -1,7 +1,23 @@
-"""The stepping contract shared by every solver: `Stepper` and the output names."""
+"""The stepping contract shared by every solver: `Stepper`, its hooks and the output names.
+
+A solver is a subclass of :class:`Stepper` that names itself (``solver``) and implements three hooks:
+
+- ``_advance(h, tau)``: advance the train by h > 0 (s) with the torques tau (3,) held; both are
+  already checked (finite, h > 0). Write the new outputs with ``_set_outputs``; raise ValueError
+  without touching the state for a step it cannot take.
+- ``_memory()``: the solver's state besides time, outputs and torques, as plain floats and numpy
+  arrays (``get_state`` deep-copies it); ``_restore(memory)`` sets it back.
+
+and may extend ``_signature()`` (what a saved state must agree on: solver, parameters, settings),
+``_quasi_static_deflection(tau)`` (the deflection that balances held torques at the start) and
+``contact_state()``. `Stepper` does the rest: checks of the initial state and of each step, time,
+the outputs vector and its views, mesh outputs, get/set of the state.
+"""
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 
@@ -17,27 +33,28 @@ MESH_OUTPUT_NAMES = ("contact_1", "contact_2", "mesh_frequency_1", "mesh_frequen
                      "dynamic_factor_1", "dynamic_factor_2")   # Stepper.mesh_outputs()
 
 
-
-def mesh_values(G, x):
+def mesh_values(G: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Gᵀx (m or m/s) with every product rounded on its own, as written (a BLAS product may fuse
     multiply-adds): then a rotation that is rigid in floating point (Gᵀu0 == 0) gives exactly 0."""
     return (G * x[:, None]).sum(axis=0)
 
 
-def _vector(name, value, n):
+def _vector(name: str, value, n: int) -> np.ndarray:
     v = np.array(value, dtype=float).reshape(-1)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise ValueError(f"{name} = {value!r} must be {n} finite numbers")
     return v
 
 
+class Stepper(ABC):
+    """Common interface: step(h, tau), time, outputs (θ(3), ω(3), δ(2), F(2)), get/set_state.
 
-class Stepper:
-    """Common interface: step(h, tau), time, outputs (θ(3), ω(3), δ(2), F(2)), get/set_state."""
+    ``outputs`` is one array; ``theta``, ``omega``, ``delta`` and ``force`` are views into it.
+    """
 
-    solver = ""
+    solver: str = ""
 
-    def __init__(self, train: GearTrain, *, theta0, omega0, quasi_static_tau):
+    def __init__(self, train: GearTrain, *, theta0, omega0, quasi_static_tau) -> None:
         if not isinstance(train, GearTrain):
             raise TypeError("train must be a fracgear.GearTrain")
         self.train = train
@@ -47,16 +64,16 @@ class Stepper:
         self.omega_initial = _vector("omega0", omega0, 3)
         self.delta_initial = mesh_values(self.G, theta0)
         self._check_initial("theta0", theta0, "rad", self.delta_initial, 1.0)
+        self.theta_in_initial = float(theta0[0])
+        self.static_map = static_force_map(train)
         if quasi_static_tau is not None:
             tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
-            self.delta_initial = self.delta_initial + train.static_deflection(tau0)
+            self.delta_initial = self.delta_initial + self._quasi_static_deflection(tau0)
             self._check_initial("quasi_static_tau", tau0, "N.m", self.delta_initial, 1.0)
         lowest = math.sqrt(train.modal_omega2[1])    # rad/s
         self._check_initial("omega0", self.omega_initial, "rad/s", mesh_values(self.G, self.omega_initial),
                             lowest if math.isfinite(lowest) else math.inf)
-        self.theta_in_initial = float(theta0[0])
-        self.static_map = static_force_map(train)
-        self.torque = None              # torques held over the last step (None before the first step)
+        self.torque: np.ndarray | None = None   # torques held over the last step (None before the first step)
         self.time = 0.0
         self.outputs = np.zeros(10)
         self.theta = self.outputs[0:3]
@@ -64,7 +81,26 @@ class Stepper:
         self.delta = self.outputs[6:8]
         self.force = self.outputs[8:10]
 
-    def _check_initial(self, name, value, unit, mesh, rate):
+    # --- the hooks of a solver -------------------------------------------------------------
+    @abstractmethod
+    def _advance(self, h: float, tau: np.ndarray) -> None:
+        """Advance by h (s, checked: finite, > 0) with the checked torques tau (3,) held; set the outputs."""
+
+    @abstractmethod
+    def _memory(self) -> dict[str, Any]:
+        """The solver's own state (plain floats and numpy arrays; `get_state` copies it)."""
+
+    @abstractmethod
+    def _restore(self, memory: dict[str, Any]) -> None:
+        """Set the solver's own state from what `_memory` gave."""
+
+    def _quasi_static_deflection(self, tau: np.ndarray) -> np.ndarray:
+        """Mesh deflections (m) that balance the held torques tau at the start (linear mesh: the
+        static deflection of the train)."""
+        return self.train.static_deflection(tau)
+
+    # --- checks and outputs ----------------------------------------------------------------
+    def _check_initial(self, name: str, value: np.ndarray, unit: str, mesh: np.ndarray, rate: float) -> None:
         """Refuse an initial state whose mesh deflections (mesh = δ, rate = 1) or relative speeds
         (mesh = Gᵀω, rate = lowest elastic natural frequency, so |v|/rate is the deflection it
         causes) reach the base radius of a mesh's pinion: a relative rotation of one radian,
@@ -84,20 +120,20 @@ class Stepper:
                     + f"; valid range |{what}| < {limit * rate:.3g} {where} (deflections below the base "
                     f"radius {pair[0]} = {limit:.4g} m, a relative rotation of one radian)")
 
-    def _angles(self, theta_in, delta):
+    def _angles(self, theta_in: float, delta) -> tuple[float, float, float]:
         """θ from the pinion angle and the mesh deflections (no cancellation for large rotations)."""
         r = self.r
         theta_mid = (r[0] * theta_in - delta[0]) / r[1]
         return theta_in, theta_mid, (r[2] * theta_mid - delta[1]) / r[3]
 
-    def _set_outputs(self, theta_in, omega, delta, force):
+    def _set_outputs(self, theta_in: float, omega, delta, force) -> None:
         self.theta[:] = self._angles(theta_in, delta)
         self.omega[:] = omega
         self.delta[:] = delta
         self.force[:] = force
 
     @staticmethod
-    def _check_step(h, tau):
+    def _check_step(h, tau) -> tuple[float, np.ndarray]:
         h = float(h)
         if not 0.0 < h < math.inf:   # also rejects NaN
             raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
@@ -117,7 +153,7 @@ class Stepper:
         mesh is always closed: the sign of its force tells the flank)."""
         return np.where(self.force >= 0.0, 1, -1)
 
-    def mesh_outputs(self, tau=None) -> list:
+    def mesh_outputs(self, tau=None) -> list[float]:
         """contact_1, contact_2 (int), mesh_frequency_1, _2 (Hz), dynamic_factor_1, _2 (1): the
         dynamic factor refers to the static force of the torques of the last step (before the first
         step: of `tau`, zeros if None)."""
@@ -126,7 +162,7 @@ class Stepper:
             return (self.contact_state().tolist() + mesh_frequencies(self.train, self.omega).tolist()
                     + dynamic_factors(self.force, self.static_map @ tau).tolist())
 
-    def step(self, h, tau):
+    def step(self, h: float, tau) -> None:
         """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
         h, tau = self._check_step(h, tau)
         self._advance(h, tau)
@@ -134,16 +170,16 @@ class Stepper:
         self.time += h
 
     # --- state ----------------------------------------------------------------------------
-    def _signature(self):
+    def _signature(self) -> dict[str, Any]:
         return {"solver": self.solver, "parameters": self.train.as_dict()}
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         """Deep copy of the complete solver state (plain floats and numpy arrays)."""
         return {"signature": self._signature(), "time": self.time, "outputs": self.outputs.copy(),
                 "torque": None if self.torque is None else self.torque.copy(),
                 **{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._memory().items()}}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state from get_state(); ValueError if it belongs to another solver or parameter set."""
         if state.get("signature") != self._signature():
             raise ValueError("the state was saved by a stepper with a different solver or different parameters")

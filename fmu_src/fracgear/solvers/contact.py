@@ -27,16 +27,16 @@ from collections import OrderedDict
 import numpy as np
 
 from ..model.mesh import excitations
-from .base import HUGE, Stepper, mesh_values
+from .base import HUGE, mesh_values
 from .linalg import expm
-from .memory import MemoryStepper
+from .memory import MemoryCore
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
 _MAX_LEVEL = 52
 
 
-class ContactStepper(MemoryStepper):
-    """The memory solver (`MemoryStepper`) with backlash, a mesh-stiffness wave and a transmission error.
+class ContactStepper(MemoryCore):
+    """The memory solver with backlash, a mesh-stiffness wave and a transmission error.
 
     Augmented state y = (e (ne), off (2), off' (2), off'' (2), τ (3), g0 (2), 1): e = (δ, v, φ) as
     in `MemoryStepper`, off the transmission error, off' its rate, off'' (held) its second
@@ -50,21 +50,19 @@ class ContactStepper(MemoryStepper):
     _CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
     _LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
 
-    def __init__(self, train, *, tolerance=TOLERANCE.default, event_tolerance=EVENT_TOLERANCE.default,
-                 steps_per_mesh_cycle=STEPS_PER_MESH_CYCLE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
-                 quasi_static_tau=None):
-        Stepper.__init__(self, train, theta0=theta0, omega0=omega0, quasi_static_tau=None)
-        self.event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
-        self.steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
+    def __init__(self, train, *, tolerance: float = TOLERANCE.default,
+                 event_tolerance: float = EVENT_TOLERANCE.default,
+                 steps_per_mesh_cycle: int = STEPS_PER_MESH_CYCLE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
+                 quasi_static_tau=None) -> None:
+        # the mesh's excitation and clearance first: the quasi-static start of the base depends on them
         self.excitations = excitations(train)
         self.half_gap = np.array([train.backlash_1, train.backlash_2]) / 2
         self.two_sided = self.half_gap == 0.0
-        self._build_kernels(tolerance)
-        self._build_geometry()
+        super().__init__(train, tolerance=tolerance, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+        self.event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
+        self.steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
         self._build_rows()
         theta_in = self.theta_in_initial
-        if quasi_static_tau is not None:
-            self._quasi_static(theta_in, np.array(quasi_static_tau, dtype=float))
         ne, y = self.ne, np.zeros(self.na)
         y[0:2] = self.delta_initial
         y[2:4] = mesh_values(self.G, self.omega_initial)
@@ -77,8 +75,6 @@ class ContactStepper(MemoryStepper):
         y[-1] = 1.0
         self.y = y
         self.f = 0.0
-        self._tau = None
-        self._huge_load = self._huge_state = False   # magnitudes that can overflow (MemoryStepper._advance)
         self.has_ste = any(m.has_ste for m in self.excitations)
         self._excited = [m for m in self.excitations if m.varies or m.has_ste]   # roll-indexed excitation
         self._maps = OrderedDict()     # (mode, rounded h) -> expm rows per level (None: not yet needed)
@@ -143,7 +139,7 @@ class ContactStepper(MemoryStepper):
 
     def _generator(self, mode):
         """d/dt y = A·y in `mode` (rows of the constant slots are 0)."""
-        ne, na = self.ne, self.na
+        na = self.na
         A = np.zeros((na, na))
         A[0:2, 2:4] = np.eye(2)
         A[2:4] = -self.H @ self._force_rows(mode)
@@ -251,7 +247,8 @@ class ContactStepper(MemoryStepper):
                              f"need {1 << level} internal steps (steps_per_mesh_cycle = {self.steps_per_mesh_cycle} "
                              f"per mesh cycle); valid: at most {self.MAX_PIECES}, i.e. steps of about "
                              f"{h * self.MAX_PIECES / (1 << level):.3g} s or less")
-        deepest = 0 if huge or h <= self.event_tolerance else min(_MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance)))
+        deepest = (0 if huge or h <= self.event_tolerance
+                   else min(_MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance))))
         with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
             for _ in range(1 << level):
                 self._piece(h, level, max(level, deepest))
@@ -261,7 +258,7 @@ class ContactStepper(MemoryStepper):
     def _piece(self, h, level, deepest):
         """Advance by h/2^level; on a mode change inside, bisect down to `deepest`."""
         dt = math.ldexp(h, -level)
-        y, ne = self.y, self.ne
+        y = self.y
         if self.has_ste:
             self._aim_error(y, self.theta_r, dt)
         P = self._propagator(self.mode, level, h)
@@ -290,16 +287,17 @@ class ContactStepper(MemoryStepper):
         return np.array([(1 if f >= 0 else -1) if two else (side if transmits else 0)
                          for two, f, (side, transmits, _) in zip(self.two_sided, self.force, self.mode)])
 
-    def _quasi_static(self, theta_in, tau):
-        """δ0 of the quasi-static state of torques tau on top of theta0: the static force through the
-        flank it loads, at the stiffness and transmission error of the initial roll positions."""
+    def _quasi_static_deflection(self, tau: np.ndarray) -> np.ndarray:
+        """The deflection of the quasi-static state of torques tau on top of theta0: the static force
+        through the flank it loads, at the stiffness and transmission error of the initial roll positions."""
         F = self.static_map @ tau
-        theta = self._angles(theta_in, self.delta_initial)
+        theta = self._angles(self.theta_in_initial, self.delta_initial)
+        out = np.zeros(2)
         for i, m in enumerate(self.excitations):
             x = m.position(theta[m.shaft])
             c = self.train.stiffnesses[i] * m.factors[m.level(x)]
-            self.delta_initial[i] += F[i] / c + math.copysign(self.half_gap[i], F[i]) * (F[i] != 0) + m.error(x)
-        self._check_initial("quasi_static_tau", tau, "N.m", self.delta_initial, 1.0)
+            out[i] = F[i] / c + math.copysign(self.half_gap[i], F[i]) * (F[i] != 0) + m.error(x)
+        return out
 
     # --- state -----------------------------------------------------------------------------
     def _signature(self):

@@ -15,7 +15,68 @@ from .settings import TOLERANCE
 _SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 
 
-class MemoryStepper(Stepper):
+class MemoryCore(Stepper):
+    """What the memory solvers of the linear and of the nonlinear mesh share: the sum-of-exponentials
+    kernels of both tooth elements, the split into the rigid mode and the elastic subsystem (masses,
+    W, u0, m_r) and the rigid acceleration to one rounding. A state is tied to the tolerance (the
+    kernel nodes depend on it)."""
+
+    FASTEST_FLOOR = 1e5   # rad/s: kernel accurate for responses down to ~1/(27·1e5) s (steps ≥ 1 µs)
+
+    def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
+                 quasi_static_tau=None) -> None:
+        super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
+        self._build_kernels(tolerance)
+        self._build_geometry()
+        self._tau: list[float] | None = None   # torques of the last step (as a list)
+        self._huge_load = self._huge_state = False   # magnitudes that can overflow (see MemoryStepper._advance)
+
+    def _build_kernels(self, tolerance: float) -> None:
+        self.tolerance = TOLERANCE.check(tolerance)
+        # the kernel must be right from the highest natural frequency and from the shortest step on:
+        # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
+        fastest = max(math.sqrt(self.train.modal_omega2[-1]), self.FASTEST_FLOOR)
+        self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in self.train.alphas]
+
+    def _build_geometry(self) -> None:
+        """Masses, W, the rigid mode and its mass, u0 as double-doubles (the rigid acceleration)."""
+        G = self.G
+        self.mass = np.diag(self.train.mass_matrix).copy()
+        self.MinvG = G / self.mass[:, None]
+        self.W = self.MinvG @ np.linalg.inv(G.T @ self.MinvG)
+        self.rigid_mode = self.train.rigid_mode
+        self.rigid_mass = float(self.rigid_mode @ (self.mass * self.rigid_mode))
+        # u0[1], u0[2] as exact ratios of the base radii, split into double-double (hi, lo)
+        r = [Fraction(x) for x in self.r]
+        ratios = (r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
+        self._u0_dd = tuple((float(q), float(q - Fraction(float(q)))) for q in ratios)
+
+    def _rigid_acceleration(self, t0: float, t1: float, t2: float) -> float:
+        """f = u0ᵀτ / m_r (rad/s²) with u0ᵀτ to within one rounding of its exact value.
+
+        For (nearly) balanced torques u0ᵀτ cancels: a plain dot product would leave an error of
+        ~1e-16·|τ|, a spurious rigid acceleration whose angle grows like t² (1e-10 rad after
+        10 s). The products use Dekker's error-free split and the sum math.fsum.
+        """
+        (a1, b1), (a2, b2) = self._u0_dd
+        if max(abs(t1), abs(t2)) >= 1e300:   # the split would overflow; such torques overflow anyway
+            return (t0 + a1 * t1 + a2 * t2) / self.rigid_mass
+        terms = [t0, b1 * t1, b2 * t2]
+        for a, t in ((a1, t1), (a2, t2)):
+            p = a * t
+            c = _SPLIT * a
+            ah = c - (c - a)
+            c = _SPLIT * t
+            th = c - (c - t)
+            terms += (p, ((ah * th - p) + ah * (t - th) + (a - ah) * th) + (a - ah) * (t - th))
+        return math.fsum(terms) / self.rigid_mass
+
+    def _signature(self) -> dict:
+        # the kernel nodes depend on the tolerance: a state of another tolerance is incompatible
+        return {**super()._signature(), "tolerance": self.tolerance}
+
+
+class MemoryStepper(MemoryCore):
     """Exact stepping of the sum-of-exponentials system; cost per step independent of history.
 
     The motion splits into the rigid mode u0 (Gᵀu0 = 0, u0[0] = 1) and the elastic subsystem
@@ -32,12 +93,10 @@ class MemoryStepper(Stepper):
 
     solver = "memory"
     _CACHE_SIZE = 16
-    FASTEST_FLOOR = 1e5   # rad/s: kernel accurate for responses down to ~1/(27·1e5) s (steps ≥ 1 µs)
 
-    def __init__(self, train, *, tolerance=TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0), quasi_static_tau=None):
-        super().__init__(train, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
-        self._build_kernels(tolerance)
-        self._build_geometry()
+    def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
+                 quasi_static_tau=None) -> None:
+        super().__init__(train, tolerance=tolerance, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
         self._build_system()
         ne = self.ne
         # s = (e (ne), θ_r, ω_r, f, τ (3), δ0 (2)), f = u0ᵀτ/m_r the rigid acceleration (rad/s²);
@@ -49,34 +108,12 @@ class MemoryStepper(Stepper):
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
         self._snew = self.s.copy()
-        self._tau = None                # torques of the last step (as a list)
-        self._huge_load = self._huge_state = False   # magnitudes that can overflow (see _advance)
         self._h = None                  # step size of the propagator in use (hot path of _advance)
         self._cache = OrderedDict()     # exact h -> P(h)
         self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
         self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
                           train.stiffnesses * self.delta_initial)
-
-    def _build_kernels(self, tolerance):
-        self.tolerance = TOLERANCE.check(tolerance)
-        # the kernel must be right from the highest natural frequency and from the shortest step on:
-        # a load step is answered at t = h, 2h, …, where a slow train still sees D^α at ~1/h
-        fastest = max(math.sqrt(self.train.modal_omega2[-1]), self.FASTEST_FLOOR)
-        self.kernels = [soe_kernel(a, self.tolerance, fastest=fastest) for a in self.train.alphas]
-
-    def _build_geometry(self):
-        """Masses, W, the rigid mode and its mass, u0 as double-doubles (the rigid acceleration)."""
-        G = self.G
-        self.mass = np.diag(self.train.mass_matrix).copy()
-        self.MinvG = G / self.mass[:, None]
-        self.W = self.MinvG @ np.linalg.inv(G.T @ self.MinvG)
-        self.rigid_mode = self.train.rigid_mode
-        self.rigid_mass = float(self.rigid_mode @ (self.mass * self.rigid_mode))
-        # u0[1], u0[2] as exact ratios of the base radii, split into double-double (hi, lo)
-        r = [Fraction(x) for x in self.r]
-        ratios = (r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
-        self._u0_dd = tuple((float(q), float(q - Fraction(float(q)))) for q in ratios)
 
     def _build_system(self):
         """Aug (d/dt (e, τ, δ0), zero rows for τ, δ0) and the output map L: outputs = L·s."""
@@ -121,26 +158,6 @@ class MemoryStepper(Stepper):
         else:
             self._expm_cache.move_to_end(key)
         return maps
-
-    def _rigid_acceleration(self, t0, t1, t2):
-        """f = u0ᵀτ / m_r (rad/s²) with u0ᵀτ to within one rounding of its exact value.
-
-        For (nearly) balanced torques u0ᵀτ cancels: a plain dot product would leave an error of
-        ~1e-16·|τ|, a spurious rigid acceleration whose angle grows like t² (1e-10 rad after
-        10 s). The products use Dekker's error-free split and the sum math.fsum.
-        """
-        (a1, b1), (a2, b2) = self._u0_dd
-        if max(abs(t1), abs(t2)) >= 1e300:   # the split would overflow; such torques overflow anyway
-            return (t0 + a1 * t1 + a2 * t2) / self.rigid_mass
-        terms = [t0, b1 * t1, b2 * t2]
-        for a, t in ((a1, t1), (a2, t2)):
-            p = a * t
-            c = _SPLIT * a
-            ah = c - (c - a)
-            c = _SPLIT * t
-            th = c - (c - t)
-            terms += (p, ((ah * th - p) + ah * (t - th) + (a - ah) * th) + (a - ah) * (t - th))
-        return math.fsum(terms) / self.rigid_mass
 
     def _propagator(self, h):
         """P(h): s = (e, θ_r, ω_r, f, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h (LRU).
@@ -193,10 +210,6 @@ class MemoryStepper(Stepper):
             np.dot(self._P, s, out=snew[:ne + 2])
             np.dot(self.L, snew, out=self.outputs)
         self.s, self._snew = snew, s
-
-    def _signature(self):
-        # the kernel nodes depend on the tolerance: a state of another tolerance is incompatible
-        return {**super()._signature(), "tolerance": self.tolerance}
 
     def _memory(self):
         ne = self.ne

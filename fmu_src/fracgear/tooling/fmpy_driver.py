@@ -139,7 +139,7 @@ class Instance:
         return out
 
     # --- life cycle -------------------------------------------------------------------------------
-    def initialize(self, start_time: float = 0.0, **values) -> "Instance":
+    def initialize(self, start_time: float = 0.0, **values) -> Instance:
         f = self.fmu
         if self.fmi3:
             f.enterInitializationMode(startTime=start_time)

@@ -121,7 +121,6 @@ def format_modal_table(table: dict) -> str:
         return f"{'—':>7}" if x is None else format(x, fmt)
 
     lines = []
-    p = table["parameters"]
     r = table["base_radii_m"]
     lines.append("Linear modes of the two-stage gear train (θ_in, θ_mid, θ_out; rigid mode s = 0)")
     lines.append(f"  base radii r1..r4 = {', '.join(f'{x * 1e3:.3f}' for x in r)} mm;  "
@@ -140,11 +139,13 @@ def format_modal_table(table: dict) -> str:
             f"   {A[0]:>7.4f} {A[1]:>8.4f} {A[2]:>8.4f}   {f(sh[0], '>7.1%')} {f(sh[1], '>7.1%')}")
     lines.append("")
     lines.append("  A_*: amplitudes normalised to the pinion (θ_mid/θ_in, θ_out/θ_in); E_mesh*: share of the")
-    lines.append("  modal strain energy carried by each mesh; ω_αs² = φ_sᵀ(Σ cα_i g_i g_iᵀ)φ_s in s^(α−2) (mass-normalised φ).")
+    lines.append("  modal strain energy carried by each mesh; ω_αs² = φ_sᵀ(Σ cα_i g_i g_iᵀ)φ_s in s^(α−2) "
+                 "(mass-normalised φ).")
     kap = table["kappa"]
     al = table["alpha"]
     if table["proportional"]:
-        lines.append(f"  Coupling is proportional (α = {al[0]:g}, κ = cα/c = {kap[0]:.6g} s^α on both meshes): the modal")
+        lines.append(f"  Coupling is proportional (α = {al[0]:g}, κ = cα/c = {kap[0]:.6g} s^α on both meshes): "
+                     "the modal")
         lines.append("  equations ξ_s'' + ω_αs² D^α ξ_s + ω_s² ξ_s = φ_sᵀτ decouple.")
     else:
         lines.append(f"  Coupling is NOT proportional (α = {al[0]:g}, {al[1]:g}; κ = {kap[0]:.6g}, {kap[1]:.6g}): the")
@@ -308,18 +309,18 @@ def _alpha_colour(alpha):
     return colormaps["viridis"](0.05 + 0.85 * alpha)
 
 
-def _w_ref(data: "FigureData", s: int) -> float:
+def _w_ref(data: FigureData, s: int) -> float:
     """ω used to scale time and ζ for mode s (ω_1 for the rigid mode)."""
     return data.omega[s] if s > 0 else data.omega[1]
 
 
-def _mode_label(data: "FigureData", s: int) -> str:
+def _mode_label(data: FigureData, s: int) -> str:
     if s == 0:
         return "rigid mode $s = 0$"
     return f"elastic mode $s = {s}$, $f_{s}$ = {data.omega[s] / (2 * math.pi):.1f} Hz"
 
 
-def _time_axes(ax, data: "FigureData", s: int):
+def _time_axes(ax, data: FigureData, s: int):
     """Bottom axis t in ms, top axis the dimensionless ω_s·t (ω_1·t for the rigid mode)."""
     w = _w_ref(data, s)
     ax.set_xlabel("time $t$ [ms]", fontsize=9)
@@ -361,7 +362,7 @@ def _caption(fig, text):
     fig.text(0.01, 0.004, _wrap_math(text, width), fontsize=7.5, va="bottom", ha="left", color="0.2")
 
 
-def _describe_scaling(data: "FigureData") -> str:
+def _describe_scaling(data: FigureData) -> str:
     base = data.train
     if data.scaling == "matched":
         c_hat = base.c_alpha_1 / base.c_1 * data.omega[1] ** base.alpha_1
@@ -371,7 +372,7 @@ def _describe_scaling(data: "FigureData") -> str:
     return rf"$c_\alpha$ = {base.c_alpha_1:.3g} N·s$^\alpha$/m for every α"
 
 
-def figure2(data: "FigureData"):
+def figure2(data: FigureData):
     """Figure 2: relations between the eigen amplitudes of the three linear modes."""
     from matplotlib.figure import Figure
 
@@ -414,7 +415,7 @@ def figure2(data: "FigureData"):
     return fig
 
 
-def _component_panels(fig, data: "FigureData", alphas, panels, highlight=0.5):
+def _component_panels(fig, data: FigureData, alphas, panels, highlight=0.5):
     """Stacked panels; each panel = (key in {eta, zeta, xi}, mode s, y label, title). Returns the axes."""
     axes = np.atleast_1d(fig.subplots(len(panels), 1))
     for ax, (key, s, ylabel, title) in zip(axes, panels):
@@ -429,26 +430,29 @@ def _component_panels(fig, data: "FigureData", alphas, panels, highlight=0.5):
     return axes
 
 
-def figure3(data: "FigureData"):
+def figure3(data: FigureData):
     """Figure 3: η_1, η_2 and ζ_1 for α = 0.25, 0.5, 0.75 (the paper's panels (a), (b), (c))."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(8.5, 10), layout="constrained")
-    panels = [("eta", 1, r"$\eta_1(t)$ [–]", rf"(a) first fractional time component $\eta_1(t)$ — {_mode_label(data, 1)}"),
+    panels = [("eta", 1, r"$\eta_1(t)$ [–]",
+               rf"(a) first fractional time component $\eta_1(t)$ — {_mode_label(data, 1)}"),
               ("eta", 2, r"$\eta_2(t)$ [–]", rf"(b) second mode: $\eta_2(t)$ — {_mode_label(data, 2)}"),
-              ("zeta", 1, r"$\omega_1\,\zeta_1(t)$ [–]", r"(c) first fractional time component $\zeta_1(t)$, scaled by $\omega_1$")]
+              ("zeta", 1, r"$\omega_1\,\zeta_1(t)$ [–]",
+               r"(c) first fractional time component $\zeta_1(t)$, scaled by $\omega_1$")]
     axes = _component_panels(fig, data, FIGURE3_ALPHAS, panels)
     axes[0].legend(fontsize=8, loc="upper right", ncol=3)
     fig.suptitle(r"Figure 3 — fractional time components $\eta_1$, $\eta_2$, $\zeta_1$ for α = 0.25, 0.5, 0.75",
                  fontsize=11)
     _caption(fig, r"$\eta_s = L^{-1}[p/(p^2 + \omega_{\alpha s}^2 p^\alpha + \omega_s^2)]$, "
-                  r"$\zeta_s = L^{-1}[1/(p^2 + \omega_{\alpha s}^2 p^\alpha + \omega_s^2)]$ (corrected (2.16), (2.17)); "
+                  r"$\zeta_s = L^{-1}[1/(p^2 + \omega_{\alpha s}^2 p^\alpha + \omega_s^2)]$ "
+                  r"(corrected (2.16), (2.17)); "
                   + _describe_scaling(data) + ".")
     fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
     return fig
 
 
-def figure_mode(data: "FigureData", s: int, number: int):
+def figure_mode(data: FigureData, s: int, number: int):
     """Figures 4, 5 (elastic modes s = 1, 2) and 6 (rigid mode s = 0): η_s, ζ_s, ξ_s for eight α."""
     from matplotlib.figure import Figure
 
@@ -492,7 +496,7 @@ def figure_mode(data: "FigureData", s: int, number: int):
     return fig
 
 
-def figure7(data: "FigureData"):
+def figure7(data: FigureData):
     """Figure 7: surfaces η_1(α,t), η_2(α,t) (top row) and ξ_1(α,t), ξ_2(α,t) (bottom row)."""
     from matplotlib.figure import Figure
 
@@ -523,7 +527,7 @@ def figure7(data: "FigureData"):
     return fig
 
 
-def figure_caputo(data: "FigureData"):
+def figure_caputo(data: FigureData):
     """Free response of mode 1 from ξ0 = 1, ξ̇0 = 0: Caputo (implemented) vs the paper's RL reading η_1."""
     from matplotlib.figure import Figure
 
@@ -547,7 +551,8 @@ def figure_caputo(data: "FigureData"):
     fig.legend(loc="outside right center", fontsize=8)
     fig.suptitle(r"Caputo vs the paper's Riemann–Liouville reading — free mode 1 from $\xi_1(0) = 1$, "
                  r"$\dot\xi_1(0) = 0$", fontsize=11)
-    _caption(fig, r"Difference = $\xi_1(0)\,\omega_{\alpha 1}^2\,L^{-1}[p^{\alpha-1}/(p^2 + \omega_{\alpha 1}^2 p^\alpha"
+    _caption(fig, r"Difference = $\xi_1(0)\,\omega_{\alpha 1}^2\,"
+                  r"L^{-1}[p^{\alpha-1}/(p^2 + \omega_{\alpha 1}^2 p^\alpha"
                   r" + \omega_1^2)]$: the RL element is strained at t = 0 from an unstrained past; Caputo = relaxed "
                   "at t = 0. " + _describe_scaling(data) + ".")
     fig.get_layout_engine().set(rect=(0, 0.05, 1, 0.95))

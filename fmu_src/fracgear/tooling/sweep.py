@@ -30,9 +30,9 @@ import os
 import re
 import tempfile
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -119,7 +119,7 @@ class Distribution:
         return getattr(rng, self.kind)(self.a, self.b, n).tolist()
 
     @classmethod
-    def parse(cls, text: str) -> "Distribution":
+    def parse(cls, text: str) -> Distribution:
         m = re.fullmatch(r"\s*(\w+)\s*\(([^,()]*),([^,()]*)\)\s*", text)
         if not m:
             raise ValueError(f"{text!r} is not a distribution; use uniform(low,high), normal(mean,std) "
@@ -145,7 +145,7 @@ def grid_names(key: str) -> list[str]:
 # ------------------------------------------------------------------------------------------------
 # the plan: one dict of inputs per run
 # ------------------------------------------------------------------------------------------------
-def plan_runs(grid: Mapping, sample: Mapping, runs: Optional[int], seed: Optional[int], fixed: Mapping,
+def plan_runs(grid: Mapping, sample: Mapping, runs: int | None, seed: int | None, fixed: Mapping,
               torques: Mapping, t_end: float, step: float, solver: str) -> list[dict]:
     """The runs in their stable order: the grid's Cartesian product (last entry fastest; a tied entry
     'a,b' gives all its names the same value), each point with samples 0..runs-1 drawn with numpy's
@@ -181,8 +181,8 @@ def plan_runs(grid: Mapping, sample: Mapping, runs: Optional[int], seed: Optiona
 @dataclass(frozen=True)
 class _Settings:
     balanced: bool
-    fmu: Optional[str]
-    metrics: Optional[Callable]
+    fmu: str | None
+    metrics: Callable | None
 
 
 def balancing_load(train: GearTrain, tau_in: float, tau_mid: float) -> float:
@@ -257,7 +257,7 @@ def run_one(run: dict, settings: _Settings) -> dict:
         if settings.metrics is not None:
             row.update({k: float(v) for k, v in settings.metrics(train, res).items()})
         row["error"] = ""
-    except Exception as exc:  # noqa: BLE001 - every failure becomes the row's error text
+    except Exception as exc:
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_time"] = time.perf_counter() - t0
     return row
@@ -273,7 +273,7 @@ def _local_fmu(data: bytes) -> str:
     return str(path)
 
 
-def _run_batch_on_worker(batch: list[dict], settings: _Settings, fmu_data: Optional[bytes] = None) -> list[dict]:
+def _run_batch_on_worker(batch: list[dict], settings: _Settings, fmu_data: bytes | None = None) -> list[dict]:
     _one_blas_thread()
     if fmu_data is not None:
         settings = replace(settings, fmu=_local_fmu(fmu_data))
@@ -322,7 +322,7 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
                 for fut in as_completed(futures):
                     try:
                         rows = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - no result: the task's worker died
+                    except Exception as exc:
                         # (KilledWorker after Dask's retries) or its result was lost with a worker (cancelled)
                         lost = isinstance(exc, (KilledWorker, CancelledError))
                         error = f"{'lost worker' if lost else 'task failed'}: {type(exc).__name__}: {exc}"
@@ -388,12 +388,12 @@ def _table(plan: list[dict], rows: dict, balanced: bool):
     return pd.DataFrame(done, columns=columns).reset_index(drop=True)
 
 
-def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, runs: Optional[int] = None,
-          seed: Optional[int] = None, fixed: Optional[Mapping] = None, t_end: float,
+def sweep(grid: Mapping | None = None, sample: Mapping | None = None, *, runs: int | None = None,
+          seed: int | None = None, fixed: Mapping | None = None, t_end: float,
           step: float = DEFAULT_STEP, tau_in: float = DEFAULT_TAU_IN, tau_mid: float = 0.0,
           tau_out: float = 0.0, balanced: bool = False, solver: str = "memory",
-          workers: Optional[int] = None, scheduler=None, batch: int = 1, fmu=None, out=None,
-          resume: bool = False, progress: bool = False, metrics: Optional[Callable] = None):
+          workers: int | None = None, scheduler=None, batch: int = 1, fmu=None, out=None,
+          resume: bool = False, progress: bool = False, metrics: Callable | None = None):
     """Run a parameter study and return one row per run as a pandas DataFrame (see the module doc).
 
     grid: {name: values} (a sequence, or the text 'START:STOP:COUNT' / 'v1,v2,...'; a key
@@ -478,7 +478,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
         if journal is not None:
             if not resume and journal.exists():
                 journal.unlink()
-            log = open(journal, "a")
+            log = open(journal, "a")  # noqa: SIM115 - kept open over the run, closed in the finally below
         _execute(todo, settings, workers, scheduler, batch, progress, on_row)
         complete = True
     finally:
@@ -498,7 +498,7 @@ def sweep(grid: Optional[Mapping] = None, sample: Optional[Mapping] = None, *, r
 # plots
 # ------------------------------------------------------------------------------------------------
 def plot_sweep(table, parameters: Sequence[str], path, quantities: Sequence[str] = ("peak_F_mesh_1", "peak_F_mesh_2"),
-               dpi: int = 110, tied: Optional[Mapping[str, Sequence[str]]] = None) -> Path:
+               dpi: int = 110, tied: Mapping[str, Sequence[str]] | None = None) -> Path:
     """PNG of quantities against one swept parameter (lines) or two (one heat map per quantity).
 
     tied: for a parameter swept together with others (--param alpha_1,alpha_2=...), all their

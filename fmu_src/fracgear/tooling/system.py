@@ -32,6 +32,7 @@ from xml.sax.saxutils import escape, quoteattr
 from ..solvers.base import OUTPUT_NAMES
 
 SYSTEM_NAME = "DriveGearLoad"
+SYSTEM_DESCRIPTION = "electric drive - two-stage gear train with fractional tooth coupling - crusher load"
 SSP_FILE = f"{SYSTEM_NAME}.ssp"
 OSP_FILE = "OspSystemStructure.xml"
 
@@ -97,10 +98,11 @@ def ssd_xml(scenario: dict | None = None, *, step_size: float = STEP_SIZE, stop_
            '    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"',
            '    xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"',
            f'    version="1.0" name="{SYSTEM_NAME}">',
-           f'  <ssd:System name="{SYSTEM_NAME}" description={quoteattr("electric drive - two-stage gear train with fractional tooth coupling - crusher load")}>',
+           f'  <ssd:System name="{SYSTEM_NAME}" description={quoteattr(SYSTEM_DESCRIPTION)}>',
            '    <ssd:Elements>']
     for comp, fmu in COMPONENTS.items():
-        out.append(f'      <ssd:Component name="{comp}" type="application/x-fmu-sharedlibrary" source="resources/{fmu}">')
+        out.append(f'      <ssd:Component name="{comp}" type="application/x-fmu-sharedlibrary" '
+                   f'source="resources/{fmu}">')
         out.append('        <ssd:Connectors>')
         for kind, name in CONNECTORS[comp]:
             out.append(f'          <ssd:Connector name="{name}" kind="{kind}"><ssc:Real/></ssd:Connector>')
@@ -112,7 +114,8 @@ def ssd_xml(scenario: dict | None = None, *, step_size: float = STEP_SIZE, stop_
                     f'              <ssv:ParameterSet version="1.0" name="{comp}-parameters">',
                     '                <ssv:Parameters>']
             for name, value in params.items():
-                out.append(f'                  <ssv:Parameter name="{escape(name)}">{_value_element("ssv:", value)}</ssv:Parameter>')
+                out.append(f'                  <ssv:Parameter name="{escape(name)}">'
+                           f'{_value_element("ssv:", value)}</ssv:Parameter>')
             out += ['                </ssv:Parameters>', '              </ssv:ParameterSet>',
                     '            </ssd:ParameterValues>', '          </ssd:ParameterBinding>',
                     '        </ssd:ParameterBindings>']
@@ -120,7 +123,8 @@ def ssd_xml(scenario: dict | None = None, *, step_size: float = STEP_SIZE, stop_
     out.append('    </ssd:Elements>')
     out.append('    <ssd:Connections>')
     for a, ca, b, cb in CONNECTIONS:
-        out.append(f'      <ssd:Connection startElement="{a}" startConnector="{ca}" endElement="{b}" endConnector="{cb}"/>')
+        out.append(f'      <ssd:Connection startElement="{a}" startConnector="{ca}" '
+                   f'endElement="{b}" endConnector="{cb}"/>')
     out.append('    </ssd:Connections>')
     out.append('  </ssd:System>')
     out += [f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop_time!r}">',
@@ -159,7 +163,8 @@ def osp_xml(scenario: dict | None = None, *, step_size: float = STEP_SIZE, stop_
            '    <StartTime>0.0</StartTime>']
     if stop_time is not None:
         out.append(f'    <EndTime>{stop_time!r}</EndTime>')
-    out += [f'    <BaseStepSize>{step_size!r}</BaseStepSize>', '    <Algorithm>fixedStep</Algorithm>', '    <Simulators>']
+    out += [f'    <BaseStepSize>{step_size!r}</BaseStepSize>', '    <Algorithm>fixedStep</Algorithm>',
+            '    <Simulators>']
     for comp in COMPONENTS:
         params = scenario.get(comp) or {}
         src = escape(str(sources[comp]))
@@ -169,7 +174,8 @@ def osp_xml(scenario: dict | None = None, *, step_size: float = STEP_SIZE, stop_
         out.append(f'        <Simulator name="{comp}" source="{src}">')
         out.append('            <InitialValues>')
         for name, value in params.items():
-            out.append(f'                <InitialValue variable="{escape(name)}">{_value_element("", value)}</InitialValue>')
+            out.append(f'                <InitialValue variable="{escape(name)}">'
+                       f'{_value_element("", value)}</InitialValue>')
         out.append('            </InitialValues>')
         out.append('        </Simulator>')
     out += ['    </Simulators>', '    <Connections>']
