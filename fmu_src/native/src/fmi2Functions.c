@@ -230,15 +230,15 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---- FMU state (gear_state.c) ---------------------------------------------------------------------- */
+/* ---- FMU state (gear_instance.c, gear_state.c) ------------------------------------------------------- */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    return c && FMUstate ? (fmi2Status)gear_state_get(GEAR(c), (GearState **)FMUstate) : fmi2Error;
+    return c && FMUstate ? (fmi2Status)gear_get_fmu_state(GEAR(c), (GearState **)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 {
-    return c ? (fmi2Status)gear_state_set(GEAR(c), (const GearState *)FMUstate) : fmi2Error;
+    return c ? (fmi2Status)gear_set_fmu_state(GEAR(c), (const GearState *)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
@@ -259,14 +259,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
-    return c ? (fmi2Status)gear_state_serialize(GEAR(c), (const GearState *)FMUstate,
-                                                (unsigned char *)serializedState, size) : fmi2Error;
+    return c ? (fmi2Status)gear_serialize_fmu_state(GEAR(c), (const GearState *)FMUstate,
+                                                    (unsigned char *)serializedState, size) : fmi2Error;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate)
 {
-    return c && FMUstate ? (fmi2Status)gear_state_deserialize(GEAR(c), (const unsigned char *)serializedState, size,
-                                                              (GearState **)FMUstate) : fmi2Error;
+    return c && FMUstate ? (fmi2Status)gear_deserialize_fmu_state(GEAR(c), (const unsigned char *)serializedState,
+                                                                  size, (GearState **)FMUstate) : fmi2Error;
 }
 
 /* ---- not offered (capability flags false in the modelDescription) -------------------------------- */

@@ -6,10 +6,11 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "gear_constants.h"
 #include "gear_instance.h"
 
-#define VR_OFFSET 1
-#define TIME_VR 0
+#define VR_OFFSET GEAR_FMI3_VR_OFFSET   /* variable k of the table has value reference k + VR_OFFSET */
+#define TIME_VR GEAR_FMI3_TIME_VR
 
 typedef struct {
     GearInstance *gear;
@@ -293,15 +294,15 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_such_type(instance, nvr, "Clock");
 }
 
-/* ---- FMU state (gear_state.c) ------------------------------------------------------------------- */
+/* ---- FMU state (gear_instance.c, gear_state.c) --------------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    return instance && FMUState ? (fmi3Status)gear_state_get(GEAR(instance), (GearState **)FMUState) : fmi3Error;
+    return instance && FMUState ? (fmi3Status)gear_get_fmu_state(GEAR(instance), (GearState **)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 {
-    return instance ? (fmi3Status)gear_state_set(GEAR(instance), (const GearState *)FMUState) : fmi3Error;
+    return instance ? (fmi3Status)gear_set_fmu_state(GEAR(instance), (const GearState *)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
@@ -322,14 +323,14 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size)
 {
-    return instance ? (fmi3Status)gear_state_serialize(GEAR(instance), (const GearState *)FMUState,
-                                                       serializedState, size) : fmi3Error;
+    return instance ? (fmi3Status)gear_serialize_fmu_state(GEAR(instance), (const GearState *)FMUState,
+                                                           serializedState, size) : fmi3Error;
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState)
 {
-    return instance && FMUState ? (fmi3Status)gear_state_deserialize(GEAR(instance), serializedState, size,
-                                                                     (GearState **)FMUState) : fmi3Error;
+    return instance && FMUState ? (fmi3Status)gear_deserialize_fmu_state(GEAR(instance), serializedState, size,
+                                                                         (GearState **)FMUState) : fmi3Error;
 }
 
 /* ---- stepping ---------------------------------------------------------------------------------- */

@@ -1,31 +1,29 @@
 /* The nonlinear mesh: backlash with contact loss and a force limit, a rectangular mesh-stiffness
  * wave and a static transmission error, stepped by the memory solver with mesh events. A port of
- * fracgear.solvers.contact.ContactStepper and fracgear.model.mesh (docs/model.md, "Mesh nonlinearity"), step for
- * step the same algorithm, so that the events fall in the same pieces:
+ * fracgear.solvers.contact.ContactStepper (docs/model.md, "Mesh nonlinearity"), step for step the
+ * same algorithm, so that the events fall in the same pieces. Uses gear_linalg.c, gear_mesh.c (the
+ * excitation) and gear_core.c (geometry, kernels, initial state), beside gear_linear.c:
  *
  * Augmented state y = (e (ne), off (2), off' (2), off'' (2), tau (3), g0 (2), 1): e = (delta, v,
- * phi_1, phi_2) as in gear_model.c, off the transmission error, off' its rate, off'' (held) its
+ * phi_1, phi_2) as in gear_linear.c, off the transmission error, off' its rate, off'' (held) its
  * second derivative over the internal step (aimed at the predicted end value), g0 the contact
  * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode
  * the system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
  * expm(A key/2^level) (key = h rounded to 9 digits, first-order corrected to h), cached as in
- * ContactStepper: per (mode, key) a ladder of the levels in use (64 ladders), and the corrected
- * propagators per (mode, level, h) (256), least recently used replaced. A step makes 2^L0 pieces (L0: the start level
- * from the roll advance); a piece whose end is in another mode is split in two halves, down to the
- * level of the event tolerance, where it is accepted with the new mode. The rigid mode advances in
- * closed form as in gear_model.c.
+ * ContactStepper: per (mode, key) a ladder of the levels in use (GEAR_LADDERS), and the corrected
+ * propagators per (mode, level, h) (GEAR_CORRECTED), least recently used replaced. A step makes
+ * 2^L0 pieces (L0: the start level from the roll advance); a piece whose end is in another mode is
+ * split in two halves, down to the level of the event tolerance, where it is accepted with the new
+ * mode. The rigid mode advances in
+ * closed form as in gear_linear.c.
  */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "gear_model.h"
-
-#define TWO_PI (2.0 * 3.141592653589793)   /* 2 math.pi */
-#define MAX_LEVEL 52
-#define HUGE_MAGNITUDE 1e250   /* |values| beyond which a step's products may overflow (steppers._HUGE) */
-#define LADDERS 64             /* (mode, 9-digit key) whose propagators per level are kept (LRU) */
-#define CORRECTED 256          /* propagators corrected to steps off the 9-digit grid, per (mode, level, h) (LRU) */
+#include "gear_constants.h"
+#include "gear_contact.h"
+#include "gear_linalg.h"
 
 /* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0/1), stiffness level (0/1) */
 typedef struct {
@@ -38,8 +36,8 @@ typedef struct {       /* exp(A(mode) key/2^level) for the levels in use */
     int mode;          /* mode code (mode_code); -1: empty */
     double key;
     unsigned long used;
-    int valid[MAX_LEVEL + 1];
-    double *E[MAX_LEVEL + 1];   /* kept allocated when the ladder is reused */
+    int valid[GEAR_MAX_LEVEL + 1];
+    double *E[GEAR_MAX_LEVEL + 1];   /* kept allocated when the ladder is reused */
 } Ladder;
 
 typedef struct {       /* E + (h - key)/2^level E A for one exact step h */
@@ -64,14 +62,14 @@ struct GearContact {
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
     double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
     double *A, *B, *E; /* na x na scratch: a generator, a scaled copy / product, its exponential */
-    Ladder ladders[LADDERS];
-    Corrected corrected[CORRECTED];
+    Ladder ladders[GEAR_LADDERS];
+    Corrected corrected[GEAR_CORRECTED];
     unsigned long clock;
     /* the dynamic state; ynew: scratch of a piece; backup: y at the start of a step */
     double *y, *ynew, *backup;
     double theta_r, omega_r;
     Mode mode;
-    int huge_state;    /* the outputs reached HUGE_MAGNITUDE: one piece per step, no events */
+    int huge_state;    /* the outputs reached GEAR_HUGE: one piece per step, no events */
 };
 
 #define OFF(c) ((c)->ne)
@@ -81,89 +79,15 @@ struct GearContact {
 #define G0(c) ((c)->ne + 9)
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
-/* ---- excitation (fracgear.model.mesh) ----------------------------------------------------------------- */
-void gear_excitations(const GearParameters *p, GearExcitation ex[2])
-{
-    int i, k;
-    for (i = 0; i < 2; i++) {
-        const double ratio = p->stiffness_ratio[i], contact = p->contact_ratio[i];
-        const double dbl = ratio != 1.0 && 1.0 < contact && contact < 2.0 ? contact - 1.0 : 0.0;
-        const double single = 1.0 / (1.0 + dbl * (ratio - 1.0));
-        ex[i].shaft = i;                      /* the pinion drives mesh 1, gear 3 mesh 2 */
-        ex[i].teeth = p->z[2 * i];
-        ex[i].phase = p->mesh_phase[i];
-        ex[i].dbl = dbl;
-        ex[i].factors[0] = dbl != 0.0 ? single : 1.0;
-        ex[i].factors[1] = dbl != 0.0 ? ratio * single : 1.0;
-        for (k = 0; k < 3; k++)
-            ex[i].ste[k] = p->ste[i][k];
-    }
-}
-
-double gear_position(const GearExcitation *m, double theta_driver)
-{
-    return m->teeth * theta_driver / TWO_PI + m->phase;
-}
-
-int gear_level(const GearExcitation *m, double x)
-{
-    return m->dbl > 0.0 && x - floor(x) < m->dbl;
-}
-
-double gear_error(const GearExcitation *m, double x)
-{
-    double e = 0.0;
-    int k;
-    for (k = 0; k < 3; k++)
-        if (m->ste[k] != 0.0)
-            e += m->ste[k] * sin(TWO_PI * (k + 1) * x);
-    return e;
-}
-
-/* de/dx (m per mesh cycle) */
-static double error_slope(const GearExcitation *m, double x)
-{
-    double s = 0.0;
-    int k;
-    for (k = 0; k < 3; k++)
-        if (m->ste[k] != 0.0)
-            s += m->ste[k] * TWO_PI * (k + 1) * cos(TWO_PI * (k + 1) * x);
-    return s;
-}
-
-static int has_ste(const GearExcitation *m)
-{
-    return m->ste[0] != 0.0 || m->ste[1] != 0.0 || m->ste[2] != 0.0;
-}
-
-/* length (cycles) of the shorter stiffness zone; 1 when the stiffness is constant */
-static double zone(const GearExcitation *m)
-{
-    if (!(m->dbl > 0.0))
-        return 1.0;
-    return m->dbl < 1.0 - m->dbl ? m->dbl : 1.0 - m->dbl;
-}
-
-int gear_mesh_is_linear(const GearParameters *p)
-{
-    GearExcitation ex[2];
-    int i;
-    gear_excitations(p, ex);
-    for (i = 0; i < 2; i++)
-        if (ex[i].dbl > 0.0 || p->backlash[i] != 0.0 || has_ste(&ex[i]))
-            return 0;
-    return 1;
-}
-
 /* ---- the system ------------------------------------------------------------------------------- */
 /* W[shaft] . (x0, x1) */
-static double driver(const GearSystem *g, int shaft, double x0, double x1)
+static double driver(const GearCore *g, int shaft, double x0, double x1)
 {
     return g->W[shaft][0] * x0 + g->W[shaft][1] * x1;
 }
 
 /* the transmitted forces F = s F_el of the flank in `mode` (0 where the mesh does not transmit) */
-static void forces(const struct GearContact *c, const Mode *mode, const double *y, double F[2])
+static void forces(const GearContact *c, const Mode *mode, const double *y, double F[2])
 {
     int i;
     for (i = 0; i < 2; i++) {
@@ -179,7 +103,7 @@ static void forces(const struct GearContact *c, const Mode *mode, const double *
 }
 
 /* d/dt y = A y in `mode` (rows of the constant slots are 0); A is na x na */
-static void generator(const struct GearContact *c, const Mode *mode, double *A)
+static void generator(const GearContact *c, const Mode *mode, double *A)
 {
     const int na = c->na;
     int i, k, j;
@@ -220,11 +144,11 @@ static int mode_code(const Mode *mode)
 }
 
 /* the ladder of (code, key), made (reusing the least recently used one) when missing */
-static Ladder *ladder(struct GearContact *c, int code, double key)
+static Ladder *ladder(GearContact *c, int code, double key)
 {
     Ladder *victim = NULL;
     int i;
-    for (i = 0; i < LADDERS; i++) {
+    for (i = 0; i < GEAR_LADDERS; i++) {
         Ladder *l = &c->ladders[i];
         if (l->mode == code && l->key == key) {
             l->used = ++c->clock;
@@ -243,7 +167,7 @@ static Ladder *ladder(struct GearContact *c, int code, double key)
 /* rows of y -> y(t + h/2^level) for e, off and off' in `mode` (ContactStepper._propagator: per
  * (mode, key) a ladder of levels, corrected to first order in h - key when h is off the 9-digit grid);
  * NULL when out of memory */
-static const double *propagator(struct GearContact *c, const Mode *mode, int level, double h)
+static const double *propagator(GearContact *c, const Mode *mode, int level, double h)
 {
     const int na = c->na, rows = PROP(c);
     const size_t nn = (size_t)na * na, nr = (size_t)rows * na;
@@ -254,7 +178,7 @@ static const double *propagator(struct GearContact *c, const Mode *mode, int lev
     double *E;
     int i, j, q;
     if (h != key)
-        for (i = 0; i < CORRECTED; i++) {
+        for (i = 0; i < GEAR_CORRECTED; i++) {
             Corrected *p = &c->corrected[i];
             if (p->P && p->mode == code && p->level == level && p->h == h) {
                 p->used = ++c->clock;
@@ -311,7 +235,7 @@ static const double *propagator(struct GearContact *c, const Mode *mode, int lev
 
 /* ---- events ------------------------------------------------------------------------------------ */
 /* the mode y is in (ContactStepper._classify) */
-static void classify(const GearSystem *g, const struct GearContact *c, const double *y, double theta_r,
+static void classify(const GearCore *g, const GearContact *c, const double *y, double theta_r,
                      Mode *mode)
 {
     double q[8];
@@ -342,24 +266,24 @@ static void classify(const GearSystem *g, const struct GearContact *c, const dou
 
 /* internal steps 2^level per step: a roll advance of half a stiffness zone or 1/steps_per_mesh_cycle
  * of a cycle at most (ContactStepper._start_level) */
-static int start_level(const GearSystem *g, const struct GearContact *c, double h, double f)
+static int start_level(const GearCore *g, const GearContact *c, double h, double f)
 {
     int level = 0, i;
     for (i = 0; i < 2; i++) {
         const GearExcitation *m = &c->ex[i];
         const int sh = m->shaft;
         double limit, speed, advance;
-        if (!(m->dbl > 0.0 || has_ste(m)))
+        if (!(m->dbl > 0.0 || gear_has_ste(m)))
             continue;
-        limit = 0.5 * zone(m);
+        limit = 0.5 * gear_zone(m);
         if (1.0 / c->steps_per_mesh_cycle < limit)
             limit = 1.0 / c->steps_per_mesh_cycle;
         speed = fabs(g->u0[sh] * c->omega_r + driver(g, sh, c->y[2], c->y[3])) + fabs(g->u0[sh] * f) * h;
-        advance = m->teeth * speed * h / TWO_PI;
+        advance = m->teeth * speed * h / GEAR_TWO_PI;
         if (advance > limit) {
             const double need = ceil(log2(advance / limit));
-            if (!(need <= MAX_LEVEL))
-                return MAX_LEVEL;
+            if (!(need <= GEAR_MAX_LEVEL))
+                return GEAR_MAX_LEVEL;
             if (need > level)
                 level = (int)need;
         }
@@ -369,7 +293,7 @@ static int start_level(const GearSystem *g, const struct GearContact *c, double 
 
 /* off' the rate of e now, off'' such that off reaches e at the roll position predicted for t + dt
  * from theta, omega and the acceleration now (ContactStepper._aim_error) */
-static void aim_error(const GearSystem *g, struct GearContact *c, double f, double dt)
+static void aim_error(const GearCore *g, GearContact *c, double f, double dt)
 {
     double *y = c->y, F[2], acc[2];
     int i;
@@ -381,13 +305,13 @@ static void aim_error(const GearSystem *g, struct GearContact *c, double f, doub
         const GearExcitation *m = &c->ex[i];
         const int sh = m->shaft;
         double theta, omega, alpha, target, rate;
-        if (!has_ste(m))
+        if (!gear_has_ste(m))
             continue;
         theta = g->u0[sh] * c->theta_r + driver(g, sh, y[0], y[1]);
         omega = g->u0[sh] * c->omega_r + driver(g, sh, y[2], y[3]);
         alpha = g->u0[sh] * f + driver(g, sh, acc[0], acc[1]);
         target = gear_error(m, gear_position(m, theta + dt * omega + 0.5 * dt * dt * alpha));
-        rate = error_slope(m, gear_position(m, theta)) * m->teeth * omega / TWO_PI;
+        rate = gear_error_slope(m, gear_position(m, theta)) * m->teeth * omega / GEAR_TWO_PI;
         y[RATE(c) + i] = rate;
         y[CURV(c) + i] = 2.0 * (target - y[OFF(c) + i] - rate * dt) / (dt * dt);
     }
@@ -396,7 +320,7 @@ static void aim_error(const GearSystem *g, struct GearContact *c, double f, doub
 /* ---- stepping ---------------------------------------------------------------------------------- */
 /* advance by h/2^level; on a mode change inside, bisect down to `deepest` (ContactStepper._piece);
  * 0, or -1 when out of memory */
-static int piece(const GearSystem *g, struct GearContact *c, double h, int level, int deepest, double f)
+static int piece(const GearCore *g, GearContact *c, double h, int level, int deepest, double f)
 {
     const double dt = ldexp(h, -level);
     const int na = c->na, rows = PROP(c);
@@ -430,7 +354,7 @@ static int piece(const GearSystem *g, struct GearContact *c, double h, int level
 }
 
 /* the ten outputs with the transmitted forces F (ContactStepper._write_outputs, Stepper._angles) */
-static void outputs_of(const GearSystem *g, const struct GearContact *c, const double F[2], double *out)
+static void outputs_of(const GearCore *g, const GearContact *c, const double F[2], double *out)
 {
     const double *y = c->y;
     int k;
@@ -445,9 +369,9 @@ static void outputs_of(const GearSystem *g, const struct GearContact *c, const d
     out[9] = F[1];
 }
 
-int gear_contact_step(GearSystem *g, double h, const double tau[3], double f)
+int gear_contact_step(GearContact *c, const GearCore *g, double h, const double tau[3], double f,
+                      double outputs[GEAR_N_OUTPUTS])
 {
-    struct GearContact *c = g->contact;
     const double theta_r = c->theta_r, omega_r = c->omega_r;
     const Mode mode = c->mode;
     double out[GEAR_N_OUTPUTS], F[2], *swap;
@@ -457,14 +381,14 @@ int gear_contact_step(GearSystem *g, double h, const double tau[3], double f)
     for (i = 0; i < 3; i++)
         c->y[TAU(c) + i] = tau[i];
     /* expected overflow near the float range (torques or a state left by them): one piece, no events */
-    huge = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < HUGE_MAGNITUDE) || c->huge_state;
+    huge = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < GEAR_HUGE) || c->huge_state;
     level = huge ? 0 : start_level(g, c, h, f);
     if (ldexp(1.0, level) > GEAR_MAX_PIECES)
         return 2;   /* nothing changed but the torque slots, which every step rewrites */
     deepest = 0;
     if (!huge && h > c->event_tolerance) {
         const double d = ceil(log2(h / c->event_tolerance));
-        deepest = d < MAX_LEVEL ? (int)d : MAX_LEVEL;
+        deepest = d < GEAR_MAX_LEVEL ? (int)d : GEAR_MAX_LEVEL;
     }
     pieces = 1ULL << level;
     for (k = 0; k < pieces && rc == 0; k++)
@@ -490,21 +414,21 @@ int gear_contact_step(GearSystem *g, double h, const double tau[3], double f)
     }
     c->huge_state = 0;
     for (i = 0; i < GEAR_N_OUTPUTS; i++)
-        c->huge_state |= !(fabs(out[i]) < HUGE_MAGNITUDE);
-    memcpy(g->outputs, out, sizeof out);
+        c->huge_state |= !(fabs(out[i]) < GEAR_HUGE);
+    memcpy(outputs, out, sizeof out);
     return 0;
 }
 
 /* ---- construction ------------------------------------------------------------------------------ */
-void gear_contact_free(struct GearContact *c)
+void gear_contact_free(GearContact *c)
 {
     int i, k;
     if (!c)
         return;
-    for (i = 0; i < LADDERS; i++)
-        for (k = 0; k <= MAX_LEVEL; k++)
+    for (i = 0; i < GEAR_LADDERS; i++)
+        for (k = 0; k <= GEAR_MAX_LEVEL; k++)
             free(c->ladders[i].E[k]);
-    for (i = 0; i < CORRECTED; i++)
+    for (i = 0; i < GEAR_CORRECTED; i++)
         free(c->corrected[i].P);
     free(c->rates);
     free(c->fel);
@@ -518,30 +442,30 @@ void gear_contact_free(struct GearContact *c)
     free(c);
 }
 
-int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel kern[2])
+GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const GearKernel kern[2],
+                              double outputs[GEAR_N_OUTPUTS])
 {
-    struct GearContact *c = (struct GearContact *)calloc(1, sizeof(struct GearContact));
+    GearContact *c = (GearContact *)calloc(1, sizeof(GearContact));
     GearInitial init;
     double x[2], g0[2];
     int i, j, k, na, ne, start;
     size_t nn;
     if (!c)
-        return -1;
-    g->contact = c;
+        return NULL;
     gear_excitations(p, c->ex);
-    ne = 4 + kern[0].n + kern[1].n;
+    ne = g->ne;
     na = ne + 12;
     nn = (size_t)na * na;
-    c->ne = g->ne = ne;
+    c->ne = ne;
     c->na = na;
-    for (i = 0; i < LADDERS; i++)
+    for (i = 0; i < GEAR_LADDERS; i++)
         c->ladders[i].mode = -1;
     c->event_tolerance = p->event_tolerance;
-    c->steps_per_mesh_cycle = p->steps_per_mesh_cycle;
+    c->steps_per_mesh_cycle = (int)p->steps_per_mesh_cycle;
     for (i = 0; i < 2; i++) {
         c->half_gap[i] = p->backlash[i] / 2;
         c->two_sided[i] = c->half_gap[i] == 0.0;
-        c->any_ste |= has_ste(&c->ex[i]);
+        c->any_ste |= gear_has_ste(&c->ex[i]);
     }
     c->rates = (double *)malloc(sizeof(double) * (size_t)(ne - 4 > 0 ? ne - 4 : 1));
     c->fel = (double *)calloc((size_t)4 * na, sizeof(double));
@@ -552,8 +476,10 @@ int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel ke
     c->y = (double *)calloc((size_t)na, sizeof(double));
     c->ynew = (double *)calloc((size_t)na, sizeof(double));
     c->backup = (double *)calloc((size_t)na, sizeof(double));
-    if (!c->rates || !c->fel || !c->Q || !c->A || !c->B || !c->E || !c->y || !c->ynew || !c->backup)
-        return -1;
+    if (!c->rates || !c->fel || !c->Q || !c->A || !c->B || !c->E || !c->y || !c->ynew || !c->backup) {
+        gear_contact_free(c);
+        return NULL;
+    }
     {   /* H = G' M^-1 G and (M^-1 G)' as fracgear forms them (M^-1 G first) */
         const double *r = g->r;
         const double G[3][2] = {{r[0], 0.0}, {-r[1], r[2]}, {0.0, -r[3]}};
@@ -622,19 +548,19 @@ int gear_contact_new(GearSystem *g, const GearParameters *p, const GearKernel ke
         double F[2];
         for (i = 0; i < 2; i++)
             F[i] = c->mode.v[i][1] ? c->ex[i].factors[c->mode.v[i][2]] * p->c[i] * g0[i] : 0.0;
-        outputs_of(g, c, F, g->outputs);
+        outputs_of(g, c, F, outputs);
     }
-    return 0;
+    return c;
 }
 
 /* ---- the FMU state ----------------------------------------------------------------------------- */
 /* y (na), theta_r, omega_r, the mode (6), huge_state */
-size_t gear_contact_state_size(const struct GearContact *c)
+size_t gear_contact_state_size(const GearContact *c)
 {
     return (size_t)c->na + 9;
 }
 
-void gear_contact_save(const struct GearContact *c, double *out)
+void gear_contact_save(const GearContact *c, double *out)
 {
     int i;
     memcpy(out, c->y, sizeof(double) * (size_t)c->na);
@@ -646,7 +572,7 @@ void gear_contact_save(const struct GearContact *c, double *out)
     out[8] = c->huge_state;
 }
 
-int gear_contact_load(struct GearContact *c, const double *in)
+int gear_contact_load(GearContact *c, const double *in)
 {
     const double *rest = in + c->na;
     Mode mode;
@@ -667,19 +593,10 @@ int gear_contact_load(struct GearContact *c, const double *in)
     return 0;
 }
 
-/* ---- mesh outputs (Stepper.mesh_outputs) ------------------------------------------------------- */
-void gear_mesh_outputs(const GearSystem *g, const double tau_now[3], double out[GEAR_N_MESH_OUTPUTS])
+/* ---- the contact output (ContactStepper.contact_state) ------------------------------------------ */
+double gear_contact_flank(const GearContact *c, int i, double F)
 {
-    const double *tau = g->stepped ? g->torque : tau_now, *F = g->outputs + 8;
-    int i;
-    for (i = 0; i < 2; i++) {
-        const struct GearContact *c = g->contact;
-        const double fs = g->static_map[i][0] * tau[0] + g->static_map[i][1] * tau[1] + g->static_map[i][2] * tau[2];
-        if (!c || c->two_sided[i])   /* always closed: the sign of the force tells the flank */
-            out[i] = F[i] >= 0.0 ? 1.0 : -1.0;
-        else
-            out[i] = c->mode.v[i][1] ? c->mode.v[i][0] : 0.0;
-        out[2 + i] = g->teeth[i] * fabs(g->outputs[3 + i]) / TWO_PI;
-        out[4 + i] = fs != 0.0 ? F[i] / fs : 0.0;
-    }
+    if (c->two_sided[i])   /* always closed: the sign of the force tells the flank */
+        return F >= 0.0 ? 1.0 : -1.0;
+    return c->mode.v[i][1] ? c->mode.v[i][0] : 0.0;
 }

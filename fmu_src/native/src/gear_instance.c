@@ -1,7 +1,9 @@
-/* FMI-independent instance behaviour (see gear_instance.h). Mirrors the Python FMU
- * (fracgear.fmi): the same checks and messages, the same step-size and time checks; a rejected
- * step leaves the state unchanged (the C step computes into scratch and commits only a finite
- * result). */
+/* FMI-independent instance behaviour (see gear_instance.h). Mirrors the Python FMU's slave
+ * (fracgear.fmi.slave): the same checks and messages, the same step-size and time checks; a
+ * rejected step leaves the state unchanged (the C step computes into scratch and commits only a
+ * finite result); FMU states are taken and restored here, written and read by gear_state.c. Uses
+ * gear_system.c, gear_core.c (the initial state and frequencies the checks need), gear_state.c and
+ * the generated tables (gear_parameters.c, gear_variables.c). */
 #include <math.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -9,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "gear_constants.h"
 #include "gear_instance.h"
 
 #define MSG_SIZE 2048
@@ -143,41 +146,6 @@ void gear_instance_reset(GearInstance *inst)
     inst->t_free = 1;
 }
 
-void gear_parameters_of(const GearInstance *inst, const double *values, GearParameters *p)
-{
-    int i;
-    p->J[0] = values[GEAR_VAR_J_1]; p->J[1] = values[GEAR_VAR_J_2];
-    p->J[2] = values[GEAR_VAR_J_3]; p->J[3] = values[GEAR_VAR_J_4];
-    p->z[0] = values[GEAR_VAR_z_1]; p->z[1] = values[GEAR_VAR_z_2];
-    p->z[2] = values[GEAR_VAR_z_3]; p->z[3] = values[GEAR_VAR_z_4];
-    p->m_12 = values[GEAR_VAR_m_12];
-    p->m_34 = values[GEAR_VAR_m_34];
-    p->pressure_angle = values[GEAR_VAR_pressure_angle];
-    p->c[0] = values[GEAR_VAR_c_1]; p->c[1] = values[GEAR_VAR_c_2];
-    p->alpha[0] = values[GEAR_VAR_alpha_1]; p->alpha[1] = values[GEAR_VAR_alpha_2];
-    p->c_alpha[0] = values[GEAR_VAR_c_alpha_1]; p->c_alpha[1] = values[GEAR_VAR_c_alpha_2];
-    p->tolerance = values[GEAR_VAR_tolerance];
-    p->contact_ratio[0] = values[GEAR_VAR_contact_ratio_1]; p->contact_ratio[1] = values[GEAR_VAR_contact_ratio_2];
-    p->stiffness_ratio[0] = values[GEAR_VAR_stiffness_ratio_1];
-    p->stiffness_ratio[1] = values[GEAR_VAR_stiffness_ratio_2];
-    p->mesh_phase[0] = values[GEAR_VAR_mesh_phase_1]; p->mesh_phase[1] = values[GEAR_VAR_mesh_phase_2];
-    p->backlash[0] = values[GEAR_VAR_backlash_1]; p->backlash[1] = values[GEAR_VAR_backlash_2];
-    p->ste[0][0] = values[GEAR_VAR_ste_amplitude_1]; p->ste[1][0] = values[GEAR_VAR_ste_amplitude_2];
-    p->ste[0][1] = values[GEAR_VAR_ste_second_1]; p->ste[1][1] = values[GEAR_VAR_ste_second_2];
-    p->ste[0][2] = values[GEAR_VAR_ste_third_1]; p->ste[1][2] = values[GEAR_VAR_ste_third_2];
-    p->event_tolerance = values[GEAR_VAR_event_tolerance];
-    p->steps_per_mesh_cycle = (int)values[GEAR_VAR_steps_per_mesh_cycle];
-    p->theta0[0] = values[GEAR_VAR_theta_in_0]; p->theta0[1] = values[GEAR_VAR_theta_mid_0];
-    p->theta0[2] = values[GEAR_VAR_theta_out_0];
-    p->omega0[0] = values[GEAR_VAR_omega_in_0]; p->omega0[1] = values[GEAR_VAR_omega_mid_0];
-    p->omega0[2] = values[GEAR_VAR_omega_out_0];
-    p->quasi_static = values[GEAR_VAR_start_quasi_static] != 0.0;
-    for (i = 0; i < GEAR_NVARS; i++)
-        if (gear_variables[i].role == GEAR_INPUT)
-            p->tau0[gear_variables[i].index] = values[i];
-    (void)inst;
-}
-
 static void append(char *buf, size_t size, const char *text)
 {
     size_t n = strlen(buf);
@@ -189,15 +157,15 @@ static void append(char *buf, size_t size, const char *text)
         strncat(buf, text, size - 1 - n);
 }
 
-/* the problems of the current values ("" when valid), as the Python FMU words them */
-void gear_check_values(const GearInstance *inst, char *problems, size_t size)
+/* the problems of a value table ("" when valid), as the Python FMU words them */
+static void check_values(const double *values, char *const *strings, char *problems, size_t size)
 {
     char text[512], val[64];
     int i;
     problems[0] = '\0';
     for (i = 0; i < GEAR_NVARS; i++) {
         const GearVariable *v = &gear_variables[i];
-        const double x = inst->values[i];
+        const double x = values[i];
         int ok = 1;
         if (v->role != GEAR_PARAMETER)
             continue;
@@ -212,10 +180,10 @@ void gear_check_values(const GearInstance *inst, char *problems, size_t size)
             }
             break;
         case GEAR_CHECK_CHOICE:
-            ok = strcmp(inst->strings[i], v->start_string) == 0;
+            ok = strcmp(strings[i], v->start_string) == 0;
             if (!ok)
                 snprintf(text, sizeof text, "%s = '%.200s' is unknown; valid values: %s (%s)", v->name,
-                         inst->strings[i], v->start_string, v->range_text);
+                         strings[i], v->start_string, v->range_text);
             break;
         default:
             break;
@@ -223,13 +191,13 @@ void gear_check_values(const GearInstance *inst, char *problems, size_t size)
         if (!ok)
             append(problems, size, text);
     }
-    if (!problems[0] && inst->values[GEAR_VAR_start_quasi_static] != 0.0) {
+    if (!problems[0] && values[GEAR_VAR_start_quasi_static] != 0.0) {
         int bad = 0;
         text[0] = '\0';
         for (i = 0; i < GEAR_NVARS; i++)
             if (gear_variables[i].role == GEAR_INPUT) {
-                bad |= !isfinite(inst->values[i]);
-                format_double(val, sizeof val, inst->values[i]);
+                bad |= !isfinite(values[i]);
+                format_double(val, sizeof val, values[i]);
                 snprintf(text + strlen(text), sizeof text - strlen(text), "%s%s = %s", text[0] ? ", " : "",
                          gear_variables[i].name, val);
             }
@@ -285,7 +253,7 @@ static void check_initial(const GearParameters *p, double lowest, char *problems
     GearInitial x;
     gear_initial(p, &x);
     check_mesh("theta0", p->theta0, "rad", x.delta_geometric, x.r, 1.0, problems, size);
-    if (!problems[0] && p->quasi_static)
+    if (!problems[0] && p->start_quasi_static != 0.0)
         check_mesh("quasi_static_tau", p->tau0, "N.m", x.delta0, x.r, 1.0, problems, size);
     if (!problems[0])
         check_mesh("omega0", p->omega0, "rad/s", x.v0, x.r, isfinite(lowest) ? lowest : HUGE_VAL, problems, size);
@@ -304,9 +272,9 @@ static int prepare(GearInstance *inst)
     inst->dirty = 0;
     gear_system_free(inst->sys);
     inst->sys = NULL;
-    gear_check_values(inst, problems, sizeof problems);
+    check_values(inst->values, inst->strings, problems, sizeof problems);
     if (!problems[0]) {
-        gear_parameters_of(inst, inst->values, &p);
+        gear_parameters_of(inst->values, &p);
         gear_frequencies(&p, w);
         if (!(isfinite(w[1]) && w[1] > 0.0))
             snprintf(problems, sizeof problems, "the parameter set is numerically unusable (highest natural "
@@ -497,7 +465,8 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         return GEAR_DISCARD;
     }
     if (!inst->t_free && !(fabs(current_time - inst->t_comm)
-                           <= 1e-6 * step_size + 16.0 * (nextafter(fabs(inst->t_comm), HUGE_VAL) - fabs(inst->t_comm)))) {
+                           <= GEAR_STEP_RELATIVE * step_size
+                              + GEAR_STEP_ULPS * (nextafter(fabs(inst->t_comm), HUGE_VAL) - fabs(inst->t_comm)))) {
         char now[64];
         FORMAT_STEP();
         format_double(now, sizeof now, inst->t_comm);
@@ -538,5 +507,210 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
     }
     inst->t_comm = current_time + step_size;
     inst->t_free = 0;
+    return GEAR_OK;
+}
+
+/* ---- FMU state: taken and restored here, written and read by gear_state.c ------------------------ */
+static GearStatus save_state(GearInstance *inst, unsigned char **blob, size_t *size)
+{
+    const GearSystem *g = inst->sys;
+    GearSnapshot st;
+    int rc;
+    memset(&st, 0, sizeof st);
+    st.mode = (uint64_t)inst->mode;
+    st.t_free = (uint64_t)inst->t_free;
+    st.start_time = inst->start_time;
+    st.t_comm = inst->t_comm;
+    memcpy(st.values, inst->values, sizeof st.values);
+    memcpy(st.strings, inst->strings, sizeof st.strings);   /* lent to the snapshot */
+    st.error = inst->error;
+    if (g) {
+        st.has_system = 1;
+        st.ne = (uint64_t)g->core.ne;
+        st.stepped = (uint64_t)g->stepped;
+        memcpy(st.torque, g->torque, sizeof st.torque);
+        memcpy(st.outputs, g->outputs, sizeof st.outputs);
+        st.n = gear_system_state_size(g);
+        st.solver = (double *)malloc(sizeof(double) * st.n);
+        if (!st.solver) {
+            gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+            return GEAR_ERROR;
+        }
+        gear_system_save(g, st.solver);
+    }
+    rc = gear_state_encode(&st, inst->fmi_version, blob, size);
+    free(st.solver);
+    if (rc != 0) {
+        gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+        return GEAR_ERROR;
+    }
+    return GEAR_OK;
+}
+
+/* a state that does not fit this instance is refused with the instance unchanged */
+static GearStatus load_state(GearInstance *inst, const unsigned char *blob, size_t size)
+{
+    GearReader r;
+    GearSnapshot st;
+    GearSystem *target = NULL, *sys = NULL;
+    const char *why = "corrupt data";
+    int i;
+    switch (gear_state_read_head(&r, blob, size, inst->fmi_version, &st)) {
+    case GEAR_STATE_FOREIGN:
+        gear_log(inst, GEAR_ERROR, "setFMUstate: not a GearTransmissionNative FMU state; the state is unchanged");
+        return GEAR_ERROR;
+    case GEAR_STATE_OTHER:
+        gear_log(inst, GEAR_ERROR, "setFMUstate: the state belongs to another version of GearTransmissionNative "
+                 "or to its FMI %d.0 FMU; the state is unchanged", inst->fmi_version == 2 ? 3 : 2);
+        return GEAR_ERROR;
+    default:
+        break;
+    }
+    if (!r.bad && (st.mode > GEAR_TERMINATED || st.t_free > 1 || st.has_system > 1 || !isfinite(st.start_time)
+                   || !isfinite(st.t_comm)))
+        r.bad = 1;
+    if (!r.bad && st.has_system) {
+        GearParameters p;
+        const GearSystem *cur = inst->sys;
+        int same = cur != NULL;
+        gear_parameters_of(st.values, &p);
+        if (same) {
+            double key[GEAR_N_STRUCT];
+            gear_structure(&p, key);
+            same = memcmp(key, cur->structure, sizeof key) == 0;
+        }
+        if (!same) {
+            /* the state's parameters were valid when it was taken: rebuild the system for them */
+            char problems[MSG_SIZE];
+            check_values(st.values, st.strings, problems, sizeof problems);
+            if (problems[0]) {
+                why = "its parameters are invalid";
+                r.bad = 1;
+            } else {
+                sys = gear_system_new(&p);
+                if (!sys) {
+                    why = "out of memory";
+                    r.bad = 1;
+                }
+            }
+        }
+        if (!r.bad && (uint64_t)(sys ? sys->core.ne : cur->core.ne) != st.ne) {
+            why = "its system dimension does not match its parameters";
+            r.bad = 1;
+        }
+        if (!r.bad) {
+            target = sys ? sys : inst->sys;
+            if (gear_state_read_system(&r, gear_system_state_size(target), &st) != 0) {
+                why = "out of memory";
+                r.bad = 1;
+            }
+        }
+    }
+    if (!r.bad && (r.pos != r.size || st.stepped > 1))
+        r.bad = 1;
+    if (!r.bad && st.has_system && gear_system_load(target, st.solver) != 0)   /* checks before it changes anything */
+        r.bad = 1;
+    if (r.bad) {
+        gear_system_free(sys);
+        gear_snapshot_free(&st);
+        gear_log(inst, GEAR_ERROR, "setFMUstate: the FMU state cannot be restored (%s); the state is unchanged", why);
+        return GEAR_ERROR;
+    }
+    /* commit */
+    if (st.has_system) {
+        if (sys) {
+            gear_system_free(inst->sys);
+            inst->sys = sys;
+        }
+        inst->sys->stepped = (int)st.stepped;
+        memcpy(inst->sys->torque, st.torque, sizeof st.torque);
+        memcpy(inst->sys->outputs, st.outputs, sizeof st.outputs);
+    } else {
+        gear_system_free(inst->sys);
+        inst->sys = NULL;
+    }
+    memcpy(inst->values, st.values, sizeof st.values);
+    for (i = 0; i < GEAR_NVARS; i++)
+        if (gear_variables[i].kind == GEAR_STRING) {
+            free(inst->strings[i]);
+            inst->strings[i] = st.strings[i];
+            st.strings[i] = NULL;
+        }
+    free(inst->error);
+    inst->error = st.error;
+    st.error = NULL;
+    inst->mode = (GearMode)st.mode;
+    inst->t_free = (int)st.t_free;
+    inst->start_time = st.start_time;
+    inst->t_comm = st.t_comm;
+    inst->dirty = !st.has_system && !inst->error;
+    gear_snapshot_free(&st);   /* the solver state, loaded */
+    return GEAR_OK;
+}
+
+GearStatus gear_get_fmu_state(GearInstance *inst, GearState **state)
+{
+    GearState *st = *state;
+    unsigned char *data;
+    size_t size;
+    if (save_state(inst, &data, &size) != GEAR_OK)
+        return GEAR_ERROR;
+    if (!st) {
+        st = (GearState *)calloc(1, sizeof(GearState));
+        if (!st) {
+            free(data);
+            gear_log(inst, GEAR_ERROR, "getFMUstate: out of memory");
+            return GEAR_ERROR;
+        }
+    }
+    free(st->data);
+    st->data = data;
+    st->size = size;
+    *state = st;
+    return GEAR_OK;
+}
+
+GearStatus gear_set_fmu_state(GearInstance *inst, const GearState *state)
+{
+    if (!state) {
+        gear_log(inst, GEAR_ERROR, "setFMUstate: NULL state");
+        return GEAR_ERROR;
+    }
+    return load_state(inst, state->data, state->size);
+}
+
+GearStatus gear_serialize_fmu_state(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size)
+{
+    if (!state || !buf) {
+        gear_log(inst, GEAR_ERROR, "serializeFMUstate: NULL state or buffer");
+        return GEAR_ERROR;
+    }
+    if (size < state->size) {
+        gear_log(inst, GEAR_ERROR, "serializeFMUstate: buffer of %lu bytes, the state needs %lu",
+                 (unsigned long)size, (unsigned long)state->size);
+        return GEAR_ERROR;
+    }
+    memcpy(buf, state->data, state->size);
+    return GEAR_OK;
+}
+
+GearStatus gear_deserialize_fmu_state(GearInstance *inst, const unsigned char *buf, size_t size,
+                                      GearState **state)
+{
+    GearState *st = (GearState *)calloc(1, sizeof(GearState));
+    if (st)
+        st->data = (unsigned char *)malloc(size ? size : 1);
+    if (!st || !st->data || (size && !buf)) {
+        if (st)
+            free(st->data);
+        free(st);
+        gear_log(inst, GEAR_ERROR, "deserializeFMUstate: %s", size && !buf ? "NULL buffer" : "out of memory");
+        return GEAR_ERROR;
+    }
+    if (size)
+        memcpy(st->data, buf, size);
+    st->size = size;
+    gear_state_free(state);
+    *state = st;
     return GEAR_OK;
 }

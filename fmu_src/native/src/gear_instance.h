@@ -1,14 +1,17 @@
-/* FMI-independent behaviour of a GearTransmissionNative instance: variable values, modes,
- * parameter validation, initialisation, the communication step, the FMU state. The FMI 2.0 and
- * FMI 3.0 layers (fmi2Functions.c, fmi3Functions.c) only translate types, value references and
- * status codes. Variables are addressed by their index in the generated table (gear_variables.h).
+/* FMI-independent behaviour of a GearTransmissionNative instance (gear_instance.c, as
+ * fracgear.fmi.slave): variable values, modes, parameter validation, initialisation, the
+ * communication step, taking and restoring the FMU state. Uses gear_system.c, gear_core.c and
+ * gear_state.c. The FMI 2.0 and FMI 3.0 layers (fmi2Functions.c, fmi3Functions.c) sit on top and
+ * only translate types, value references and status codes. Variables are addressed by their index
+ * in the generated table (gear_variables.h).
  */
 #ifndef GEAR_INSTANCE_H
 #define GEAR_INSTANCE_H
 
 #include <stddef.h>
 
-#include "gear_model.h"
+#include "gear_state.h"
+#include "gear_system.h"
 #include "gear_variables.h"
 
 typedef enum { GEAR_OK = 0, GEAR_WARNING = 1, GEAR_DISCARD = 2, GEAR_ERROR = 3, GEAR_FATAL = 4 } GearStatus;
@@ -51,26 +54,13 @@ GearStatus gear_set_string(GearInstance *inst, int index, const char *value);
 
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size);
 
-/* shared by gear_instance.c and gear_state.c: the model parameters of a value table, and the
- * messages of every invalid value ("" when all are valid) */
-void gear_parameters_of(const GearInstance *inst, const double *values, GearParameters *p);
-void gear_check_values(const GearInstance *inst, char *problems, size_t size);
-
-/* FMU state as a self-contained byte blob (also the serialised form; gear_state.c) */
-GearStatus gear_state_save(GearInstance *inst, unsigned char **blob, size_t *size);
-GearStatus gear_state_load(GearInstance *inst, const unsigned char *blob, size_t size);
-
-/* The FMU state object of both FMI layers (fmi2FMUstate / fmi3FMUState point to one): get fills
- * *state (a new one when *state is NULL), set restores it, the others as FMI defines them. */
-typedef struct {
-    unsigned char *data;
-    size_t size;
-} GearState;
-
-GearStatus gear_state_get(GearInstance *inst, GearState **state);
-GearStatus gear_state_set(GearInstance *inst, const GearState *state);
-void gear_state_free(GearState **state);
-GearStatus gear_state_serialize(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size);
-GearStatus gear_state_deserialize(GearInstance *inst, const unsigned char *buf, size_t size, GearState **state);
+/* The FMU state (GearState, gear_state.h; its blob is also the serialised form): get fills *state
+ * (a new one when *state is NULL), set restores it (a state that does not fit is refused, the
+ * instance unchanged), the others as FMI defines them; gear_state_free frees one. */
+GearStatus gear_get_fmu_state(GearInstance *inst, GearState **state);
+GearStatus gear_set_fmu_state(GearInstance *inst, const GearState *state);
+GearStatus gear_serialize_fmu_state(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size);
+GearStatus gear_deserialize_fmu_state(GearInstance *inst, const unsigned char *buf, size_t size,
+                                      GearState **state);
 
 #endif

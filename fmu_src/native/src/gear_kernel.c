@@ -1,4 +1,5 @@
-/* Sum-of-exponentials kernel of the Caputo derivative, as fracgear.solvers.kernels.soe_kernel builds it.
+/* Sum-of-exponentials kernel of the Caputo derivative, as fracgear.solvers.kernels.soe_kernel builds it
+ * (uses gear_linalg.c).
  *
  * For 0 < alpha < 1: t^-alpha / Gamma(1 - alpha) = (sin(pi alpha)/pi) int_0^inf z^(alpha-1) e^(-z t) dz;
  * with z = e^x the trapezoid rule in x (step h = pi^2 / ln(1/tol)) on the band [z_lo, z_hi], and the
@@ -8,18 +9,15 @@
 #include <math.h>
 #include <stdlib.h>
 
-#include "gear_model.h"
+#include "gear_constants.h"
+#include "gear_kernel.h"
+#include "gear_linalg.h"
+
+#if GEAR_RADAU_NODES != 3
+#error "eig3 and the arrays of radau_at_zero are written for 3-node rules (fracgear.solvers.kernels.RADAU_NODES)"
+#endif
 
 #define PI 3.14159265358979323846
-
-double gear_dot(int n, const double *a, const double *b)
-{
-    double s = 0.0;
-    int i;
-    for (i = 0; i < n; i++)
-        s += a[i] * b[i];
-    return s;
-}
 
 /* Eigen-decomposition of the symmetric 3 x 3 matrix A (cyclic Jacobi): eigenvalues ascending in
  * lam, first components of the unit eigenvectors in v0. */

@@ -1,4 +1,60 @@
-/* Matrix exponential by scaling and squaring with diagonal Pade approximants.
+/* Linear algebra, the bottom layer (as fracgear.solvers.linalg): the dot product, the column-wise
+ * matrix-vector product of the steps and the matrix exponential. Calls nothing but libc and libm.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "gear_linalg.h"
+
+/* ---- products ---------------------------------------------------------------------------------- */
+double gear_dot(int n, const double *a, const double *b)
+{
+    double s = 0.0;
+    int i;
+    for (i = 0; i < n; i++)
+        s += a[i] * b[i];
+    return s;
+}
+
+/* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous axpy updates, four columns per
+ * pass (y is loaded and stored once per four columns), vectorised by the compiler (restrict, unit
+ * stride); the summation order of every element is fixed and nothing is contracted into FMA, so
+ * any vector width gives the same result. On x86-64 Linux (ifunc) GCC also builds an AVX2 clone
+ * chosen at load time: the binary stays portable (no -march), AVX2 machines get 4-wide vectors. */
+#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(GEAR_NO_CLONES)
+__attribute__((target_clones("avx2", "default")))
+#endif
+static void axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+                        double *restrict y)
+{
+    int i, j = 0;
+    for (; j + 4 <= cols; j += 4) {
+        const double x0 = x[j], x1 = x[j + 1], x2 = x[j + 2], x3 = x[j + 3];
+        const double *restrict a0 = AT + (size_t)j * rows;
+        const double *restrict a1 = a0 + rows;
+        const double *restrict a2 = a1 + rows;
+        const double *restrict a3 = a2 + rows;
+        for (i = 0; i < rows; i++)
+            y[i] = y[i] + a0[i] * x0 + a1[i] * x1 + a2[i] * x2 + a3[i] * x3;
+    }
+    for (; j < cols; j++) {
+        const double xj = x[j];
+        const double *restrict a = AT + (size_t)j * rows;
+        for (i = 0; i < rows; i++)
+            y[i] += a[i] * xj;
+    }
+}
+
+/* the entry of the steppers (a plain function: an exported ifunc would escape -fvisibility=hidden) */
+void gear_axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+                      double *restrict y)
+{
+    axpy_matvec(rows, cols, AT, x, y);
+}
+
+/* ---- matrix exponential ------------------------------------------------------------------------ */
+/* The matrix exponential by scaling and squaring with diagonal Pade approximants.
  *
  * Algorithm 2.3 of N. J. Higham, "The scaling and squaring method for the matrix exponential
  * revisited", SIAM J. Matrix Anal. Appl. 26(4), 1179-1193 (2005): with the 1-norm of A, the
@@ -14,12 +70,6 @@
  * digits; balanced, the norm is ~ the largest rate times h. expm(A) = D expm(D^-1 A D) D^-1.
  * Plain loops, no BLAS: this runs once per step size at initialisation, not per step.
  */
-#include <math.h>
-#include <stdlib.h>
-#include <string.h>
-
-#include "gear_model.h"
-
 static const double THETA[5] = {1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
                                 2.097847961257068e0, 5.371920351148152e0};
 static const double B3[4] = {120.0, 60.0, 12.0, 1.0};
