@@ -1,10 +1,11 @@
-# fracgear: `make demo` builds the FMUs and runs the default experiment; `make test` runs the suite.
+# fracgear: `make demo` builds the FMUs and runs the default experiment; `make test` runs ruff and the
+# suite without the slow tests, `make test-all` all of it.
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test demo fmus clean
+.PHONY: install test test-all demo fmus clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,10 +15,19 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# One BLAS thread per process: the solvers' small matrix products gain nothing from threads, and
-# two pytest workers with two BLAS threads each oversubscribe a 2-core machine.
+# `make test`: ruff, then the suite without the tests marked slow (at most 6 minutes on an idle 2-core
+# machine); `make test-all`: that, then the slow ones (valgrind, emulators, cross builds, 1e6-step and
+# long runs, the longer benchmark runs). One BLAS thread per process: the solvers' small matrix
+# products gain nothing from threads, and two pytest workers with two BLAS threads each
+# oversubscribe a 2-core machine.
+PYTEST := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q --durations=15
+
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q --durations=15
+	$(VENV)/bin/ruff check .
+	$(PYTEST) -m "not slow"
+
+test-all: test
+	$(PYTEST) -m slow
 
 # FMUs (FMI 2.0 + FMI 3.0), rebuilt when the slaves, the library or the build script change;
 # build_fmu.py validates them (fmpy validate, fmutool -check, smoke run) and fails loudly.
