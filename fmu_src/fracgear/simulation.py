@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model.mesh import dynamic_factors, mesh_frequencies
+from .model.mesh import dynamic_factors, mesh_frequencies, static_forces
 from .model.train import GearTrain
 from .solvers import make_stepper
 from .solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
@@ -69,7 +69,7 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     Torques (N·m) may be constants, callables of t, or arrays on the output grid; the value at
     t_k is held over [t_k, t_k + step). quasi_static starts in the quasi-static state of the
     torques at t = 0. event_tolerance (s) and steps_per_mesh_cycle set the memory solver for a
-    nonlinear mesh (`contact.ContactStepper`); they are checked for every train, so that a bad
+    nonlinear mesh (`solvers.contact.ContactStepper`); they are checked for every train, so that a bad
     value is refused before it matters. progress shows a tqdm progress bar.
     """
     event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
@@ -106,6 +106,6 @@ def _mesh_rows(stepper, out, torque):
         frequency = mesh_frequencies(stepper.train, out[:, 3:6].T).T
         held = np.vstack([torque[:1], torque[:-1]])
         rows, index = np.unique(held, axis=0, return_inverse=True)
-        static = np.array([stepper.static_map @ row for row in rows])[index.reshape(-1)]
+        static = np.array([static_forces(stepper._static_rows, row) for row in rows.tolist()])[index.reshape(-1)]
         factor = dynamic_factors(out[:, 8:10], static)
     return frequency, factor

@@ -91,14 +91,35 @@ def static_force_map(train: GearTrain) -> np.ndarray:
     return np.linalg.pinv(G) @ share
 
 
+def static_forces(rows, tau) -> tuple[float, float]:
+    """F_static = S·τ (N) for S as nested float rows (`static_force_map(...).tolist()`) and τ (3
+    floats), summed left to right in floats, as the native FMU does (a BLAS product may fuse or
+    reorder the operations): the step-by-step mesh outputs and the rows of `simulate` then agree
+    to the bit."""
+    t0, t1, t2 = tau
+    (a0, a1, a2), (b0, b1, b2) = rows
+    return a0 * t0 + a1 * t1 + a2 * t2, b0 * t0 + b1 * t1 + b2 * t2
+
+
+def mesh_frequency(teeth: float, omega_driver: float) -> float:
+    """Mesh frequency z·|ω_driver|/(2π) (Hz) of one mesh."""
+    return teeth * abs(omega_driver) / TWO_PI
+
+
+def dynamic_factor(force: float, static: float) -> float:
+    """F / F_static (1) of one mesh; 0 when the static force is 0 (no load to refer to)."""
+    return force / static if static != 0.0 else 0.0
+
+
 def mesh_frequencies(train: GearTrain, omega) -> np.ndarray:
-    """Mesh frequencies z_1·|ω_in|/(2π), z_3·|ω_mid|/(2π) (Hz)."""
+    """Mesh frequencies z_1·|ω_in|/(2π), z_3·|ω_mid|/(2π) (Hz), elementwise over rows of steps
+    (`mesh_frequency` in numpy, the same operations)."""
     return np.array([train.z_1 * abs(omega[0]), train.z_3 * abs(omega[1])]) / TWO_PI
 
 
 def dynamic_factors(force, static) -> np.ndarray:
-    """F_i / F_static_i (1), elementwise (one step or rows of steps); 0 where the static force is 0
-    (no load to refer to)."""
+    """F_i / F_static_i (1), elementwise over rows of steps (`dynamic_factor` in numpy); 0 where the
+    static force is 0."""
     force, static = np.asarray(force, dtype=float), np.asarray(static, dtype=float)
     out = np.zeros(np.broadcast(force, static).shape)
     np.divide(force, static, out=out, where=static != 0.0)

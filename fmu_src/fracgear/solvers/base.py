@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model.mesh import dynamic_factors, mesh_frequencies, static_force_map
+from ..model.mesh import dynamic_factor, mesh_frequency, static_force_map, static_forces
 from ..model.train import GearTrain
 
 _FLOAT64 = np.dtype(np.float64)
@@ -66,6 +66,10 @@ class Stepper(ABC):
         self._check_initial("theta0", theta0, "rad", self.delta_initial, 1.0)
         self.theta_in_initial = float(theta0[0])
         self.static_map = static_force_map(train)
+        # the mesh outputs in floats (a per-step output of the FMUs: numpy on 2-element arrays costs
+        # ~10x more): the static map's rows and the teeth of the drivers over 2π
+        self._static_rows = self.static_map.tolist()
+        self._teeth = (float(train.z_1), float(train.z_3))
         if quasi_static_tau is not None:
             tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
             self.delta_initial = self.delta_initial + self._quasi_static_deflection(tau0)
@@ -134,39 +138,55 @@ class Stepper(ABC):
 
     @staticmethod
     def _check_step(h, tau) -> tuple[float, np.ndarray]:
+        """h as float and the torques as a new float64 array of 3, or ValueError (state untouched)."""
         h = float(h)
         if not 0.0 < h < math.inf:   # also rejects NaN
             raise ValueError(f"step size h = {h!r} is out of range; valid range (0, inf) s")
-        if type(tau) is np.ndarray and tau.dtype is _FLOAT64 and tau.shape == (3,):
-            # hot path (simulate, the FMUs): a float64 vector is used as is, as np.asarray would;
-            # three scalar checks cost a fraction of np.all(np.isfinite(...))
+        # hot path (simulate, the FMUs): three floats in a list or a float64 vector; three scalar
+        # checks cost a fraction of np.all(np.isfinite(...))
+        if type(tau) is list and len(tau) == 3:
+            t0, t1, t2 = tau
+            if type(t0) is float and type(t1) is float and type(t2) is float and \
+                    _isfinite(t0) and _isfinite(t1) and _isfinite(t2):
+                return h, np.array(tau)
+        elif type(tau) is np.ndarray and tau.dtype is _FLOAT64 and tau.shape == (3,):
             t0, t1, t2 = tau.tolist()
             if _isfinite(t0) and _isfinite(t1) and _isfinite(t2):
-                return h, tau
-        tau = np.asarray(tau, dtype=float)
+                return h, tau.copy()
+        tau = np.array(tau, dtype=float)
         if tau.shape != (3,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
         return h, tau
 
+    def _contacts(self, force: list[float]) -> list[int]:
+        """Per mesh: 1 front flank transmitting, 0 separated, −1 back flank, for the current tooth
+        forces (the linear two-sided mesh is always closed: the sign of its force tells the flank)."""
+        return [1 if f >= 0.0 else -1 for f in force]
+
     def contact_state(self) -> np.ndarray:
-        """Per mesh: 1 front flank transmitting, 0 separated, −1 back flank (the linear two-sided
-        mesh is always closed: the sign of its force tells the flank)."""
-        return np.where(self.force >= 0.0, 1, -1)
+        """The contact state of both meshes (see `_contacts`)."""
+        return np.array(self._contacts(self.force.tolist()))
 
     def mesh_outputs(self, tau=None) -> list[float]:
         """contact_1, contact_2 (int), mesh_frequency_1, _2 (Hz), dynamic_factor_1, _2 (1): the
         dynamic factor refers to the static force of the torques of the last step (before the first
-        step: of `tau`, zeros if None)."""
-        tau = self.torque if self.torque is not None else (np.zeros(3) if tau is None else np.asarray(tau, dtype=float))
-        with np.errstate(over="ignore", invalid="ignore"):   # torques near the float range (reliability tests)
-            return (self.contact_state().tolist() + mesh_frequencies(self.train, self.omega).tolist()
-                    + dynamic_factors(self.force, self.static_map @ tau).tolist())
+        step: of `tau`, zeros if None). Floats throughout: inf or nan where the torques are near the
+        float range, never an exception."""
+        if self.torque is not None:
+            tau = self.torque.tolist()
+        elif tau is None:
+            tau = (0.0, 0.0, 0.0)
+        out = self.outputs.tolist()
+        force = out[8:10]
+        factors = [dynamic_factor(f, s) for f, s in zip(force, static_forces(self._static_rows, tau))]
+        return (self._contacts(force) + [mesh_frequency(z, w) for z, w in zip(self._teeth, out[3:5])]
+                + factors)
 
     def step(self, h: float, tau) -> None:
         """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
         h, tau = self._check_step(h, tau)
         self._advance(h, tau)
-        self.torque = tau.copy()
+        self.torque = tau
         self.time += h
 
     # --- state ----------------------------------------------------------------------------

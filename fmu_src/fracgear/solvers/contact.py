@@ -282,10 +282,10 @@ class ContactStepper(MemoryCore):
         omega = self.rigid_mode * self.omega_r + self.W @ y[2:4]
         self._set_outputs(theta_in, omega, y[0:2], force)
 
-    def contact_state(self) -> np.ndarray:
+    def _contacts(self, force: list[float]) -> list[int]:
         """Per mesh: 1 front flank transmitting, 0 separated (or force limited to 0), −1 back flank."""
-        return np.array([(1 if f >= 0 else -1) if two else (side if transmits else 0)
-                         for two, f, (side, transmits, _) in zip(self.two_sided, self.force, self.mode)])
+        return [(1 if f >= 0 else -1) if two else (side if transmits else 0)
+                for two, f, (side, transmits, _) in zip(self.two_sided, force, self.mode)]
 
     def _quasi_static_deflection(self, tau: np.ndarray) -> np.ndarray:
         """The deflection of the quasi-static state of torques tau on top of theta0: the static force

@@ -1,13 +1,22 @@
 """Dense linear algebra shared by the memory solvers."""
 from __future__ import annotations
 
+import functools
+
+import numpy as np
 import scipy.linalg
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 
-def expm(A):
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's BLAS libraries, looked up once: a lookup scans every loaded library (~3 ms),
+    which per matrix exponential would cost as much as the exponential itself."""
+    return ThreadpoolController()
+
+
+def expm(A: np.ndarray) -> np.ndarray:
     """scipy.linalg.expm on one BLAS thread: the ~150×150 products gain nothing from threads, and
     on a busy machine a multi-threaded BLAS makes them ~100× slower (measured 0.42 s against 4 ms)."""
-    with threadpool_limits(1, user_api="blas"):
+    with _blas().limit(limits=1, user_api="blas"):
         return scipy.linalg.expm(A)
-

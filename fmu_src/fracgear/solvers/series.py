@@ -75,6 +75,7 @@ from dataclasses import dataclass
 import mpmath
 import numpy as np
 import scipy.special
+from numpy.typing import ArrayLike
 
 __all__ = ["eta", "zeta", "step_response", "eta_rate", "modal_responses", "METHODS"]
 
@@ -123,27 +124,28 @@ def _check_t(t):
 
 
 # ----------------------------------------------------------------------------- public API
-def step_response(t, alpha, a, b, method="auto"):
+def step_response(t: ArrayLike, alpha: float, a: float, b: float, method: str = "auto") -> np.ndarray:
     """Response to a unit step load from rest, L⁻¹[1/(p·D(p))] = ∫_0^t ζ; tends to 1/b."""
     return _public(t, alpha, a, b, method, (-1,))[0]
 
 
-def zeta(t, alpha, a, b, method="auto"):
+def zeta(t: ArrayLike, alpha: float, a: float, b: float, method: str = "auto") -> np.ndarray:
     """Impulse response ζ = L⁻¹[1/D(p)] (free response to ξ̇(0) = 1); ζ(0) = 0."""
     return _public(t, alpha, a, b, method, (0,))[0]
 
 
-def eta(t, alpha, a, b, method="auto"):
+def eta(t: ArrayLike, alpha: float, a: float, b: float, method: str = "auto") -> np.ndarray:
     """η = L⁻¹[p/D(p)] = dζ/dt; η(0) = 1."""
     return _public(t, alpha, a, b, method, (1,))[0]
 
 
-def eta_rate(t, alpha, a, b, method="auto"):
+def eta_rate(t: ArrayLike, alpha: float, a: float, b: float, method: str = "auto") -> np.ndarray:
     """dη/dt = L⁻¹[p²/D(p) − 1] = −L⁻¹[(a p^α + b)/D(p)]; 0 at t = 0 for α < 1, −a for α = 1."""
     return _public(t, alpha, a, b, method, (2,))[0]
 
 
-def modal_responses(t, alpha, a, b, method="auto"):
+def modal_responses(t: ArrayLike, alpha: float, a: float, b: float, method: str = "auto"
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(step_response, zeta, eta, eta_rate) on one time grid, sharing the pole and quadrature work."""
     return tuple(_public(t, alpha, a, b, method, _ORDERS))
 

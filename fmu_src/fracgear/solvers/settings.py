@@ -1,4 +1,4 @@
-"""The solver settings: each default and range stated once (library, CLI and FMUs)."""
+"""The solver settings: each default and range stated once (make_stepper, simulate and the FMUs' variables)."""
 from __future__ import annotations
 
 from ..parameters import Parameter
