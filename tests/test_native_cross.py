@@ -14,7 +14,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from test_native_fmu import FMI_HEADERS, HERE, host, host_args, run_host, token  # noqa: F401 (host: fixture)
+from test_native_fmu import FMI_HEADERS, HERE, build_host, host_args, run_host, token
 
 from fracgear.tooling import native_build
 
@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.slow,
 ARM_SYSROOT = Path("/usr/aarch64-linux-gnu")
 WINE = shutil.which("wine64") or next((w for w in ("/usr/lib/wine/wine64",) if os.path.exists(w)), None)
 CASE = {"alpha_1": 0.3, "alpha_2": 0.8, "c_alpha_2": 4e5}
-# the nonlinear mesh (gear_contact.c: events, sin/cos of the transmission error, log2 of the levels)
+# the nonlinear mesh (gear_contact.c, gear_mesh.c: events, sin/cos of the transmission error, log2 of the levels)
 MESH_CASE = {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5, "ste_amplitude_1": 1e-6, "omega_in_0": 200.0}
 
 
@@ -45,6 +45,12 @@ def _kind(data: bytes) -> str:
 EXPECTED = {"linux64": "elf-x86_64", "x86_64-linux": "elf-x86_64", "aarch64-linux": "elf-aarch64",
             "win64": "pe-x86_64", "x86_64-windows": "pe-x86_64", "darwin64": "macho-x86_64",
             "x86_64-darwin": "macho-x86_64", "aarch64-darwin": "macho-arm64"}
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory) -> Path:
+    """The C host for this machine (x86-64 Linux), the reference of the cross-compiled binaries."""
+    return build_host(tmp_path_factory.mktemp("host") / "native_host")
 
 
 def _cross_host(target: str, exe: Path) -> Path:
@@ -107,8 +113,8 @@ def test_win64_binary_under_wine(cross_dir, host, tmp_path):
                                "HOME": str(tmp_path), "PATH": os.environ.get("PATH", "")})
     assert proc.returncode == 0, proc.stderr
     win = np.loadtxt(proc.stdout.replace("\r", "").splitlines(), delimiter=",")
-    x86 = np.loadtxt(run_host(host, *host_args("run", "2.0", unpacked / "binaries" / "linux64" /
-                                               "GearTransmissionNative.so", tok, n=150, params=CASE)).stdout.splitlines(),
+    linux64 = unpacked / "binaries" / "linux64" / "GearTransmissionNative.so"
+    x86 = np.loadtxt(run_host(host, *host_args("run", "2.0", linux64, tok, n=150, params=CASE)).stdout.splitlines(),
                      delimiter=",")
     assert win.shape == x86.shape == (150, 11)
     assert np.all(np.abs(win - x86).max(axis=0) <= 1e-15 * np.abs(x86).max(axis=0)), np.abs(win - x86).max(axis=0)

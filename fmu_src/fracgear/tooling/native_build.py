@@ -58,7 +58,7 @@ from ..model import mesh
 from ..model.train import MESH_PARAMETERS, PARAMETERS
 from ..solvers import base, contact, kernels
 from ..solvers.contact import ContactStepper
-from ..solvers.memory import MemoryStepper
+from ..solvers.memory import MemoryCore, MemoryStepper
 
 MODEL_IDENTIFIER = "GearTransmissionNative"
 NATIVE_DIR = Path(__file__).resolve().parents[2] / "native"
@@ -269,8 +269,8 @@ def constants() -> list[tuple[str, int | float, str]]:
          "fracgear.solvers.kernels.ALPHA_EDGE_1: 1 - alpha below this: the alpha = 1 kernel (a dashpot)"),
         ("GEAR_HORIZON", horizon,
          "s: the default horizon of fracgear.solvers.kernels.soe_kernel (the longest time the slow part is exact)"),
-        ("GEAR_FASTEST_FLOOR", MemoryStepper.FASTEST_FLOOR,
-         "rad/s: MemoryStepper.FASTEST_FLOOR, the kernel is built for the highest natural frequency but at least "
+        ("GEAR_FASTEST_FLOOR", MemoryCore.FASTEST_FLOOR,
+         "rad/s: MemoryCore.FASTEST_FLOOR, the kernel is built for the highest natural frequency but at least "
          "this one"),
         ("GEAR_STEP_CACHE_SIZE", MemoryStepper._CACHE_SIZE,
          "MemoryStepper._CACHE_SIZE: step propagators kept per exact step size (LRU)"),

@@ -230,7 +230,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-/* ---- FMU state (gear_instance.c, gear_state.c) ------------------------------------------------------- */
+/* ---- FMU state (gear_instance.c, gear_state.c) ----------------------------------------------- */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     return c && FMUstate ? (fmi2Status)gear_get_fmu_state(GEAR(c), (GearState **)FMUstate) : fmi2Error;
@@ -269,7 +269,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                                                   size, (GearState **)FMUstate) : fmi2Error;
 }
 
-/* ---- not offered (capability flags false in the modelDescription) -------------------------------- */
+/* ---- not offered (capability flags false in the modelDescription) ---------------------------- */
 static fmi2Status unsupported(fmi2Component c, const char *what)
 {
     if (c)
@@ -304,7 +304,7 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return unsupported(c, "fmi2CancelStep (doStep is synchronous)");
 }
 
-/* ---- stepping -------------------------------------------------------------------------------------- */
+/* ---- stepping -------------------------------------------------------------------------------- */
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {

@@ -128,7 +128,7 @@ fmi3Status fmi3Reset(fmi3Instance instance)
     return fmi3OK;
 }
 
-/* ---- values ------------------------------------------------------------------------------------ */
+/* ---- values ---------------------------------------------------------------------------------- */
 static int index_of(fmi3Instance instance, fmi3ValueReference vr)
 {
     if (vr < VR_OFFSET || vr >= GEAR_NVARS + VR_OFFSET) {
@@ -294,7 +294,7 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_such_type(instance, nvr, "Clock");
 }
 
-/* ---- FMU state (gear_instance.c, gear_state.c) --------------------------------------------------- */
+/* ---- FMU state (gear_instance.c, gear_state.c) ----------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
     return instance && FMUState ? (fmi3Status)gear_get_fmu_state(GEAR(instance), (GearState **)FMUState) : fmi3Error;
@@ -333,7 +333,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
                                                                          (GearState **)FMUState) : fmi3Error;
 }
 
-/* ---- stepping ---------------------------------------------------------------------------------- */
+/* ---- stepping -------------------------------------------------------------------------------- */
 fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 {
     /* without event mode the FMU is in step mode after exitInitializationMode already */
@@ -360,7 +360,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     return status;
 }
 
-/* ---- not offered ------------------------------------------------------------------------------- */
+/* ---- not offered ----------------------------------------------------------------------------- */
 static fmi3Status unsupported(fmi3Instance instance, const char *what)
 {
     if (instance)

@@ -79,7 +79,7 @@ struct GearContact {
 #define G0(c) ((c)->ne + 9)
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
-/* ---- the system ------------------------------------------------------------------------------- */
+/* ---- the system ------------------------------------------------------------------------------ */
 /* W[shaft] . (x0, x1) */
 static double driver(const GearCore *g, int shaft, double x0, double x1)
 {
@@ -233,7 +233,7 @@ static const double *propagator(GearContact *c, const Mode *mode, int level, dou
     return victim->P;
 }
 
-/* ---- events ------------------------------------------------------------------------------------ */
+/* ---- events ---------------------------------------------------------------------------------- */
 /* the mode y is in (ContactStepper._classify) */
 static void classify(const GearCore *g, const GearContact *c, const double *y, double theta_r,
                      Mode *mode)
@@ -317,7 +317,7 @@ static void aim_error(const GearCore *g, GearContact *c, double f, double dt)
     }
 }
 
-/* ---- stepping ---------------------------------------------------------------------------------- */
+/* ---- stepping -------------------------------------------------------------------------------- */
 /* advance by h/2^level; on a mode change inside, bisect down to `deepest` (ContactStepper._piece);
  * 0, or -1 when out of memory */
 static int piece(const GearCore *g, GearContact *c, double h, int level, int deepest, double f)
@@ -419,7 +419,7 @@ int gear_contact_step(GearContact *c, const GearCore *g, double h, const double 
     return 0;
 }
 
-/* ---- construction ------------------------------------------------------------------------------ */
+/* ---- construction ---------------------------------------------------------------------------- */
 void gear_contact_free(GearContact *c)
 {
     int i, k;
@@ -553,7 +553,7 @@ GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const 
     return c;
 }
 
-/* ---- the FMU state ----------------------------------------------------------------------------- */
+/* ---- the FMU state --------------------------------------------------------------------------- */
 /* y (na), theta_r, omega_r, the mode (6), huge_state */
 size_t gear_contact_state_size(const GearContact *c)
 {
@@ -593,7 +593,7 @@ int gear_contact_load(GearContact *c, const double *in)
     return 0;
 }
 
-/* ---- the contact output (ContactStepper.contact_state) ------------------------------------------ */
+/* ---- the contact output (ContactStepper.contact_state) --------------------------------------- */
 double gear_contact_flank(const GearContact *c, int i, double F)
 {
     if (c->two_sided[i])   /* always closed: the sign of the force tells the flank */

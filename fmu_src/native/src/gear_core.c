@@ -1,7 +1,8 @@
-/* The shared core of both memory steppers (fracgear.solvers.memory.MemoryStepper's geometry, used
- * by gear_linear.c and gear_contact.c alike): the train's geometry, masses and rigid mode, the
+/* The shared core of both memory steppers, as fracgear.solvers.memory.MemoryCore (used by
+ * gear_linear.c and gear_contact.c alike): the train's geometry, masses and rigid mode, the
  * elastic/rigid split W, the kernels built for it, the rigid acceleration (cached per torque) and the
- * initial state; the 9-digit key of the propagator caches. Uses gear_kernel.c and gear_mesh.c.
+ * initial state (Stepper's, with the quasi-static start); the 9-digit key of the propagator caches.
+ * Uses gear_kernel.c and gear_mesh.c.
  *
  * G (3 x 2) = mesh vectors (delta = G' theta), M = diag(J_1, J_2 + J_3, J_4). The rigid mode
  * u0 = (1, r1/r2, r1 r3/(r2 r4)) (G' u0 = 0) is advanced in closed form by the steppers; the
@@ -15,6 +16,7 @@
 #include "gear_constants.h"
 #include "gear_core.h"
 
+/* ---- the propagator key ---------------------------------------------------------------------- */
 double gear_step_key(double h)
 {
     char text[40];
@@ -22,6 +24,7 @@ double gear_step_key(double h)
     return strtod(text, NULL);
 }
 
+/* ---- the rigid acceleration ------------------------------------------------------------------ */
 #define SPLIT 134217729.0   /* 2^27 + 1: Veltkamp's constant, splits a double into two 26-bit halves */
 
 /* a b = *p + *e exactly (Dekker's product with Veltkamp's split; |a b| far below overflow) */
@@ -71,6 +74,7 @@ static double rigid_acceleration(const GearCore *g, const double tau[3])
     return (s + c) / g->m_r;
 }
 
+/* ---- geometry and the initial state ---------------------------------------------------------- */
 static void base_radii(const GearParameters *p, double r[4])
 {
     const double c = cos(p->pressure_angle);
@@ -145,8 +149,9 @@ static void static_forces(const double r[4], const double m[3], const double u0[
 }
 
 /* delta0 of the quasi-static state of the static forces F with a nonlinear mesh
- * (ContactStepper._quasi_static): F through the flank it loads, at the stiffness level and the
- * transmission error of the initial roll positions (from the angles of the geometric deflections) */
+ * (ContactStepper._quasi_static_deflection): F through the flank it loads, at the stiffness level
+ * and the transmission error of the initial roll positions (from the angles of the geometric
+ * deflections) */
 static void quasi_static_contact(const GearParameters *p, GearInitial *x, const double F[2])
 {
     GearExcitation ex[2];
@@ -188,6 +193,7 @@ void gear_initial(const GearParameters *p, GearInitial *x)
     }
 }
 
+/* ---- the core -------------------------------------------------------------------------------- */
 double gear_rigid_acceleration(GearCore *g, const double tau[3])
 {
     if (!g->f_valid || tau[0] != g->f_tau[0] || tau[1] != g->f_tau[1] || tau[2] != g->f_tau[2]) {

@@ -1,6 +1,6 @@
-/* The shared core of the two memory steppers (gear_core.c): the train's geometry, the kernels, the
- * rigid acceleration and the initial state, which gear_linear.c (the linear mesh, as
- * fracgear.solvers.memory.MemoryStepper) and gear_contact.c (the nonlinear mesh, as
+/* The shared core of the two memory steppers (gear_core.c, as fracgear.solvers.memory.MemoryCore):
+ * the train's geometry, the kernels, the rigid acceleration and the initial state, which
+ * gear_linear.c (the linear mesh, as MemoryStepper) and gear_contact.c (the nonlinear mesh, as
  * fracgear.solvers.contact.ContactStepper) both build on. Uses gear_kernel.c and gear_mesh.c.
  */
 #ifndef GEAR_CORE_H

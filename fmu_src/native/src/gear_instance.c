@@ -510,7 +510,7 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
     return GEAR_OK;
 }
 
-/* ---- FMU state: taken and restored here, written and read by gear_state.c ------------------------ */
+/* ---- FMU state: taken and restored here, written and read by gear_state.c -------------------- */
 static GearStatus save_state(GearInstance *inst, unsigned char **blob, size_t *size)
 {
     const GearSystem *g = inst->sys;

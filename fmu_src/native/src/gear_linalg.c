@@ -7,7 +7,7 @@
 
 #include "gear_linalg.h"
 
-/* ---- products ---------------------------------------------------------------------------------- */
+/* ---- products -------------------------------------------------------------------------------- */
 double gear_dot(int n, const double *a, const double *b)
 {
     double s = 0.0;
@@ -53,7 +53,7 @@ void gear_axpy_matvec(int rows, int cols, const double *restrict AT, const doubl
     axpy_matvec(rows, cols, AT, x, y);
 }
 
-/* ---- matrix exponential ------------------------------------------------------------------------ */
+/* ---- matrix exponential ---------------------------------------------------------------------- */
 /* The matrix exponential by scaling and squaring with diagonal Pade approximants.
  *
  * Algorithm 2.3 of N. J. Higham, "The scaling and squaring method for the matrix exponential

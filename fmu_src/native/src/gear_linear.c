@@ -52,7 +52,7 @@ struct GearLinear {
     double theta_r, omega_r;
 };
 
-/* ---- propagators -------------------------------------------------------------------------------- */
+/* ---- propagators ----------------------------------------------------------------------------- */
 static int map_alloc(GearMap *mp, int ne, int N)
 {
     mp->PT = (double *)malloc(sizeof(double) * (size_t)ne * N);
@@ -185,7 +185,7 @@ static GearStepMap *find_step(GearLinear *g, double h)
     return victim;
 }
 
-/* ---- stepping ----------------------------------------------------------------------------------- */
+/* ---- stepping -------------------------------------------------------------------------------- */
 /* the ten outputs from the state x = (e, tau, delta0) (N entries; the relaxed start is set by
  * gear_linear_new) */
 static void outputs_of(const GearCore *g, const GearLinear *l, const double *x, double theta_r, double omega_r,
@@ -249,7 +249,7 @@ int gear_linear_step(GearLinear *g, const GearCore *core, double h, const double
     return 0;
 }
 
-/* ---- construction ------------------------------------------------------------------------------- */
+/* ---- construction ---------------------------------------------------------------------------- */
 void gear_linear_free(GearLinear *g)
 {
     int i;
@@ -345,7 +345,7 @@ GearLinear *gear_linear_new(const GearCore *core, const GearParameters *p, const
     return g;
 }
 
-/* ---- the FMU state ----------------------------------------------------------------------------- */
+/* ---- the FMU state --------------------------------------------------------------------------- */
 /* s (N: e, tau, delta0), theta_r, omega_r */
 size_t gear_linear_state_size(const GearLinear *g)
 {

@@ -9,7 +9,7 @@
 #include "gear_constants.h"
 #include "gear_mesh.h"
 
-/* ---- excitation (MeshExcitation, excitations) -------------------------------------------------- */
+/* ---- excitation (MeshExcitation, excitations) ------------------------------------------------ */
 void gear_excitations(const GearParameters *p, GearExcitation ex[2])
 {
     int i;
@@ -82,7 +82,7 @@ int gear_mesh_is_linear(const GearParameters *p)
     return 1;
 }
 
-/* ---- the static force map and the mesh outputs ------------------------------------------------- */
+/* ---- the static force map and the mesh outputs ----------------------------------------------- */
 /* S = pinv(G) (I - M u0 u0' / m_r) (static_force_map), pinv(G) = (G'G)^-1 G' */
 void gear_static_force_map(const double r[4], const double mass[3], const double u0[3], double m_r,
                            double S[2][3])

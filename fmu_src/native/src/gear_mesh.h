@@ -32,7 +32,7 @@ int gear_has_ste(const GearExcitation *m);
 /* length (cycles) of the shorter stiffness zone; 1 when the stiffness is constant */
 double gear_zone(const GearExcitation *m);
 
-/* 1 when every mesh parameter keeps the seed's linear constant mesh (GearTrain.is_linear_mesh) */
+/* 1 when every mesh parameter keeps the seed's linear constant mesh (GearTrain.mesh_features() empty) */
 int gear_mesh_is_linear(const GearParameters *p);
 
 /* S (2 x 3, 1/m): the static mesh forces F_static = S tau of torques tau, S = pinv(G) (I - M u0 u0' / m_r)

@@ -16,7 +16,7 @@
 #define STATE_MAGIC 0x31454752414547ULL   /* "GEARGE1" */
 #define STATE_VERSION 2
 
-/* ---- writing ----------------------------------------------------------------------------------- */
+/* ---- writing --------------------------------------------------------------------------------- */
 typedef struct {
     unsigned char *p;
     size_t pos, size;
@@ -89,7 +89,7 @@ int gear_state_encode(const GearSnapshot *s, int fmi_version, unsigned char **bl
     return 0;
 }
 
-/* ---- reading ----------------------------------------------------------------------------------- */
+/* ---- reading --------------------------------------------------------------------------------- */
 static void get(GearReader *r, void *x, size_t n)
 {
     if (r->bad || n > r->size - r->pos) {
@@ -189,7 +189,7 @@ void gear_snapshot_free(GearSnapshot *s)
     s->solver = NULL;
 }
 
-/* ---- the FMU state object ------------------------------------------------------------------------ */
+/* ---- the FMU state object -------------------------------------------------------------------- */
 void gear_state_free(GearState **state)
 {
     if (*state) {

@@ -66,7 +66,7 @@ void gear_mesh_outputs(const GearSystem *g, const double tau_now[3], double out[
     }
 }
 
-/* ---- the FMU state ----------------------------------------------------------------------------- */
+/* ---- the FMU state --------------------------------------------------------------------------- */
 size_t gear_system_state_size(const GearSystem *g)
 {
     return g->contact ? gear_contact_state_size(g->contact) : gear_linear_state_size(g->linear);
