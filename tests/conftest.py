@@ -1,12 +1,11 @@
-"""Fixtures for the FMU tests (tests/test_fmu*.py).
+"""Fixtures for the FMU tests (tests/test_fmu*.py, test_fmi_contract.py, test_cosim*.py).
 
 The FMUs are built once per test run with ``build_fmu.py --no-validate --no-cross`` (the validators have
-their own tests): the gear FMUs, the companion machine FMUs and the drive-gear-load system files
-(tests/test_cosim*.py). Under pytest-xdist all workers share one build (a file lock in the common
-temporary directory, keyed by the run id). Set FRACGEAR_FMU_DIR to a folder holding
-GearTransmission.fmu and GearTransmission_fmi3.fmu (and, for the co-simulation tests,
-DriveMotor.fmu, LoadMachine.fmu, DriveGearLoad.ssp, OspSystemStructure.xml: `make fmus` puts all
-of them into dist/) to test prebuilt files instead.
+their own tests): the gear FMUs (Python and native, FMI 2.0 and 3.0), the companion machine FMUs and
+the drive-gear-load system files (tests/test_cosim*.py). Under pytest-xdist all workers share one
+build (a file lock in the common temporary directory, keyed by the run id). Set FRACGEAR_FMU_DIR to
+a folder holding all of :data:`BUILT_FILES` (`make fmus` puts them into dist/) to test prebuilt
+files instead.
 """
 from __future__ import annotations
 
@@ -22,9 +21,14 @@ from fracgear.tooling.fmpy_driver import Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_FILES = {"fmi2": "GearTransmission.fmu", "fmi3": "GearTransmission_fmi3.fmu"}
+NATIVE_FILES = {"fmi2": "GearTransmissionNative.fmu", "fmi3": "GearTransmissionNative_fmi3.fmu"}
 MACHINE_FILES = {"drive": "DriveMotor.fmu", "load": "LoadMachine.fmu"}
 SYSTEM_FILES = {"ssp": "DriveGearLoad.ssp", "osp": "OspSystemStructure.xml"}
-BUILT_FILES = (*FMU_FILES.values(), *MACHINE_FILES.values(), *SYSTEM_FILES.values())
+BUILT_FILES = (*FMU_FILES.values(), *NATIVE_FILES.values(), *MACHINE_FILES.values(), *SYSTEM_FILES.values())
+# Every FMU the project ships, by a short key (the ids of the any_fmu fixture)
+ALL_FMUS = {"gear2": FMU_FILES["fmi2"], "gear3": FMU_FILES["fmi3"], "native2": NATIVE_FILES["fmi2"],
+            "native3": NATIVE_FILES["fmi3"], "drive": MACHINE_FILES["drive"], "load": MACHINE_FILES["load"]}
+ALL_FMUS_BY_FILE = {v: k for k, v in ALL_FMUS.items()}
 
 
 @contextlib.contextmanager
@@ -44,8 +48,8 @@ def exclusive(lock_path: Path):
 
 def _build(dest: Path) -> None:
     # --no-cross: the cross-compiled native binaries are built and checked by tests/test_native_cross.py
-    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(dest), "--no-validate", "--no-cross"],
-                          capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--dest", str(dest), "--no-validate",
+                           "--no-cross"], capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0 or not all((dest / f).exists() for f in BUILT_FILES):
         pytest.fail(f"build_fmu.py failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}", pytrace=False)
     (dest / ".complete").touch()
@@ -96,6 +100,8 @@ def _built_file(files: dict, key: str):
     return fixture
 
 
+native_fmu2 = _built_file(NATIVE_FILES, "fmi2")
+native_fmu3 = _built_file(NATIVE_FILES, "fmi3")
 drive_fmu = _built_file(MACHINE_FILES, "drive")
 load_fmu = _built_file(MACHINE_FILES, "load")
 ssp_file = _built_file(SYSTEM_FILES, "ssp")
@@ -110,8 +116,14 @@ def machine_fmu(request, fmu_dir) -> Path:
 
 @pytest.fixture(scope="session", params=["fmi2", "fmi3"])
 def fmu_path(request, fmu_dir) -> Path:
-    """Each FMU in turn."""
+    """Each Python gear FMU in turn."""
     return fmu_dir / FMU_FILES[request.param]
+
+
+@pytest.fixture(scope="session", params=list(ALL_FMUS))
+def any_fmu(request, fmu_dir) -> Path:
+    """Each of the six FMUs in turn (ids: the keys of ALL_FMUS; ALL_FMUS_BY_FILE[path.name] is the key)."""
+    return _built(fmu_dir, ALL_FMUS[request.param])
 
 
 def load_module(path: Path, name: str):
@@ -140,7 +152,8 @@ def libcosim_initial_values(ex, idx, variables, values: dict) -> None:
 
 @pytest.fixture
 def open_fmu():
-    """Factory: open_fmu(path, logging=True, name=...) -> fracgear.tooling.fmpy_driver.Instance; all closed at teardown."""
+    """Factory: open_fmu(path, logging=True, name=...) -> fracgear.tooling.fmpy_driver.Instance; all closed at
+    teardown."""
     opened: list[Instance] = []
 
     def factory(path, *, logging: bool = True, name: str = "gear") -> Instance:
@@ -150,7 +163,5 @@ def open_fmu():
 
     yield factory
     for inst in reversed(opened):
-        try:
+        with contextlib.suppress(Exception):    # an instance that already failed may refuse terminate
             inst.close()
-        except Exception:  # an instance that already failed may refuse terminate
-            pass

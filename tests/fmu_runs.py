@@ -1,4 +1,5 @@
-"""Runs of the built FMUs in a fresh process, for tests/test_fmu_state.py, test_fmu_instances.py, test_fmu_sim.py.
+"""Runs of the built FMUs in a fresh process, for tests/test_fmu_state.py, test_fmu_instances.py,
+test_fmu_vs_library.py and battery.py.
 
     python tests/fmu_runs.py separate '{"fmi2": "X.fmu", "fmi3": "Y.fmu"}'
     python tests/fmu_runs.py continue jobs.json
@@ -85,7 +86,8 @@ def continue_jobs(jobs: list) -> list:
 
 def bundled(path: str, t_end: float) -> dict:
     from fmpy import simulate_fmu
-    r = simulate_fmu(path, stop_time=t_end, output_interval=t_end / 8, start_values={"tau_in": 100.0, "tau_out": -542.4})
+    r = simulate_fmu(path, stop_time=t_end, output_interval=t_end / 8,
+                     start_values={"tau_in": 100.0, "tau_out": -542.4})
     return {"fracgear": sys.modules["fracgear"].__file__, "F_mesh_1": float(r["F_mesh_1"][-1])}
 
 

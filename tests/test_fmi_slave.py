@@ -1,5 +1,5 @@
 """The shared slave of fracgear.fmi run in-process (the slave classes without the pythonfmu C++
-bridge, which tests/test_fmu_*.py and test_reliability_battery.py cover), with hypothesis over
+bridge, which tests/test_fmi_contract.py and test_fmu_*.py cover), with hypothesis over
 random valid parameter sets and torque histories:
 
 - a run split by an FMU state save, serialisation and restore into a fresh instance equals the
@@ -100,8 +100,10 @@ def _invalid_values(p):
     bad = [math.nan, math.inf, -math.inf]
     if p.integer:
         return st.integers(-1000, 0)
-    lo = st.floats(-1e30, p.minimum, exclude_max=p.min_inclusive, allow_nan=False) if math.isfinite(p.minimum) else st.nothing()
-    hi = st.floats(p.maximum, 1e30, exclude_min=p.max_inclusive, allow_nan=False) if math.isfinite(p.maximum) else st.nothing()
+    lo = (st.floats(-1e30, p.minimum, exclude_max=p.min_inclusive, allow_nan=False) if math.isfinite(p.minimum)
+          else st.nothing())
+    hi = (st.floats(p.maximum, 1e30, exclude_min=p.max_inclusive, allow_nan=False) if math.isfinite(p.maximum)
+          else st.nothing())
     return st.one_of(st.sampled_from(bad), lo, hi)
 
 

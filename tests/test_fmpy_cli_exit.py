@@ -1,11 +1,14 @@
-"""The plain `fmpy simulate` command on both Python FMUs: exit status 0 and a complete result file.
+"""The plain `fmpy simulate` command on both Python gear FMUs driven by an input file: exit status 0,
+a complete result file holding the run the input asks for.
 
-pythonfmu's binary used to corrupt the heap at process exit (a use-after-free between its static
-shared_ptr destructor and its ELF destructor, fixed in fracgear.fmi.pythonfmu_compat): the command then
-died with "free(): corrupted unsorted chunks" (status 134) after writing the CSV, every time with
-the reference solver and now and then with the default one. Whether glibc noticed the corruption
-depends on the heap layout; ``glibc.malloc.tcache_count=50`` made it abort every time with either
-solver, so the runs are repeated under that tunable to make a regression show deterministically.
+pythonfmu's binary writes into freed memory at process exit (a use-after-free between its static
+shared_ptr destructor and its ELF destructor) unless the slaves release the interpreter guard first
+(fracgear.fmi.pythonfmu_compat); the command then dies with "free(): corrupted unsorted chunks"
+(status 134) after writing the CSV, every time with the reference solver and now and then with the
+default one. Whether glibc notices the corruption depends on the heap layout;
+``glibc.malloc.tcache_count=50`` makes it abort every time with either solver, so the default solver
+runs under that tunable (a regression shows deterministically) and the reference solver under both.
+A default run of every FMU through the command line is in tests/test_fmi_contract.py.
 """
 import os
 import subprocess
@@ -25,8 +28,10 @@ STOP, STEP = 0.01, 1e-5                                # the FMU's DefaultExperi
 ENVIRONMENTS = {"default malloc": {}, "tcache_count=50": {"GLIBC_TUNABLES": "glibc.malloc.tcache_count=50"}}
 
 
-@pytest.mark.parametrize("env", ENVIRONMENTS, ids=list(ENVIRONMENTS))
-@pytest.mark.parametrize("solver", [None, "reference"], ids=["default solver", "reference"])
+RUNS = [(None, "tcache_count=50"), ("reference", "default malloc"), ("reference", "tcache_count=50")]
+
+
+@pytest.mark.parametrize("solver, env", RUNS, ids=[f"{s or 'default solver'}-{e}" for s, e in RUNS])
 def test_plain_fmpy_simulate_exits_0_with_a_complete_csv(fmu_path, solver, env, tmp_path):
     out = tmp_path / "result.csv"
     cmd = [str(FMPY), "simulate", str(fmu_path), "--input-file", str(INPUT), "--output-file", str(out)]

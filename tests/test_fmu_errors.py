@@ -1,23 +1,23 @@
-"""Bad parameters, bad inputs and bad calls: error status and log messages, never a dead instance
-(the error contract of docs/fmu.md).
+"""Bad parameters, bad inputs and bad calls on the Python gear FMUs (FMI 2.0 and 3.0) through fmpy, in
+this process: the messages for every kind of parameter value, the cases particular to the gear
+(the modal solver's coupling, the quasi-static start, numerically unusable sets, huge torques, the
+reference solver's constant step, a type mismatch, logging off). What every FMU does with an invalid
+parameter, a non-finite input, a bad step size, a bad call, a state round trip and a reset (and the
+plain ``fmpy simulate`` command) is the contract suite, tests/test_fmi_contract.py.
 
 An invalid parameter set is logged with status Error when initialisation ends. Under FMI 2.0
 exitInitializationMode then fails (fmi2Fatal: pythonfmu 0.7.0's doStep can only return Discard,
 which importers take for the end of the simulation) and the message also goes to stderr; under
 FMI 3.0 every doStep fails with fmi3Error. Either way the instance stays usable (values readable,
-a valid FMU state can be restored). The plain ``fmpy simulate`` command exits non-zero and prints
-the message in both versions.
+a valid FMU state can be restored).
 """
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-DISCARD, ERROR, FATAL = 2, 3, 4
+OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 
 
 def failed_status(g, kind):
@@ -75,12 +75,52 @@ def test_warning_when_an_invalid_value_is_set(fmu2, open_fmu):
     assert not errors(g)
 
 
-def test_modal_solver_needs_proportional_coupling(fmu_path, open_fmu):
+@pytest.mark.parametrize("values", [{"c_alpha_1": 1e6}, {"alpha_2": 0.3}], ids=["c_alpha_1 differs", "alpha_2 differs"])
+def test_modal_solver_needs_proportional_coupling(fmu_path, open_fmu, values):
     g = open_fmu(fmu_path)
-    initialize_invalid(g, solver="modal", c_alpha_1=1e6)
-    assert "proportional" in errors(g)[-1] and "memory" in errors(g)[-1]
+    initialize_invalid(g, solver="modal", **values)
+    line = next(m for m in errors(g) if m.startswith("invalid parameters:"))
+    for word in ["solver = 'modal'", "proportional coupling", "alpha_1 == alpha_2", "c_alpha_1/c_1 == c_alpha_2/c_2",
+                 "got alpha_1 = 0.5", "solver = 'memory'"]:
+        assert word in line, (word, line)
+    (name, value), = values.items()
+    assert f"{name} = {value!r}" in line or f"{name}/c_1 = " in line
     with pytest.raises(FMICallException):
         g.step(1e-5)
+
+
+def test_quasi_static_start_with_non_finite_initial_torque(fmu_path, open_fmu):
+    g = open_fmu(fmu_path)
+    initialize_invalid(g, start_quasi_static=True, tau_in=math.nan)
+    line = next(m for m in errors(g) if m.startswith("invalid parameters:"))
+    assert "start_quasi_static" in line and "tau_in = nan" in line
+    with pytest.raises(FMICallException):
+        g.step(1e-5)
+
+
+@pytest.mark.parametrize("values", [{"J_1": 1e-300}, {"c_1": 1e300, "c_2": 1e300}, {"m_12": 1e150, "m_34": 1e150}],
+                         ids=["J_1 1e-300", "c 1e300", "m 1e150"])
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_numerically_unusable_parameter_set_is_rejected_cleanly(fmu_path, open_fmu, values):
+    """In range but beyond what float64 can simulate: rejected at initialisation or at the first
+    step (error state), never a non-finite output. (The FMU runs in this process, so numpy's
+    overflow warnings must stay warnings here, as they are in any importer.)"""
+    g = open_fmu(fmu_path)
+    try:
+        g.initialize(**values)
+        refused_at_start = False
+    except FMICallException as e:              # FMI 2.0: exitInitializationMode fails (Fatal)
+        assert not g.fmi3 and e.status == FATAL
+        refused_at_start, g.time = True, 0.0
+    with pytest.raises(FMICallException) as e:
+        g.step(1e-5)
+    assert e.value.status == failed_status(g, "error")
+    line = errors(g)[0]
+    if "numerically unusable" in line:         # at initialisation: the invalid-parameter path
+        assert line.startswith("invalid parameters:") and refused_at_start != g.fmi3, line
+    else:                                      # at the first step: the error state
+        assert "numerically usable range" in line and not refused_at_start, line
+    assert np.all(np.isfinite(g.outputs()))
 
 
 def test_logging_off(fmu_path, open_fmu):
@@ -97,33 +137,50 @@ def test_logging_off(fmu_path, open_fmu):
         assert g.messages == []
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_non_finite_input_fails_the_step_and_keeps_the_state(fmu_path, open_fmu, bad):
+@pytest.mark.parametrize("name, values", [
+    ("tau_in", [1e12, 1e30, 1e100, 1e200, 1e300, 1.7976931348623157e308, -1e300, 1e300]),
+    ("tau_out", [1e250] * 6),
+], ids=["tau_in huge", "tau_out huge repeated"])
+def test_huge_torques_run_finite_or_are_rejected(fmu_path, open_fmu, name, values):
+    """Each step with a huge finite torque either runs with finite outputs or is refused (Discard,
+    state unchanged), never inf/nan; rolled back to a state saved before, the run is exact."""
     g, twin = open_fmu(fmu_path, name="g"), open_fmu(fmu_path, name="twin")
     for x in (g, twin):
         x.initialize(tau_in=100.0, tau_out=-258.4)
         x.run([1e-5] * 5)
-    before = g.outputs()
-    g.set(tau_mid=bad)
+    saved, t_saved, before, statuses = g.state(), g.time, g.outputs(), []
+    for value in values:
+        g.set(**{name: value})
+        try:
+            g.step(1e-5)
+            statuses.append(OK)
+        except FMICallException as e:
+            statuses.append(e.status)
+            assert np.array_equal(g.outputs(), before)                   # refused: nothing changed
+            assert "rejected, state unchanged" in errors(g)[-1]
+        before = g.outputs()
+        assert np.all(np.isfinite(before)), (value, before)
+    assert set(statuses) <= {OK, DISCARD}, statuses
+    if name == "tau_in":                  # moderate ones run, overflowing ones are refused
+        assert statuses[:3] == [OK, OK, OK] and DISCARD in statuses[3:], statuses
+    g.restore(saved, time=t_saved)
+    g.set(tau_in=100.0, tau_out=-258.4)
+    assert np.array_equal(g.run([1e-5] * 3), twin.run([1e-5] * 3))
+
+
+def test_integer_variable_set_as_real_puts_the_instance_in_the_error_state(fmu_path, open_fmu):
+    g = open_fmu(fmu_path)
+    g.initialize(tau_in=100.0)
+    g.step(1e-5)
+    state, t, before = g.state(), g.time, g.outputs()
+    (g.fmu.setFloat64 if g.fmi3 else g.fmu.setReal)([g.vr["z_1"]], [50.0])
+    assert "is not a settable real variable" in errors(g)[-1] and "error state" in errors(g)[-1]
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    # the step did not happen: g.time was not advanced (the FMU checks the communication point)
-    assert e.value.status == failed_status(g, "discard")
-    assert "tau_mid" in errors(g)[-1] or "finite" in errors(g)[-1]
-    assert np.array_equal(g.outputs(), before)
-    g.set(tau_mid=0.0)
-    assert np.array_equal(g.step(1e-5), twin.step(1e-5))      # nothing was corrupted
-
-
-@pytest.mark.parametrize("h", [0.0, -1e-5, math.nan])
-def test_bad_step_size_fails_the_step(fmu2, open_fmu, h):
-    g = open_fmu(fmu2)
-    g.initialize(tau_in=100.0)
-    before = g.step(1e-5)
-    with pytest.raises(FMICallException) as e:
-        g.fmu.doStep(g.time, h)
-    assert e.value.status == DISCARD and "step size" in errors(g)[-1]
-    assert np.array_equal(g.outputs(), before)
+    assert e.value.status == failed_status(g, "error") and np.array_equal(g.outputs(), before)
+    assert g.get("z_1") == 51                         # the value was not set
+    g.restore(state, time=t)
+    g.step(1e-5)
 
 
 def test_reference_solver_rejects_a_changed_step_size(fmu3, open_fmu):
@@ -162,31 +219,6 @@ def test_percent_signs_in_messages_survive(fmu2, open_fmu):
     assert "'100%d'" in errors(g)[-1]
 
 
-PLAIN_FMPY_CASES = [          # (start values, words the printed message must contain)
-    (["alpha_1", "1.5"], ["alpha_1 = 1.5", "valid range [0, 1]"]),
-    (["J_1", "-1"], ["J_1 = -1.0", "valid range (0, inf) kg.m2"]),
-    (["solver", "foo"], ["solver = 'foo'", "memory, modal, reference"]),
-    (["tolerance", "0"], ["tolerance = 0.0", "valid range [1e-12, 0.01]"]),
-    (["alpha_1", "nan"], ["alpha_1 = nan", "valid range [0, 1]"]),
-    (["solver", "modal", "c_alpha_1", "1e6"], ["solver = 'modal' needs proportional coupling", "c_alpha_1/c_1"]),
-]
-
-
-@pytest.mark.parametrize("start, words", PLAIN_FMPY_CASES, ids=lambda x: "-".join(x) if isinstance(x[0], str) else "")
-def test_plain_fmpy_simulate_with_an_invalid_parameter(fmu_path, tmp_path, start, words):
-    """What a user gets from the plain command line: a non-zero exit and the message naming the
-    parameter, the value and the valid range (FMI 2.0 on stderr, FMI 3.0 through fmpy's logger)."""
-    fmpy = str(Path(sys.executable).with_name("fmpy"))
-    proc = subprocess.run([fmpy, "simulate", str(fmu_path), "--start-values", *start,
-                           "--output-file", str(tmp_path / "out.csv")], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 1, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
-    lines = [x for x in (proc.stdout + proc.stderr).splitlines() if "invalid parameters:" in x]
-    assert lines and all(w in lines[0] for w in words), proc.stdout[-2000:] + proc.stderr[-2000:]
-    failing = "fmi3DoStep failed with status 3" if "fmi3" in fmu_path.name else "fmi2ExitInitializationMode failed"
-    assert failing in proc.stderr
-    assert not (tmp_path / "out.csv").exists()       # no result that looks like a simulation
-
-
 # --- the error state and a failure through fmpy's high-level API ------------------------------
 def test_error_state_with_logging_off(fmu_path, open_fmu):
     """With logging off nothing may get lost: the failure still shows in the doStep status."""
@@ -201,67 +233,3 @@ def test_error_state_with_logging_off(fmu_path, open_fmu):
     g.restore(state, time=t)                        # the way out: restore a valid state
     g.step(1e-5)
     assert g.get("c_1") == 3.45e9
-
-
-def test_fmpy_simulate_fmu_with_an_invalid_parameter(fmu2, fmu3):
-    """What fmpy's high-level simulate_fmu makes of a failure (docs/reliability.md): an invalid
-    parameter raises in both versions (FMI 2.0 from exitInitializationMode, FMI 3.0 from doStep);
-    a failed step ends an FMI 2.0 result there (pythonfmu's Discard reads as "terminated"), FMI
-    3.0 raises."""
-    from fmpy import simulate_fmu
-    for path, call in ((fmu3, "fmi3DoStep"), (fmu2, "fmi2ExitInitializationMode")):
-        with pytest.raises(FMICallException, match=call):
-            simulate_fmu(str(path), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": -1.0})
-    ok = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, start_values={"J_1": 0.002})
-    assert abs(float(ok["time"][-1]) - 1e-4) < 1e-12
-    # a NaN torque from t = 50 µs: FMI 2.0 ends the result there, FMI 3.0 raises
-    inp = np.array([(0.0, 100.0, -258.4), (5e-5, 100.0, -258.4), (5e-5, math.nan, -258.4), (1e-4, math.nan, -258.4)],
-                   dtype=[("time", float), ("tau_in", float), ("tau_out", float)])
-    r = simulate_fmu(str(fmu2), stop_time=1e-4, output_interval=1e-5, input=inp)
-    assert abs(float(r["time"][-1]) - 5e-5) < 1e-12 and np.all(np.isfinite(r["omega_in"]))
-    with pytest.raises(FMICallException):
-        simulate_fmu(str(fmu3), stop_time=1e-4, output_interval=1e-5, input=inp)
-
-
-# --- the error contract of docs/fmu.md over every Python FMU ----------------------------------------
-CONTRACT = {   # FMU fixture -> (an invalid value, a fixed parameter and another value, an input and a good value)
-    "fmu2": ({"J_1": -1.0}, ("c_1", 1e9), ("tau_in", 100.0)),
-    "fmu3": ({"J_1": -1.0}, ("c_1", 1e9), ("tau_in", 100.0)),
-    "drive_fmu": ({"s_breakdown": 2.0}, ("K_p", 3.0), ("omega", 100.0)),
-    "load_fmu": ({"T_mean": -1.0}, ("T_mean", 10.0), ("omega", 20.0)),
-}
-
-
-@pytest.mark.parametrize("which", sorted(CONTRACT))
-def test_error_contract_of_every_fmu(which, request, open_fmu):
-    """One contract for the gear (FMI 2.0 and 3.0) and both machines: an invalid parameter set,
-    a non-finite input, a fixed parameter changed after initialisation."""
-    path = request.getfixturevalue(which)
-    bad, (fixed, other), (name, good) = CONTRACT[which]
-    g = open_fmu(path, name="invalid")
-    initialize_invalid(g, **bad)
-    (key, value), = bad.items()
-    assert any(m.startswith(f"invalid parameters: {key} = {value!r} is out of range; valid range")
-               for m in errors(g)), g.messages
-    with pytest.raises(FMICallException) as e:
-        g.step(1e-5)
-    assert e.value.status == failed_status(g, "error") and errors(g)[-1].startswith("cannot step: invalid parameters")
-    assert g.get(key) == value                               # alive, the value reads back
-
-    g = open_fmu(path, name="inputs")
-    g.initialize(**{name: good})
-    g.step(1e-5)
-    state, t, before = g.state(), g.time, g.outputs()
-    g.set(**{name: math.nan})
-    with pytest.raises(FMICallException) as e:
-        g.step(1e-5)
-    assert e.value.status == DISCARD and "rejected, state unchanged" in errors(g)[-1]
-    g.set(**{name: good})
-    g.set(**{fixed: other})                                  # the error state ...
-    assert "is a fixed parameter" in errors(g)[-1]
-    with pytest.raises(FMICallException) as e:
-        g.step(1e-5)
-    assert e.value.status == failed_status(g, "error")
-    g.restore(state, time=t)                                 # ... until a valid state is restored
-    assert np.array_equal(g.outputs(), before)
-    g.step(1e-5)

@@ -86,6 +86,7 @@ def test_libcosim_instances_match_separate_fmpy_runs(fmu2, open_fmu):
         alone = np.array([g.step(1e-5)[:len(OUTPUTS)] for _ in range(steps)])   # the Real outputs observed
         # libcosim's step sizes (differences of nanosecond time points in seconds) differ from
         # 1e-5 in the last bit now and then: the modal solver evaluates at the exact times, the
-        # memory solver corrects its propagator to first order in the difference (steppers.py)
+        # memory solver corrects its propagator to first order in the difference (solvers/memory.py)
         scale = np.abs(alone).max(axis=0)
-        assert np.all(np.abs(together[i] - alone) <= 1e-12 * scale), (i, np.abs(together[i] - alone).max(axis=0) / scale)
+        diff = np.abs(together[i] - alone)
+        assert np.all(diff <= 1e-12 * scale), (i, diff.max(axis=0), scale)

@@ -1,5 +1,6 @@
 """The companion machine FMUs (DriveMotor.fmu, LoadMachine.fmu): modelDescription contract, validators,
-FMU = library, feed-through, state rollback and serialisation, error handling."""
+FMU = library, feed-through, state rollback and serialisation. Their error contract (invalid
+parameters, inputs, calls) is in tests/test_fmi_contract.py with the gear FMUs'."""
 import math
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from fracgear.model.machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricD
 from fracgear.parameters import Switch
 
 ROOT = Path(__file__).resolve().parents[1]
-DISCARD, FATAL = 2, 4
+DISCARD = 2
 
 
 def _md(path):
@@ -69,8 +70,8 @@ def test_model_description_contract(machine_fmu):
     with zipfile.ZipFile(machine_fmu) as z:
         names = set(z.namelist())
         assert z.read("resources/slavemodule.txt").decode().strip() == name
-    assert {f"resources/{name}.py", "resources/fracgear/machines.py", "resources/fracgear/fmi/slave.py",
-            "resources/fracgear/fmi/models.py"} <= names
+    assert {f"resources/{name}.py", "resources/fracgear/model/machines.py", "resources/fracgear/fmi/slave.py",
+            "resources/fracgear/fmi/machines.py"} <= names
 
 
 def test_drive_fmu_equals_library(drive_fmu, open_fmu):
@@ -95,7 +96,7 @@ def test_load_fmu_equals_library_with_feedthrough(load_fmu, open_fmu):
     ld = LoadTorque(T_fluct=80.0, t_fluct_start=0.5)
     assert g.get("tau") == ld.torque(0.5, 10.0)
     t, w = 0.5, 10.0
-    for k in range(200):
+    for _ in range(200):
         g.step(2.5e-4)
         t += 2.5e-4
         assert g.get("tau") == pytest.approx(ld.torque(t, w), rel=1e-13, abs=1e-12)
@@ -132,37 +133,21 @@ def test_rollback_and_serialisation_bit_for_bit(machine_fmu, open_fmu):
         assert not [x for x in m.messages if x[0] > 1], m.messages
 
 
-def test_invalid_parameter_fails_initialisation_but_the_instance_lives(drive_fmu, open_fmu):
-    """The error contract of docs/fmu.md (FMI 2.0): exitInitializationMode fails, steps fail, values stay readable."""
-    g = open_fmu(drive_fmu)
-    g.set(s_breakdown=2.0)
-    assert g.messages[-1][0] == 1 and "s_breakdown = 2.0 is out of range" in g.messages[-1][1]
-    with pytest.raises(FMICallException) as e:
-        g.initialize()
-    assert e.value.status == FATAL
-    errors = [m for s, m in g.messages if s >= 2 and "invalid parameters" in m]
-    assert errors and "s_breakdown" in errors[-1]
-    with pytest.raises(FMICallException) as e:
-        g.step(1e-5)
-    assert e.value.status == DISCARD
-    assert g.get("T_max") == 250.0
-
-
-def test_bad_input_and_late_parameter(load_fmu, open_fmu):
+def test_non_finite_input_shows_in_the_feedthrough_output(load_fmu, open_fmu):
+    """The load's torque follows its speed input at once (feed-through): a non-finite speed gives a
+    non-finite torque to read, the step with it is refused (tests/test_fmi_contract.py), and the
+    corrected input steps on from the old state; a fixed parameter set later keeps its value."""
     g = open_fmu(load_fmu)
     g.initialize(omega=20.0, fluctuation=1)
     g.step(1e-4)
     with pytest.raises(FMICallException) as e:
         g.step(1e-4, omega=math.inf)
-    assert e.value.status == DISCARD and "omega" in g.messages[-1][1] and "state unchanged" in g.messages[-1][1]
+    assert e.value.status == DISCARD
     assert not math.isfinite(g.get("tau"))     # the output of a non-finite input
     again = g.step(1e-4, omega=20.0)           # corrected input: the step succeeds from the old state
     assert again[0] == pytest.approx(LoadTorque(fluctuation=1).torque(2e-4, 20.0), rel=1e-13)
-    g.set(T_mean=10.0)                         # fixed parameter after initialisation: the error state
+    g.set(T_mean=10.0)                         # fixed parameter after initialisation: refused
     assert "cannot be changed after initialisation" in g.messages[-1][1] and g.get("T_mean") == 300.0
-    with pytest.raises(FMICallException) as e:
-        g.step(1e-4)
-    assert e.value.status == DISCARD and "error state" in g.messages[-1][1]
 
 
 def test_docs_list_every_machine_variable():

@@ -1,5 +1,7 @@
-"""FMU state: rollback with get/set (also to any of many saved states), serialisation into a fresh
-instance and into a fresh process, all solvers, bit for bit."""
+"""FMU state of the Python gear FMUs: rollback with get/set (also to any of many saved states),
+serialisation into a fresh instance and into a fresh process, all solvers, bit for bit; states that
+do not fit (garbage, truncated, of the other FMU, of other parameters) are refused without harm.
+The state round trip of every FMU (native and machines too) is in tests/test_fmi_contract.py."""
 import json
 import math
 
@@ -102,6 +104,50 @@ def test_corrupt_serialised_state_is_rejected_without_harm(fmu_path, open_fmu):
         g.step(1e-5)
     g.restore(good)
     assert np.array_equal(g.step(1e-5), after)   # alive, and continues from the restored state
+
+
+@pytest.mark.parametrize("bad, words", [
+    ("truncated", ["setFMUstate failed"]),
+    ("foreign", ["setFMUstate failed", "belongs to 'GearTransmission' (FMI"]),
+    ("tampered", ["setFMUstate failed", "different solver or different parameters"]),
+])
+def test_a_state_that_does_not_fit_is_refused(fmu_path, fmu2, fmu3, open_fmu, bad, words):
+    """Half a state, a state of the other FMI version's FMU, a state whose values belong to another
+    parameter set: refused with a message (error state, outputs kept) until a valid state is
+    restored (then the run is exact); a reset gives a fresh instance again."""
+    g, twin = open_fmu(fmu_path, name="g"), open_fmu(fmu_path, name="twin")
+    for x in (g, twin):
+        x.initialize(tau_in=100.0, tau_out=-258.4)
+        x.run([1e-5] * 3)
+    saved, t_saved, before = g.state(), g.time, g.outputs()
+    data = g.serialize(saved)
+    if bad == "truncated":
+        data = data[:len(data) // 2]
+    elif bad == "foreign":
+        other = open_fmu(fmu3 if fmu_path == fmu2 else fmu2, name="other")
+        other.initialize(tau_in=100.0, tau_out=-258.4)
+        other.step(1e-5)
+        data = other.serialize(other.state())
+    else:
+        st = state_from_bytes(data)
+        st["values"]["J_1"] = 0.003
+        data = state_to_bytes(st)
+    g.restore(g.deserialize(data))
+    line = next(m for s, m in g.messages if s >= 3 and "error state" in m)
+    assert all(w in line for w in words), line
+    for _ in range(2):
+        with pytest.raises(FMICallException) as e:
+            g.step(1e-5)
+        assert e.value.status == (3 if g.fmi3 else 2)
+    assert np.array_equal(g.outputs(), before)
+    g.restore(saved, time=t_saved)
+    assert np.array_equal(g.run([1e-5] * 3), twin.run([1e-5] * 3))
+    g.fmu.reset()
+    fresh = open_fmu(fmu_path, name="fresh")
+    g.time = 0.0
+    for x in (g, fresh):
+        x.initialize(tau_in=50.0)
+    assert np.array_equal(g.run([1e-5] * 3), fresh.run([1e-5] * 3))
 
 
 def test_state_serialisation_is_exact():

@@ -1,0 +1,638 @@
+"""The FMI error contract of docs/fmu.md, one suite over all six FMUs: the gear FMU in Python (FMI 2.0,
+pythonfmu 0.7.0; FMI 3.0, pythonfmu3) and native C (FMI 2.0 and 3.0), DriveMotor and LoadMachine.
+
+Every case runs the same calls on every FMU, in three ways:
+
+- ``api``: in this process through fmpy's low-level API (fracgear.tooling.fmpy_driver.Instance), the
+  status of each FMI call taken from fmpy's call logger (so Warning is told from OK);
+- ``host``: tests/fmi_host.c, a generic C importer compiled here, in a process of its own (for the
+  Python FMUs with the interpreter's libpython loaded first, as any C tool would have to);
+- ``cli``: the plain ``fmpy simulate`` command (exit status, message, size of the output, rows of
+  the result), for the cases a command line can express.
+
+The expected outcome of every case for every FMU is in ONE table, :data:`EXPECTED`, below: where the
+FMUs differ today it says so there (and docs/fmu.md, "Error contract", states the same table).
+"""
+from __future__ import annotations
+
+import math
+import os
+import site
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ALL_FMUS, ALL_FMUS_BY_FILE
+
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+HANG = "hang"            # fmpy simulate does not end (killed at the timeout)
+HERE = Path(__file__).resolve().parent
+FMPY = Path(sys.executable).with_name("fmpy")          # the `fmpy` command of this environment
+H = 1e-5
+
+# =================================================================================================
+# What each FMU does: ONE table. A change that unifies the behaviour edits this table (and the table
+# of docs/fmu.md, "Error contract", which states it for users).
+# =================================================================================================
+@dataclass(frozen=True)
+class Expect:
+    """The measured outcome of each case for one FMU (FMI statuses OK 0, WARNING 1, DISCARD 2, ERROR 3, FATAL 4)."""
+    warns_at_set: bool       # an out-of-range value set in initialisation mode is logged as a Warning at once
+    invalid_parameter: tuple  # (exitInitializationMode, first doStep, second doStep) with an out-of-range parameter
+    terminates: bool         # a refused doStep also asks to end the simulation (fmi2Terminated / terminateSimulation)
+    invalid_input: int       # doStep with a NaN / +inf / -inf input (state unchanged: the next good step is exact)
+    step_size: tuple         # doStep with h = 0, h < 0, h = NaN, and from a time the FMU is not at
+    set_output: tuple        # (setReal of an output, the next doStep)
+    unknown_vr: tuple        # (setReal of value reference 9999, the next doStep)
+    fixed_parameter: tuple   # (setReal of a fixed parameter after initialisation, the next doStep)
+    cli_parameter: int       # exit status of `fmpy simulate --start-values <parameter> <out of range>`
+    cli_input: int | str     # exit status of `fmpy simulate --start-values <input> nan`, or HANG
+
+
+# A Discard of pythonfmu 0.7.0 (FMI 2.0) always comes with fmi2Terminated = true: fmpy then ends the
+# result where it is and exits 0. Its exitInitializationMode can report a failure only as Fatal.
+PYTHONFMU2 = Expect(warns_at_set=True, invalid_parameter=(FATAL, DISCARD, DISCARD), terminates=True,
+                    invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(OK, DISCARD),
+                    unknown_vr=(OK, DISCARD), fixed_parameter=(OK, DISCARD), cli_parameter=1, cli_input=0)
+# The native FMUs refuse a bad call with Error and go on; a Discard keeps fmi2Terminated false, and
+# fmpy's FMI 2.0 loop then repeats the refused step for ever.
+NATIVE = Expect(warns_at_set=False, invalid_parameter=(ERROR, ERROR, ERROR), terminates=False,
+                invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(ERROR, OK),
+                unknown_vr=(ERROR, OK), fixed_parameter=(ERROR, OK), cli_parameter=1, cli_input=HANG)
+EXPECTED = {
+    "gear2": PYTHONFMU2,
+    # pythonfmu3 reports the invalid set at the first doStep (Error) and the error state as Error
+    "gear3": Expect(warns_at_set=True, invalid_parameter=(OK, ERROR, ERROR), terminates=False,
+                    invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(OK, ERROR),
+                    unknown_vr=(OK, ERROR), fixed_parameter=(OK, ERROR), cli_parameter=1, cli_input=1),
+    "native2": NATIVE,
+    "native3": replace(NATIVE, cli_input=1),
+    "drive": PYTHONFMU2,
+    "load": PYTHONFMU2,
+}
+HANGS = {"native2": "fmpy's FMI 2.0 loop repeats a step the FMU discards without asking to terminate "
+                    "(fmi2Terminated false): `fmpy simulate` never ends"}
+
+
+@dataclass(frozen=True)
+class Model:
+    """What the cases need to know of a model: a parameter with an invalid value and its range text,
+    an input with a good value, an output, a fixed parameter with another valid value."""
+    bad: tuple[str, float, str]
+    input: tuple[str, float]
+    output: str
+    fixed: tuple[str, float]
+    others: dict = field(default_factory=dict)    # further inputs of a run
+
+
+GEAR = Model(("alpha_1", 1.5, "valid range [0, 1]"), ("tau_in", 100.0), "F_mesh_1", ("c_1", 1e9), {"tau_out": -258.4})
+MODELS = {"gear2": GEAR, "gear3": GEAR, "native2": GEAR, "native3": GEAR,
+          "drive": Model(("s_breakdown", 2.0, "valid range (0, 1]"), ("omega", 100.0), "tau", ("K_p", 3.0)),
+          "load": Model(("T_mean", -1.0, "valid range [0, inf) N.m"), ("omega", 20.0), "tau", ("T_mean", 10.0))}
+assert set(MODELS) == set(EXPECTED) == set(ALL_FMUS) and set(HANGS) <= set(EXPECTED)
+
+
+# =================================================================================================
+# A case is a list of calls (Op) on one instance after the other; an engine runs them on an FMU and
+# returns one Done per call. Where a case checks that nothing was corrupted it ends with a reference
+# run (a fresh instance given the same good calls), whose outputs must be equal bit for bit.
+# =================================================================================================
+@dataclass(frozen=True)
+class Op:
+    kind: str                 # instantiate enter exit set set_vr get outputs step step_back getstate setstate
+    args: tuple = ()          # freestate serialize deserialize reset terminate free
+    tag: str | None = None    # the calls a case looks at
+
+
+@dataclass
+class Done:
+    op: Op
+    status: int
+    values: list = field(default_factory=list)
+    messages: list = field(default_factory=list)     # (status, text) logged during the call
+    terminated: bool = False                          # doStep: the FMU asks to end the simulation
+
+
+def _op(kind, *args, tag=None):
+    return Op(kind, args, tag)
+
+
+def initialised(m: Model, tag="init") -> list[Op]:
+    """Instantiate (logging on) and initialise with the model's good input values."""
+    values = {m.input[0]: m.input[1], **m.others}
+    return [_op("instantiate"), _op("enter"), *[_op("set", k, v) for k, v in values.items()], _op("exit", tag=tag)]
+
+
+def steps(n, tag):
+    return [_op("step", H, tag=f"{tag}{k}") for k in range(n)]
+
+
+def reference(m: Model, n: int) -> list[Op]:
+    """A fresh instance, n good steps: the outputs tagged "reference"."""
+    return [*initialised(m, tag="ref_init"), *steps(n, "ref"), _op("outputs", tag="reference"), _op("terminate"),
+            _op("free")]
+
+
+def case_default(m):
+    return [*initialised(m), *steps(10, "step"), _op("outputs", tag="out"), _op("terminate", tag="terminate"),
+            _op("free")]
+
+
+def case_invalid_parameter(m):
+    name, value, _ = m.bad
+    return [_op("instantiate"), _op("enter"), _op("set", name, value, tag="set"), _op("exit", tag="init"),
+            _op("step", H, tag="step0"), _op("step", H, tag="step1"), _op("get", name, tag="readback"),
+            _op("outputs", tag="out"), _op("terminate", tag="terminate"), _op("free")]
+
+
+def case_invalid_input(m, bad):
+    name, good = m.input
+    return [*initialised(m), *steps(3, "good"), _op("set", name, bad, tag="set"), _op("step", H, tag="bad"),
+            _op("set", name, good), _op("step", H, tag="recover"), _op("outputs", tag="out"), _op("terminate"),
+            _op("free"), *reference(m, 4)]
+
+
+def case_step_size(m):
+    return [*initialised(m), *steps(3, "good"), _op("outputs", tag="before"), _op("step", 0.0, tag="zero"),
+            _op("step", -H, tag="negative"), _op("step", math.nan, tag="nan"), _op("step_back", H, tag="wrong_time"),
+            _op("outputs", tag="after"), _op("step", H, tag="recover"), _op("outputs", tag="out"), _op("terminate"),
+            _op("free"), *reference(m, 4)]
+
+
+def _error_state(m, bad: Op):
+    """A bad call after three steps, a step, then the way out: restore the state saved before it."""
+    return [*initialised(m), *steps(3, "good"), _op("getstate"), bad, _op("step", H, tag="step"),
+            _op("setstate", tag="restore"), _op("step", H, tag="recover"), _op("outputs", tag="out"),
+            _op("terminate"), _op("free"), *reference(m, 4)]
+
+
+def case_set_output(m):
+    return _error_state(m, _op("set", m.output, 1.0, tag="set"))
+
+
+def case_unknown_vr(m):
+    return _error_state(m, _op("set_vr", 9999, 1.0, tag="set"))
+
+
+def case_fixed_parameter(m):
+    return _error_state(m, _op("set", *m.fixed, tag="set"))
+
+
+def case_state(m):
+    """Get, set, serialise and deserialise (into a fresh instance with default start values): the
+    continued run repeats bit for bit."""
+    return [*initialised(m), *steps(3, "a"), _op("getstate", tag="get"), *steps(4, "b"), _op("outputs", tag="first"),
+            _op("setstate", tag="set"), *steps(4, "c"), _op("outputs", tag="again"),
+            _op("serialize", tag="serialize"), _op("freestate", tag="freestate"), _op("terminate"), _op("free"),
+            _op("instantiate"), _op("enter"), _op("exit"), _op("deserialize", tag="deserialize"),
+            _op("setstate", tag="set_fresh"), *steps(4, "d"), _op("outputs", tag="fresh"), _op("terminate"),
+            _op("free")]
+
+
+def case_reset(m):
+    again = initialised(m, tag="init_again")[1:]
+    return [*initialised(m), *steps(5, "a"), _op("outputs", tag="first"), _op("reset", tag="reset"), *again,
+            *steps(5, "b"), _op("outputs", tag="again"), _op("terminate"), _op("free")]
+
+
+CASES = {"default": case_default, "invalid_parameter": case_invalid_parameter,
+         "nan_input": lambda m: case_invalid_input(m, math.nan), "inf_input": lambda m: case_invalid_input(m, math.inf),
+         "-inf_input": lambda m: case_invalid_input(m, -math.inf), "step_size": case_step_size,
+         "set_output": case_set_output, "unknown_vr": case_unknown_vr, "fixed_parameter": case_fixed_parameter,
+         "state": case_state, "reset": case_reset}
+
+
+# =================================================================================================
+# the engines
+# =================================================================================================
+STATUS_NAMES = {"OK": OK, "WARNING": WARNING, "DISCARD": DISCARD, "ERROR": ERROR, "FATAL": FATAL, "PENDING": 5}
+
+
+class ApiEngine:
+    """The calls through fmpy in this process; the status of every FMI call from fmpy's call logger
+    (fmpy raises for Discard and worse and says nothing of a Warning)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def run(self, ops: list[Op]) -> list[Done]:
+        from fmpy.fmi1 import FMICallException
+        from fmpy.fmi2 import fmi2Terminated
+
+        from fracgear.tooling.fmpy_driver import Instance
+        g, out, calls = None, [], []
+        t = state_t = blob_t = 0.0               # the communication point; that of the state, of the bytes
+        state, blob = None, b""
+        try:
+            for op in ops:
+                calls.clear()
+                n_messages = len(g.messages) if g else 0
+                done = Done(op, OK)
+                try:
+                    if op.kind == "instantiate":
+                        g, t, n_messages = Instance(self.path, logging=True, name="contract"), 0.0, 0
+                        g.fmu.fmiCallLogger = calls.append
+                    elif op.kind == "enter":
+                        if g.fmi3:
+                            g.fmu.enterInitializationMode(startTime=0.0)
+                        else:
+                            g.fmu.setupExperiment(startTime=0.0)
+                            g.fmu.enterInitializationMode()
+                    elif op.kind == "exit":
+                        g.fmu.exitInitializationMode()
+                    elif op.kind == "set":
+                        g.set(**{op.args[0]: op.args[1]})
+                    elif op.kind == "set_vr":
+                        (g.fmu.setFloat64 if g.fmi3 else g.fmu.setReal)([op.args[0]], [op.args[1]])
+                    elif op.kind == "get":
+                        done.values = [g.get(op.args[0])]
+                    elif op.kind == "outputs":
+                        done.values = list((g.fmu.getFloat64 if g.fmi3 else g.fmu.getReal)(real_outputs(g.md)))
+                    elif op.kind in ("step", "step_back"):
+                        h = op.args[0]
+                        at = t - h if op.kind == "step_back" else t
+                        try:
+                            r = g.fmu.doStep(at, h)
+                            done.terminated = bool(g.fmi3 and r[1])
+                            if op.kind == "step":
+                                t += h
+                        except FMICallException as e:
+                            done.status = int(e.status)
+                            if not g.fmi3 and e.status == DISCARD:       # what an FMI 2.0 importer asks next
+                                done.terminated = bool(g.fmu.getBooleanStatus(fmi2Terminated))
+                                del calls[1:]
+                    elif op.kind == "getstate":
+                        state, state_t = g.fmu.getFMUState(), t
+                    elif op.kind == "setstate":
+                        g.fmu.setFMUState(state)
+                        t = state_t
+                    elif op.kind == "freestate":
+                        g.fmu.freeFMUState(state)
+                        state = None
+                    elif op.kind == "serialize":
+                        blob, blob_t = g.fmu.serializeFMUState(state), state_t
+                        done.values = [len(blob)]
+                    elif op.kind == "deserialize":
+                        state, state_t = g.deserialize(blob), blob_t
+                    elif op.kind == "reset":
+                        g.fmu.reset()
+                        t = 0.0
+                    elif op.kind == "terminate":
+                        g.fmu.terminate()
+                    elif op.kind == "free":
+                        g._open = False
+                        g.fmu.freeInstance()
+                    else:
+                        raise ValueError(op.kind)
+                except FMICallException as e:
+                    done.status = int(e.status)
+                statuses = [STATUS_NAMES[c.rsplit("-> ", 1)[1]] for c in calls if "-> " in c]
+                done.status = max([done.status, *statuses])
+                done.messages = list(g.messages[n_messages:]) if g else []
+                out.append(done)
+        finally:
+            if g is not None and g._open:
+                g._open = False
+                g.fmu.freeInstance()
+        return out
+
+
+def real_outputs(md) -> list[int]:
+    return [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type in ("Real", "Float64")]
+
+
+HOST_TYPES = {"Real": "real", "Float64": "real", "Integer": "int", "Int32": "int", "Boolean": "bool",
+              "String": "string"}
+
+
+class HostEngine:
+    """The calls through tests/fmi_host.c in a process of its own (empty environment but for what the
+    binary needs)."""
+
+    def __init__(self, exe: Path, path: Path, unpacked: Path):
+        from fmpy import read_model_description
+        self.exe, self.path, self.dir = exe, path, unpacked
+        self.md = md = read_model_description(str(unpacked))
+        self.version = md.fmiVersion[0]
+        self.variables = {v.name: v for v in md.modelVariables}
+        ident = md.coSimulation.modelIdentifier
+        folder = "linux64" if self.version == "2" else "x86_64-linux"
+        self.binary = unpacked / "binaries" / folder / f"{ident}.so"
+        self.env = {"FMI_HOST_TOKEN": md.guid if self.version == "2" else md.instantiationToken}
+        self.preload = []
+        if md.coSimulation.needsExecutionTool:          # pythonfmu: the interpreter of this environment
+            resources = unpacked / "resources"
+            self.env["FMI_HOST_RESOURCES"] = resources.as_uri() if self.version == "2" else f"{resources}/"
+            self.env.update(PYTHONHOME=sys.base_prefix, PYTHONPATH=os.pathsep.join(site.getsitepackages()),
+                            OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+            self.preload = [libpython()]
+
+    def kind(self, name: str) -> str:
+        return HOST_TYPES[self.variables[name].type]
+
+    def line(self, op: Op) -> str:
+        if op.kind == "instantiate":
+            return "instantiate contract 1"
+        if op.kind in ("set", "get"):
+            v = self.variables[op.args[0]]
+            kind = HOST_TYPES[v.type]
+            if op.kind == "get":
+                return f"get {kind} {v.valueReference}"
+            value = op.args[1]
+            text = (str(int(value)) if kind in ("int", "bool") else repr(float(value)) if kind == "real" else value)
+            return f"set {kind} {v.valueReference} {text}"
+        if op.kind == "set_vr":
+            return f"set real {op.args[0]} {op.args[1]!r}"
+        if op.kind == "outputs":
+            return "get real " + " ".join(map(str, real_outputs(self.md)))
+        if op.kind == "step":
+            return f"step {op.args[0]!r}"
+        if op.kind == "step_back":          # doStep from one step before the FMU's time
+            return f"step_back {op.args[0]!r}"
+        return op.kind
+
+    def run_cases(self, cases: dict[str, list[Op]]) -> dict[str, list[Done]]:
+        """Several cases one after the other in one process (each frees its instances): one start of
+        the process (for a Python FMU: of the interpreter with numpy and scipy) for all."""
+        run = self.run([op for ops in cases.values() for op in ops])
+        out, k = {}, 0
+        for name, ops in cases.items():
+            out[name], k = run[k:k + len(ops)], k + len(ops)
+        return out
+
+    def run(self, ops: list[Op], timeout=300) -> list[Done]:
+        script = "".join(self.line(op) + "\n" for op in ops)
+        proc = subprocess.run([str(self.exe), self.version, str(self.binary), *self.preload], input=script,
+                              capture_output=True, text=True, env=self.env, timeout=timeout)
+        assert proc.returncode == 0, f"fmi_host exit {proc.returncode}\n{proc.stdout[-3000:]}{proc.stderr[-3000:]}"
+        out, messages = [], []
+        results = iter(ops)
+        for line in proc.stdout.splitlines():
+            if line.startswith("log "):
+                _, status, _, text = line.split(" ", 3)
+                messages.append((int(status), text))
+            elif line.startswith("= "):
+                words = line.split()
+                op = next(results)
+                assert words[1] == self.line(op).split()[0], (words, op)
+                done = Done(op, int(words[2]), messages=messages)
+                messages = []
+                rest = words[3:]
+                if op.kind in ("step", "step_back"):
+                    done.terminated = rest == ["terminated=1"]
+                elif op.kind == "outputs" or (op.kind == "get" and self.kind(op.args[0]) == "real"):
+                    done.values = [float(x) for x in rest]
+                elif op.kind == "get":
+                    done.values = rest
+                elif op.kind == "serialize" and rest:
+                    done.values = [int(rest[0])]
+                out.append(done)
+        assert len(out) == len(ops), proc.stdout[-3000:] + proc.stderr[-3000:]
+        return out
+
+
+def libpython() -> str:
+    lib = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+    return str(lib)
+
+
+# =================================================================================================
+# fixtures
+# =================================================================================================
+@pytest.fixture(scope="session")
+def fmi_host(tmp_path_factory) -> Path:
+    """tests/fmi_host.c compiled with the system cc and the FMI headers fmpy ships."""
+    from fracgear.tooling.native_build import fmi_headers
+    exe = tmp_path_factory.mktemp("fmi_host") / "fmi_host"
+    proc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O1", "-isystem",
+                           str(fmi_headers()), str(HERE / "fmi_host.c"), "-ldl", "-o", str(exe)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+@pytest.fixture(scope="session")
+def unpacked(fmu_dir, tmp_path_factory):
+    """unpacked(path) -> the FMU's folder, extracted once per session."""
+    cache = {}
+
+    def get(path: Path) -> Path:
+        if path not in cache:
+            d = tmp_path_factory.mktemp(path.stem)
+            with zipfile.ZipFile(path) as z:
+                z.extractall(d)
+            cache[path] = d
+        return cache[path]
+    return get
+
+
+@pytest.fixture(scope="session")
+def host_runs(fmi_host, unpacked):
+    """host_runs(path) -> {case: the calls' results}: every case on the FMU through the C host, all
+    in one process (started once per FMU and test process)."""
+    cache = {}
+
+    def get(path: Path) -> dict:
+        if path not in cache:
+            host = HostEngine(fmi_host, path, unpacked(path))
+            if host.preload and not Path(host.preload[0]).is_file():
+                pytest.skip("this Python has no shared libpython: a C host cannot load a pythonfmu binary")
+            m = MODELS[ALL_FMUS_BY_FILE[path.name]]
+            cache[path] = host.run_cases({case: make(m) for case, make in CASES.items()})
+        return cache[path]
+    return get
+
+
+# =================================================================================================
+# the checks of each case (EXPECTED says what differs between the FMUs)
+# =================================================================================================
+def tagged(run: list[Done]) -> dict[str, Done]:
+    return {d.op.tag: d for d in run if d.op.tag}
+
+
+def logged(done: Done, level=ERROR) -> list[str]:
+    return [text for s, text in done.messages if s >= level]
+
+
+def check_untagged_calls_ok(run):
+    """Every call a case does not look at (instantiate, the good sets and steps, terminate of a
+    healthy instance, free) succeeds."""
+    bad = [(d.op, d.status, d.messages) for d in run if d.op.tag is None and d.status > WARNING]
+    assert not bad, bad
+
+
+def check_default(key, m, run):
+    assert all(d.status == OK for d in run), [(d.op, d.status) for d in run if d.status != OK]
+    t = tagged(run)
+    assert not any(d.terminated for d in run)
+    assert t["out"].values and all(math.isfinite(x) for x in t["out"].values), t["out"].values
+    assert not [msg for d in run for msg in logged(d, WARNING)]
+
+
+def check_invalid_parameter(key, m, run):
+    e, t = EXPECTED[key], tagged(run)
+    name, value, range_text = m.bad
+    assert (t["init"].status, t["step0"].status, t["step1"].status) == e.invalid_parameter
+    assert t["set"].status == OK
+    warned = [x for x in logged(t["set"], WARNING) if f"{name} = {value!r} is out of range; {range_text}" in x]
+    assert bool(warned) == e.warns_at_set, t["set"].messages
+    line = f"invalid parameters: {name} = {value!r} is out of range; {range_text}"
+    assert line in logged(t["init"]), t["init"].messages
+    for step in ("step0", "step1"):
+        assert f"cannot step: {line}" in logged(t[step]), t[step].messages
+    assert t["step0"].terminated == (e.terminates and t["step0"].status == DISCARD)
+    # the instance stays alive: the value reads back, outputs are readable, it terminates cleanly
+    assert t["readback"].status == OK and t["readback"].values == [value]
+    assert t["out"].status == OK and all(math.isfinite(x) for x in t["out"].values)
+    assert t["terminate"].status == OK
+    fatal = [d.op for d in run if any(s >= FATAL for s, _ in d.messages)]
+    assert fatal == ([t["init"].op] if e.invalid_parameter[0] == FATAL else []), fatal
+    check_untagged_calls_ok(run)
+
+
+def check_invalid_input(key, m, run):
+    e, t = EXPECTED[key], tagged(run)
+    name = m.input[0]
+    assert (t["set"].status, t["bad"].status, t["recover"].status) == (OK, e.invalid_input, OK)
+    assert t["bad"].terminated == e.terminates
+    text = logged(t["bad"], DISCARD)
+    assert len(text) == 1 and "rejected, state unchanged" in text[0] and name in text[0] and "finite" in text[0], text
+    assert t["out"].values == t["reference"].values          # the refused step changed nothing
+    check_untagged_calls_ok(run)
+
+
+def check_step_size(key, m, run):
+    e, t = EXPECTED[key], tagged(run)
+    calls = ("zero", "negative", "nan", "wrong_time")
+    assert tuple(t[c].status for c in calls) == e.step_size
+    for c in calls:
+        text = logged(t[c], DISCARD)
+        reason = "the FMU is at t = " if c == "wrong_time" else "step size h = "
+        assert len(text) == 1 and "rejected, state unchanged" in text[0] and reason in text[0], (c, text)
+        assert t[c].terminated == (e.terminates and t[c].status == DISCARD)
+    assert t["after"].values == t["before"].values
+    assert t["recover"].status == OK and t["out"].values == t["reference"].values
+    check_untagged_calls_ok(run)
+
+
+def _check_error_state(key, m, run, expected, words):
+    t = tagged(run)
+    assert (t["set"].status, t["step"].status) == expected
+    text = logged(t["set"])
+    assert len(text) == 1 and all(w in text[0] for w in words), t["set"].messages
+    if t["step"].status != OK:                  # the error state: the step says why it refuses
+        assert any(text[0].split(";")[0] in x for x in logged(t["step"])), t["step"].messages
+    # the way out: restore a state saved before the bad call; the run goes on exactly
+    assert t["restore"].status == OK and t["recover"].status == OK
+    assert t["out"].values == t["reference"].values
+    check_untagged_calls_ok(run)
+
+
+def check_set_output(key, m, run):
+    _check_error_state(key, m, run, EXPECTED[key].set_output, [m.output, "output"])
+
+
+def check_unknown_vr(key, m, run):
+    _check_error_state(key, m, run, EXPECTED[key].unknown_vr, ["value reference 9999"])
+
+
+def check_fixed_parameter(key, m, run):
+    _check_error_state(key, m, run, EXPECTED[key].fixed_parameter, [m.fixed[0]])
+
+
+def check_state(key, m, run):
+    assert all(d.status == OK for d in run), [(d.op, d.status, d.messages) for d in run if d.status != OK]
+    t = tagged(run)
+    assert t["serialize"].values[0] > 0
+    assert t["first"].values == t["again"].values == t["fresh"].values
+    assert all(math.isfinite(x) for x in t["first"].values)
+
+
+def check_reset(key, m, run):
+    assert all(d.status == OK for d in run), [(d.op, d.status, d.messages) for d in run if d.status != OK]
+    t = tagged(run)
+    assert t["first"].values == t["again"].values and all(math.isfinite(x) for x in t["first"].values)
+
+
+CHECKS = {"default": check_default, "invalid_parameter": check_invalid_parameter, "nan_input": check_invalid_input,
+          "inf_input": check_invalid_input, "-inf_input": check_invalid_input, "step_size": check_step_size,
+          "set_output": check_set_output, "unknown_vr": check_unknown_vr, "fixed_parameter": check_fixed_parameter,
+          "state": check_state, "reset": check_reset}
+assert set(CHECKS) == set(CASES)
+
+
+# =================================================================================================
+# the tests
+# =================================================================================================
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("way", ["api", "host"])
+def test_fmi_calls(any_fmu, way, case, host_runs):
+    """Each case on each FMU through fmpy (api) and through the C host (host): the statuses of
+    EXPECTED, the messages, and nothing corrupted."""
+    key = ALL_FMUS_BY_FILE[any_fmu.name]
+    m = MODELS[key]
+    run = ApiEngine(any_fmu).run(CASES[case](m)) if way == "api" else host_runs(any_fmu)[case]
+    CHECKS[case](key, m, run)
+    if case == "default" and way == "host":       # the same numbers through both importers
+        api = tagged(ApiEngine(any_fmu).run(CASES[case](m)))
+        assert tagged(run)["out"].values == api["out"].values
+
+
+def _default_rows(md) -> int:
+    """Rows of fmpy's result for the DefaultExperiment (fmpy doubles the step until at most 1000 steps)."""
+    ex = md.defaultExperiment
+    start, stop, step = float(ex.startTime or 0.0), float(ex.stopTime), float(ex.stepSize)
+    while (stop - start) / step > 1000:
+        step *= 2
+    return round((stop - start) / step) + 1
+
+
+@pytest.mark.parametrize("case", ["default", "invalid_parameter", "invalid_input"])
+def test_fmpy_simulate(any_fmu, case, tmp_path, request):
+    """The plain `fmpy simulate` command: exit status, what it prints (and how much), the result file."""
+    from fmpy import read_model_description
+    key = ALL_FMUS_BY_FILE[any_fmu.name]
+    e, m, md = EXPECTED[key], MODELS[key], read_model_description(str(any_fmu))
+    version = md.fmiVersion[0]
+    start = {"default": [], "invalid_parameter": [m.bad[0], repr(m.bad[1])], "invalid_input": [m.input[0], "nan"]}
+    if case == "invalid_input" and e.cli_input == HANG:
+        request.applymarker(pytest.mark.xfail(raises=subprocess.TimeoutExpired, strict=True, reason=HANGS[key]))
+    out, log = tmp_path / "result.csv", tmp_path / "log.txt"
+    cmd = [str(FMPY), "simulate", str(any_fmu), "--output-file", str(out)]
+    if start[case]:
+        cmd += ["--start-values", *start[case]]
+    native = not md.coSimulation.needsExecutionTool
+    with open(log, "wb") as f:       # a file, not a pipe: a hanging run may print without end
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=tmp_path, timeout=6 if native else 60,
+                              env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+    text = log.read_text(errors="replace")
+    assert len(text) < 10_000, text[:3000]                 # a report, not a flood
+    if case == "default":
+        assert proc.returncode == 0, text
+        data = np.genfromtxt(out, delimiter=",", names=True)
+        stop = float(md.defaultExperiment.stopTime)
+        assert len(data) == _default_rows(md) and data["time"][-1] == pytest.approx(stop, rel=1e-12)
+        assert all(np.isfinite(data[k]).all() for k in data.dtype.names)
+        return
+    if case == "invalid_parameter":
+        name, value, range_text = m.bad
+        exit_status, first_step = e.invalid_parameter[:2]
+        failing = (f"fmi{version}ExitInitializationMode failed with status {exit_status}" if exit_status > WARNING
+                   else f"fmi{version}DoStep failed with status {first_step}")
+        assert proc.returncode == e.cli_parameter, text
+        assert f"invalid parameters: {name} = {value!r} is out of range; {range_text}" in text, text
+        assert failing in text and not out.exists(), text
+        return
+    assert proc.returncode == e.cli_input, text
+    if e.cli_input == 0:             # the refused first step ends the result at the start, without a word
+        data = np.genfromtxt(out, delimiter=",", names=True)
+        assert np.all(data["time"] == 0.0) and text == "", text
+    else:
+        assert f"fmi{version}DoStep failed with status {e.invalid_input}" in text and not out.exists(), text
+        lines = [x for x in text.splitlines() if "rejected, state unchanged" in x]
+        assert lines and m.input[0] in lines[0] and "finite" in lines[0], text
