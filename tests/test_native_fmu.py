@@ -4,8 +4,8 @@ with the system cc and the FMI headers fmpy ships) in a process with an empty en
 
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
 relative at the default tolerance and at 1e-9, see RTOL_PYTHON) and against the exact
-solutions of tests/exact/ with the bounds of tests/test_solvers_exact.py (1e-6 at the default
-tolerance, 1e-9 at tolerance 1e-9); with a nonlinear mesh (backlash, stiffness wave, transmission
+solutions of tests/exact/ on the cases of tests/solver_cases.py (1e-6 at the default tolerance,
+1e-9 at tolerance 1e-9, EXACT_BOUND); with a nonlinear mesh (backlash, stiffness wave, transmission
 error) against fracgear's ContactStepper (≤ 1e-9 relative, RTOL_MESH), contact states equal. Error
 measure: max over the grid of |FMU − reference| divided by the largest |reference| of each quantity
 (θ, ω, δ, F, mesh frequency, dynamic factor).
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
-from test_solvers_exact import CASES, QUANTITIES, TORQUE, exact_response
+from solver_cases import CASES, QUANTITIES, TORQUE, exact_response
 
 from fracgear import GearTrain, simulate
 from fracgear.fmi.bindings import FMI2, FMI3
@@ -40,7 +40,7 @@ GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "for
 # The C matrix exponential (balanced Pade, Higham 2005, refined solve) and scipy.linalg.expm round
 # differently: measured max 5e-13 at 1e-6 and 7e-13 at 1e-9 over CASES (200 steps).
 RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 1e-12}
-EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # the Python solver's bounds (test_solvers_exact.py)
+EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # against the exact solutions, per tolerance
 
 
 # =================================================================================================
