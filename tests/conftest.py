@@ -84,7 +84,7 @@ def fmu3(fmu_dir) -> Path:
     return fmu_dir / FMU_FILES["fmi3"]
 
 
-def _built(fmu_dir: Path, name: str) -> Path:
+def built_fmu(fmu_dir: Path, name: str) -> Path:
     path = fmu_dir / name
     if not path.exists():
         pytest.fail(f"{path} does not exist (FRACGEAR_FMU_DIR={os.environ.get('FRACGEAR_FMU_DIR')!r} must hold "
@@ -96,7 +96,7 @@ def _built_file(files: dict, key: str):
     """A session fixture giving the built file files[key] (failing clearly when it is missing)."""
     @pytest.fixture(scope="session")
     def fixture(fmu_dir) -> Path:
-        return _built(fmu_dir, files[key])
+        return built_fmu(fmu_dir, files[key])
     return fixture
 
 
@@ -111,7 +111,7 @@ osp_file = _built_file(SYSTEM_FILES, "osp")
 @pytest.fixture(scope="session", params=sorted(MACHINE_FILES))
 def machine_fmu(request, fmu_dir) -> Path:
     """Each companion FMU in turn."""
-    return _built(fmu_dir, MACHINE_FILES[request.param])
+    return built_fmu(fmu_dir, MACHINE_FILES[request.param])
 
 
 @pytest.fixture(scope="session", params=["fmi2", "fmi3"])
@@ -123,7 +123,7 @@ def fmu_path(request, fmu_dir) -> Path:
 @pytest.fixture(scope="session", params=list(ALL_FMUS))
 def any_fmu(request, fmu_dir) -> Path:
     """Each of the six FMUs in turn (ids: the keys of ALL_FMUS; ALL_FMUS_BY_FILE[path.name] is the key)."""
-    return _built(fmu_dir, ALL_FMUS[request.param])
+    return built_fmu(fmu_dir, ALL_FMUS[request.param])
 
 
 def load_module(path: Path, name: str):

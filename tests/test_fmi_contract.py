@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ALL_FMUS, ALL_FMUS_BY_FILE
+from conftest import ALL_FMUS, ALL_FMUS_BY_FILE, built_fmu
 
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 HANG = "hang"            # fmpy simulate does not end (killed at the timeout)
@@ -316,13 +316,15 @@ class HostEngine:
 
     def __init__(self, exe: Path, path: Path, unpacked: Path):
         from fmpy import read_model_description
+
+        from fracgear.tooling.native_build import HOST
         self.exe, self.path, self.dir = exe, path, unpacked
         self.md = md = read_model_description(str(unpacked))
         self.version = md.fmiVersion[0]
         self.variables = {v.name: v for v in md.modelVariables}
         ident = md.coSimulation.modelIdentifier
-        folder = "linux64" if self.version == "2" else "x86_64-linux"
-        self.binary = unpacked / "binaries" / folder / f"{ident}.so"
+        folder = HOST.fmi2 if self.version == "2" else HOST.fmi3     # this machine's binary folder
+        self.binary = unpacked / "binaries" / folder / f"{ident}{HOST.suffix}"
         self.env = {"FMI_HOST_TOKEN": md.guid if self.version == "2" else md.instantiationToken}
         self.preload = []
         if md.coSimulation.needsExecutionTool:          # pythonfmu: the interpreter of this environment
@@ -592,16 +594,25 @@ def _default_rows(md) -> int:
     return round((stop - start) / step) + 1
 
 
-@pytest.mark.parametrize("case", ["default", "invalid_parameter", "invalid_input"])
-def test_fmpy_simulate(any_fmu, case, tmp_path, request):
+def _cli_cases():
+    """(FMU, case) for every FMU; a known hang is an expected failure (and slow: it runs until the timeout)."""
+    for key in ALL_FMUS:
+        for case in ("default", "invalid_parameter", "invalid_input"):
+            marks = []
+            if case == "invalid_input" and EXPECTED[key].cli_input == HANG:
+                marks = [pytest.mark.slow,
+                         pytest.mark.xfail(raises=subprocess.TimeoutExpired, strict=True, reason=HANGS[key])]
+            yield pytest.param(key, case, marks=marks, id=f"{key}-{case}")
+
+
+@pytest.mark.parametrize("key, case", list(_cli_cases()))
+def test_fmpy_simulate(fmu_dir, key, case, tmp_path):
     """The plain `fmpy simulate` command: exit status, what it prints (and how much), the result file."""
     from fmpy import read_model_description
-    key = ALL_FMUS_BY_FILE[any_fmu.name]
+    any_fmu = built_fmu(fmu_dir, ALL_FMUS[key])
     e, m, md = EXPECTED[key], MODELS[key], read_model_description(str(any_fmu))
     version = md.fmiVersion[0]
     start = {"default": [], "invalid_parameter": [m.bad[0], repr(m.bad[1])], "invalid_input": [m.input[0], "nan"]}
-    if case == "invalid_input" and e.cli_input == HANG:
-        request.applymarker(pytest.mark.xfail(raises=subprocess.TimeoutExpired, strict=True, reason=HANGS[key]))
     out, log = tmp_path / "result.csv", tmp_path / "log.txt"
     cmd = [str(FMPY), "simulate", str(any_fmu), "--output-file", str(out)]
     if start[case]:

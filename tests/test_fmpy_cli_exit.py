@@ -28,10 +28,14 @@ STOP, STEP = 0.01, 1e-5                                # the FMU's DefaultExperi
 ENVIRONMENTS = {"default malloc": {}, "tcache_count=50": {"GLIBC_TUNABLES": "glibc.malloc.tcache_count=50"}}
 
 
-RUNS = [(None, "tcache_count=50"), ("reference", "default malloc"), ("reference", "tcache_count=50")]
+RUNS = [  # (solver, environment); the tunable makes the abort certain, so the default heap layout is the slow extra
+    pytest.param(None, "tcache_count=50", id="default solver-tcache_count=50"),
+    pytest.param("reference", "tcache_count=50", id="reference-tcache_count=50"),
+    pytest.param("reference", "default malloc", id="reference-default malloc", marks=pytest.mark.slow),
+]
 
 
-@pytest.mark.parametrize("solver, env", RUNS, ids=[f"{s or 'default solver'}-{e}" for s, e in RUNS])
+@pytest.mark.parametrize("solver, env", RUNS)
 def test_plain_fmpy_simulate_exits_0_with_a_complete_csv(fmu_path, solver, env, tmp_path):
     out = tmp_path / "result.csv"
     cmd = [str(FMPY), "simulate", str(fmu_path), "--input-file", str(INPUT), "--output-file", str(out)]
