@@ -6,9 +6,9 @@
  * dlopens PRELOAD first when given (RTLD_GLOBAL: the libpython a pythonfmu binary expects in its
  * process), then BINARY. FMI_HOST_TOKEN is the GUID / instantiation token, FMI_HOST_RESOURCES is
  * passed to instantiate as it is (FMI 2.0: a file: URI of the resources folder, FMI 3.0: its path
- * ending in '/'; unset: "", for an FMU that needs none). One command a
- * line on stdin; each prints one line "= COMMAND STATUS [values]" (STATUS: the FMI status 0..4;
- * -1 for a command the host refused) and every log message arrives as "log STATUS CATEGORY TEXT":
+ * ending in '/'; unset: "", for an FMU that needs none). One command a line on stdin; each prints
+ * one line "= COMMAND STATUS [values]" (STATUS: the FMI status 0..4; -1 for a command the host
+ * refused), after a line "log STATUS CATEGORY TEXT" for every message the FMU logged in the call:
  *
  *   instantiate NAME LOGGING          instantiate (STATUS 4 when it returns NULL)
  *   enter                             FMI 2.0: setupExperiment(start 0) + enterInitializationMode
