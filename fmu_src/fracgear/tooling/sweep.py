@@ -33,12 +33,16 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..model.train import PARAMETER_BY_NAME, GearTrain
 from ..simulation import Result, simulate, step_count
 from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+
+if TYPE_CHECKING:   # pandas is imported when a table is made (the `sweep` extra)
+    import pandas as pd
 
 TORQUE_NAMES = ("tau_in", "tau_mid", "tau_out")
 SWEEPABLE = (*PARAMETER_BY_NAME, *TORQUE_NAMES)
@@ -393,7 +397,7 @@ def sweep(grid: Mapping | None = None, sample: Mapping | None = None, *, runs: i
           step: float = DEFAULT_STEP, tau_in: float = DEFAULT_TAU_IN, tau_mid: float = 0.0,
           tau_out: float = 0.0, balanced: bool = False, solver: str = "memory",
           workers: int | None = None, scheduler=None, batch: int = 1, fmu=None, out=None,
-          resume: bool = False, progress: bool = False, metrics: Callable | None = None):
+          resume: bool = False, progress: bool = False, metrics: Callable | None = None) -> pd.DataFrame:
     """Run a parameter study and return one row per run as a pandas DataFrame (see the module doc).
 
     grid: {name: values} (a sequence, or the text 'START:STOP:COUNT' / 'v1,v2,...'; a key
