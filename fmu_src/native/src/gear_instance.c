@@ -230,7 +230,7 @@ static void check_mesh(const char *name, const double value[3], const char *unit
     int i;
     for (i = 0; i < 2; i++) {
         const double limit = r[2 * i];
-        char what[96], extra[96] = "", values[120], text[600];
+        char what[96], extra[96] = "", values[120], text[1024];
         if (fabs(mesh[i]) < limit * rate)
             continue;
         snprintf(what, sizeof what, "%s\xc2\xb7%s_%s \xe2\x88\x92 %s\xc2\xb7%s_%s", pairs[i][0],
