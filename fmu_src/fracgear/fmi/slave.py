@@ -39,6 +39,10 @@ STATE_VERSION = 3    # 3: one format for all models (model, FMI version, lifecyc
 # a rollback copy of the model state before stepping, so that a step that would overflow is rejected
 # with the state unchanged. Far above anything physical, far below overflow (1.8e308).
 LARGE = 1e100
+# A step must start where the previous one ended, within STEP_START_RELATIVE·h + STEP_START_ULPS·ulp(t):
+# importers compute communication points as sums or products of the step, which drift by a few ulps.
+STEP_START_RELATIVE = 1e-6
+STEP_START_ULPS = 16.0
 _CAST = {"real": float, "integer": int, "boolean": bool, "string": str}
 _DEFAULT = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
 _isfinite = math.isfinite
@@ -307,7 +311,8 @@ class Slave:
                 self._log("doStep called before initialisation", ERROR)
             return self.binding.step_result(ERROR)
         tc = self._t_comm
-        if tc is not None and 0.0 < h < math.inf and not abs(t - tc) <= 1e-6 * h + 16.0 * math.ulp(tc):
+        if tc is not None and 0.0 < h < math.inf and \
+                not abs(t - tc) <= STEP_START_RELATIVE * h + STEP_START_ULPS * math.ulp(tc):
             return self._reject(t, h, f"the FMU is at t = {tc!r} (a step must start where the previous one ended, "
                                       "or at the time of a restored FMU state)")
         settings, model = self._model

@@ -32,7 +32,7 @@ from .linalg import expm
 from .memory import MemoryCore
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
-_MAX_LEVEL = 52
+MAX_LEVEL = 52   # the deepest bisection level: pieces of h/2^52
 
 
 class ContactStepper(MemoryCore):
@@ -46,9 +46,9 @@ class ContactStepper(MemoryCore):
     step size), with the 9-digit rounding rule of `MemoryStepper._propagator`.
     """
 
-    MAX_PIECES = 65536  # internal steps per step at most (gear_model.h GEAR_MAX_PIECES): beyond, refused
-    _CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
-    _LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
+    MAX_PIECES = 65536  # internal steps per step at most (beyond: refused; the native FMU's GEAR_MAX_PIECES)
+    CORRECTED_CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
+    LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default,
                  event_tolerance: float = EVENT_TOLERANCE.default,
@@ -165,8 +165,8 @@ class ContactStepper(MemoryCore):
         mk = (mode, key)
         levels = self._maps.get(mk)
         if levels is None:
-            levels = self._maps[mk] = [None] * (_MAX_LEVEL + 1)
-            if len(self._maps) > self._LADDERS:
+            levels = self._maps[mk] = [None] * (MAX_LEVEL + 1)
+            if len(self._maps) > self.LADDERS:
                 self._maps.popitem(last=False)
         else:
             self._maps.move_to_end(mk)
@@ -176,7 +176,7 @@ class ContactStepper(MemoryCore):
         if h == key:
             return E
         P = self._props[k] = E + math.ldexp(h - key, -level) * (E @ self._generator(mode))
-        if len(self._props) > self._CACHE_SIZE:
+        if len(self._props) > self.CORRECTED_CACHE_SIZE:
             self._props.popitem(last=False)
         return P
 
@@ -212,7 +212,7 @@ class ContactStepper(MemoryCore):
             advance = m.teeth * speed * h / (2 * math.pi)
             if advance > limit:
                 level = max(level, math.ceil(math.log2(advance / limit)))
-        return min(level, _MAX_LEVEL)
+        return min(level, MAX_LEVEL)
 
     def _aim_error(self, y, theta_r, dt):
         """Set off' to the rate of e now and off'' so that off reaches e at the roll position
@@ -248,7 +248,7 @@ class ContactStepper(MemoryCore):
                              f"per mesh cycle); valid: at most {self.MAX_PIECES}, i.e. steps of about "
                              f"{h * self.MAX_PIECES / (1 << level):.3g} s or less")
         deepest = (0 if huge or h <= self.event_tolerance
-                   else min(_MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance))))
+                   else min(MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance))))
         with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
             for _ in range(1 << level):
                 self._piece(h, level, max(level, deepest))

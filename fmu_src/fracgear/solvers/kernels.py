@@ -54,7 +54,8 @@ class SOEKernel:
         return self.spring + np.sum(self.weights * np.exp(-self.rates * t[..., None]), axis=-1)
 
 
-RADAU_NODES = 3
+RADAU_NODES = 3         # nodes of each condensed tail of the kernel
+HORIZON = 1e4           # s: the default longest time for which the slow part is exact
 ALPHA_EDGE_0 = 1e-100   # α below this: the α = 0 kernel (a spring on δ − δ(0))
 ALPHA_EDGE_1 = 2e-9     # 1 − α below this: the α = 1 kernel (a dashpot)
 
@@ -83,7 +84,7 @@ def _radau_at_zero(x, v, m):
     return v.sum() - weights.sum(), nodes, weights
 
 
-def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon: float = 1e4) -> SOEKernel:
+def soe_kernel(alpha: float, tolerance: float = 1e-6, *, fastest: float, horizon: float = HORIZON) -> SOEKernel:
     """Positive-weight sum-of-exponentials for D^α with relative accuracy ~`tolerance`.
 
     fastest: the highest angular frequency (rad/s) that must be represented accurately (the

@@ -92,7 +92,7 @@ class MemoryStepper(MemoryCore):
     """
 
     solver = "memory"
-    _CACHE_SIZE = 16
+    CACHE_SIZE = 16   # propagators per exact step size, and matrix exponentials per 9-digit key, kept (LRU)
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
                  quasi_static_tau=None) -> None:
@@ -153,7 +153,7 @@ class MemoryStepper(MemoryCore):
             E = expm(self.aug * key)
             maps = (E[:self.ne], self.aug[:self.ne] @ E)
             self._expm_cache[key] = maps
-            if len(self._expm_cache) > self._CACHE_SIZE:
+            if len(self._expm_cache) > self.CACHE_SIZE:
                 self._expm_cache.popitem(last=False)
         else:
             self._expm_cache.move_to_end(key)
@@ -182,7 +182,7 @@ class MemoryStepper(MemoryCore):
         P[ne, ne], P[ne, ne + 1], P[ne, ne + 2] = 1.0, h, 0.5 * h * h   # θ_r += h ω_r + h²/2 f
         P[ne + 1, ne + 1], P[ne + 1, ne + 2] = 1.0, h                    # ω_r += h f
         self._cache[h] = P
-        if len(self._cache) > self._CACHE_SIZE:
+        if len(self._cache) > self.CACHE_SIZE:
             self._cache.popitem(last=False)
         return P
 

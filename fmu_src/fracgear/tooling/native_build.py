@@ -33,9 +33,7 @@ when ``require_cross`` is set); the host binary is always required.
 from __future__ import annotations
 
 import argparse
-import ast
 import hashlib
-import inspect
 import os
 import re
 import shutil
@@ -226,31 +224,9 @@ def _c_number(value) -> str:
     raise NativeBuildError(f"{value!r} is not an int or a finite float")
 
 
-def _slave_step_tolerance() -> tuple[float, float]:
-    """(relative, ulps) of the Python slave's communication-point check, ``abs(t - tc) <= relative * h
-    + ulps * math.ulp(tc)`` in ``fracgear.fmi.slave.Slave._do_step``: literals inside that expression,
-    read from the module's source (its syntax tree), the one sum of that shape."""
-    found = []
-    for node in ast.walk(ast.parse(inspect.getsource(slave))):
-        if not (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add)):
-            continue
-        left, right = node.left, node.right
-        if (isinstance(left, ast.BinOp) and isinstance(left.op, ast.Mult) and isinstance(left.left, ast.Constant)
-                and isinstance(right, ast.BinOp) and isinstance(right.op, ast.Mult)
-                and isinstance(right.left, ast.Constant) and isinstance(right.right, ast.Call)
-                and ast.unparse(right.right.func) == "math.ulp"):
-            found.append((left.left.value, right.left.value))
-    if len(found) != 1 or not all(type(x) is float for x in found[0]):
-        raise NativeBuildError(f"fracgear.fmi.slave: expected one 'R * h + U * math.ulp(tc)' with float literals "
-                               f"R, U (the communication-point tolerance), found {found!r}")
-    return found[0]
-
-
 def constants() -> list[tuple[str, int | float, str]]:
     """(C name, value, what defines it) of the constants the C sources share with the package,
     each taken from the Python object that defines it."""
-    relative, ulps = _slave_step_tolerance()
-    horizon = inspect.signature(kernels.soe_kernel).parameters["horizon"].default
     if FMI2.vr_offset != 0 or FMI2.time_vr is not None:
         raise NativeBuildError("fmi2Functions.c takes the table index as the FMI 2.0 value reference; "
                                f"fracgear.fmi.bindings.FMI2 has vr_offset {FMI2.vr_offset}, time_vr {FMI2.time_vr}")
@@ -267,25 +243,26 @@ def constants() -> list[tuple[str, int | float, str]]:
          "fracgear.solvers.kernels.ALPHA_EDGE_0: alpha below this: the alpha = 0 kernel (a spring)"),
         ("GEAR_ALPHA_EDGE_1", kernels.ALPHA_EDGE_1,
          "fracgear.solvers.kernels.ALPHA_EDGE_1: 1 - alpha below this: the alpha = 1 kernel (a dashpot)"),
-        ("GEAR_HORIZON", horizon,
-         "s: the default horizon of fracgear.solvers.kernels.soe_kernel (the longest time the slow part is exact)"),
+        ("GEAR_HORIZON", kernels.HORIZON,
+         "s: fracgear.solvers.kernels.HORIZON, the longest time for which the slow part is exact"),
         ("GEAR_FASTEST_FLOOR", MemoryCore.FASTEST_FLOOR,
          "rad/s: MemoryCore.FASTEST_FLOOR, the kernel is built for the highest natural frequency but at least "
          "this one"),
-        ("GEAR_STEP_CACHE_SIZE", MemoryStepper._CACHE_SIZE,
-         "MemoryStepper._CACHE_SIZE: step propagators kept per exact step size (LRU)"),
+        ("GEAR_STEP_CACHE_SIZE", MemoryStepper.CACHE_SIZE,
+         "MemoryStepper.CACHE_SIZE: step propagators kept per exact step size (LRU)"),
         ("GEAR_MAX_PIECES", ContactStepper.MAX_PIECES,
          "ContactStepper.MAX_PIECES: internal steps per communication step at most (beyond: refused)"),
-        ("GEAR_MAX_LEVEL", contact._MAX_LEVEL,
-         "fracgear.solvers.contact._MAX_LEVEL: the deepest bisection level, h/2^level"),
-        ("GEAR_LADDERS", ContactStepper._LADDERS,
-         "ContactStepper._LADDERS: (mode, 9-digit key) whose propagators per level are kept (LRU)"),
-        ("GEAR_CORRECTED", ContactStepper._CACHE_SIZE,
-         "ContactStepper._CACHE_SIZE: propagators corrected to steps off the 9-digit grid, per (mode, level, h)"),
-        ("GEAR_STEP_RELATIVE", relative,
+        ("GEAR_MAX_LEVEL", contact.MAX_LEVEL,
+         "fracgear.solvers.contact.MAX_LEVEL: the deepest bisection level, h/2^level"),
+        ("GEAR_LADDERS", ContactStepper.LADDERS,
+         "ContactStepper.LADDERS: (mode, 9-digit key) whose propagators per level are kept (LRU)"),
+        ("GEAR_CORRECTED", ContactStepper.CORRECTED_CACHE_SIZE,
+         "ContactStepper.CORRECTED_CACHE_SIZE: propagators corrected to steps off the 9-digit grid, "
+         "per (mode, level, h)"),
+        ("GEAR_STEP_RELATIVE", slave.STEP_START_RELATIVE,
          "a step must start within GEAR_STEP_RELATIVE h + GEAR_STEP_ULPS ulp(t) of where the previous one ended "
-         "(fracgear.fmi.slave.Slave._do_step)"),
-        ("GEAR_STEP_ULPS", ulps, "see GEAR_STEP_RELATIVE"),
+         "(fracgear.fmi.slave.STEP_START_RELATIVE)"),
+        ("GEAR_STEP_ULPS", slave.STEP_START_ULPS, "fracgear.fmi.slave.STEP_START_ULPS: see GEAR_STEP_RELATIVE"),
         ("GEAR_FMI3_VR_OFFSET", FMI3.vr_offset,
          "fracgear.fmi.bindings.FMI3.vr_offset: FMI 3.0 value reference of table index 0 (FMI 2.0: 0)"),
         ("GEAR_FMI3_TIME_VR", FMI3.time_vr, "fracgear.fmi.bindings.FMI3.time_vr: the FMI 3.0 value reference of time"),
