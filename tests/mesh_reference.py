@@ -48,7 +48,8 @@ class Train:
 
     def error(self, i, x):
         k = np.arange(1, 4)
-        return float(self.ste[i] @ np.sin(2 * math.pi * k * x)), float(self.ste[i] @ (2 * math.pi * k * np.cos(2 * math.pi * k * x)))
+        return (float(self.ste[i] @ np.sin(2 * math.pi * k * x)),
+                float(self.ste[i] @ (2 * math.pi * k * np.cos(2 * math.pi * k * x))))
 
 
 def _modal(M, K):
@@ -69,9 +70,7 @@ def elastic_backlash(train: Train, tau, t_out, theta0, omega0, events_out=None):
         """Per mesh +1 front, 0 gap, −1 back; on a flank edge the side the motion goes to."""
         out = []
         for i in range(2):
-            if b2[i] == 0:
-                out.append(1)
-            elif d[i] > b2[i] or (d[i] == b2[i] and v[i] > 0):
+            if b2[i] == 0 or d[i] > b2[i] or (d[i] == b2[i] and v[i] > 0):
                 out.append(1)
             elif d[i] < -b2[i] or (d[i] == -b2[i] and v[i] < 0):
                 out.append(-1)
@@ -120,8 +119,10 @@ def elastic_backlash(train: Train, tau, t_out, theta0, omega0, events_out=None):
                 f = d[:, i] - edge
                 hit = np.nonzero(np.sign(f) != np.sign(f[0]))[0]
                 if len(hit):
-                    te = scipy.optimize.brentq(lambda t: (G.T @ at(t)[0][0])[i] - edge, grid[hit[0] - 1],
-                                               grid[hit[0]], xtol=1e-16, rtol=1e-15)
+                    def gap(t, i=i, edge=edge, at=at):
+                        return (G.T @ at(t)[0][0])[i] - edge
+
+                    te = scipy.optimize.brentq(gap, grid[hit[0] - 1], grid[hit[0]], xtol=1e-16, rtol=1e-15)
                     t_event = te if t_event is None else min(t_event, te)
         stop = math.inf if t_event is None else t0 + t_event
         while j < len(t_out) and t_out[j] <= stop:

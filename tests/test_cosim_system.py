@@ -114,7 +114,8 @@ def test_ssp_structure(ssp_file):
         ("drive", "tau", "gear", "tau_in"), ("gear", "omega_in", "drive", "omega"),
         ("gear", "omega_out", "load", "omega"), ("load", "tau", "gear", "tau_out")} == set(CONNECTIONS)
     with zipfile.ZipFile(ssp_file) as z:
-        assert {"resources/DriveMotor.fmu", "resources/GearTransmission.fmu", "resources/LoadMachine.fmu"} <= set(z.namelist())
+        names = set(z.namelist())
+    assert {"resources/DriveMotor.fmu", "resources/GearTransmission.fmu", "resources/LoadMachine.fmu"} <= names
     params = read_parameters(ssp_file)
     assert params["drive"] == SCENARIO["drive"] and params["load"] == SCENARIO["load"]
     assert params["drive"]["speed_control"] is True and isinstance(params["load"]["fluctuation"], int)

@@ -12,13 +12,14 @@ from conftest import load_module
 from fracgear import PARAMETERS
 from fracgear.fmi.gear import GEAR, MESH_SETTINGS
 from fracgear.fmi.variables import BASE_UNITS
+from fracgear.model.train import MESH_PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUTS = ("tau_in", "tau_mid", "tau_out")
 OUTPUTS = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out",
            "delta_1", "delta_2", "F_mesh_1", "F_mesh_2")
 OUTPUT_UNITS = ("rad",) * 3 + ("rad/s",) * 3 + ("m", "m", "N", "N")
-# the mesh outputs (issue 13), after the seed's: name -> (variability, unit; None: Integer)
+# the mesh outputs, after the others: name -> (variability, unit; None: Integer)
 MESH_OUTPUTS = {"contact_1": ("discrete", None), "contact_2": ("discrete", None),
                 "mesh_frequency_1": ("continuous", "Hz"), "mesh_frequency_2": ("continuous", "Hz"),
                 "dynamic_factor_1": ("continuous", "1"), "dynamic_factor_2": ("continuous", "1")}
@@ -67,7 +68,8 @@ def test_capabilities_and_default_experiment(fmu_path):
     cs = root.find("CoSimulation")
     fmi3 = root.get("fmiVersion") == "3.0"
     state = "State" if fmi3 else "state"
-    for flag in ("canHandleVariableCommunicationStepSize", f"canGetAndSet{'FMU' + state}", f"canSerialize{'FMU' + state}"):
+    flags = ("canHandleVariableCommunicationStepSize", f"canGetAndSet{'FMU' + state}", f"canSerialize{'FMU' + state}")
+    for flag in flags:
         assert cs.get(flag) == "true", flag
     assert cs.get("modelIdentifier") == ("GearTransmission_fmi3" if fmi3 else "GearTransmission")
     de = root.find("DefaultExperiment")
@@ -154,10 +156,12 @@ def test_resources_bundle_the_package_and_requirements(fmu_path):
         req = z.read("resources/requirements.txt").decode()
     expected_module = "GearTransmission_fmi3" if "fmi3" in fmu_path.name else "GearTransmission"
     assert module == expected_module and f"resources/{module}.py" in names
-    for f in ("__init__.py", "fmi/slave.py", "fmi/models.py", "train.py", "steppers.py", "simulate.py", "kernels.py"):
+    for f in ("__init__.py", "parameters.py", "fmi/slave.py", "fmi/gear.py", "model/train.py", "model/mesh.py",
+              "solvers/__init__.py", "solvers/memory.py", "solvers/contact.py", "solvers/kernels.py"):
         assert f"resources/fracgear/{f}" in names
     assert not any("__pycache__" in n for n in names)
-    assert "resources/fracgear/fmpy_driver.py" not in names      # drives FMUs from outside
+    # the runtime part only: the tooling and the library driver run around FMUs (test_layout.py checks every FMU)
+    assert not any(n.startswith(("resources/fracgear/tooling/", "resources/fracgear/simulation.py")) for n in names)
     pkgs = {line.split(">")[0].split("=")[0].strip() for line in req.splitlines() if line and not line.startswith("#")}
     assert {"numpy", "scipy"} <= pkgs
 
@@ -221,3 +225,50 @@ def test_docs_list_every_variable():
     missing = [v.name for v in GEAR.variables if f"`{v.name}`" not in text
                and not (v.name[-2:] in ("_1", "_2") and f"`{v.name[:-2]}_i`" in text)]
     assert not missing, f"docs/fmu.md does not mention {missing}"
+
+
+# --- value references: the core variables fixed, the mesh variables after them ----------------------------
+# value references 0, 1, ... (FMI 3.0: 1, 2, ...) in this order: importers that stored them keep working
+CORE_VARIABLES = (
+    "J_1", "J_2", "J_3", "J_4", "z_1", "z_2", "z_3", "z_4", "m_12", "m_34", "pressure_angle", "c_1", "c_2",
+    "alpha_1", "alpha_2", "c_alpha_1", "c_alpha_2", "solver", "tolerance", "theta_in_0", "theta_mid_0",
+    "theta_out_0", "omega_in_0", "omega_mid_0", "omega_out_0", "start_quasi_static", "tau_in", "tau_mid", "tau_out",
+    *OUTPUTS)
+MESH_SETTING_RANGES = {"event_tolerance": ("s", 1e-9, 1e-15, 1e-3), "steps_per_mesh_cycle": (None, 32, 1, 4096)}
+
+
+def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_after_them(fmu_path):
+    root = model_description(fmu_path)
+    fmi3 = root.get("fmiVersion") == "3.0"
+    real, integer = ("Float64", "Int32") if fmi3 else ("Real", "Integer")
+    variables = {}
+    for el in root.find("ModelVariables"):
+        t = el if fmi3 else el[0]
+        variables[el.get("name")] = (int(el.get("valueReference")), el, t, t.tag)
+    offset = 1 if fmi3 else 0                       # FMI 3.0: time at value reference 0
+    order = (*CORE_VARIABLES, *MESH_OUTPUTS, *(p.name for p in MESH_PARAMETERS), *MESH_SETTING_RANGES)
+    assert [n for n, _ in sorted(variables.items(), key=lambda kv: kv[1][0]) if n != "time"] == list(order)
+    assert [variables[n][0] for n in order] == list(range(offset, offset + len(order)))
+    for name in MESH_OUTPUTS:
+        vr, el, t, tag = variables[name]
+        kind = integer if name.startswith("contact") else real
+        variability = "discrete" if kind == integer else "continuous"
+        assert (tag, el.get("causality"), el.get("variability"), el.get("initial")) == \
+            (kind, "output", variability, "calculated"), name
+        assert t.get("unit") == {"contact": None, "mesh_frequency": "Hz", "dynamic_factor": "1"}[name.rsplit("_", 1)[0]]
+        assert el.get("description"), name
+    for p in MESH_PARAMETERS:
+        vr, el, t, tag = variables[p.name]
+        assert (tag, el.get("causality"), el.get("variability")) == (real, "parameter", "fixed"), p.name
+        assert (t.get("unit"), float(t.get("start")), float(t.get("min")), float(t.get("max"))) == \
+            (p.unit, p.default, p.minimum, p.maximum), p.name
+    for name, (unit, start, lo, hi) in MESH_SETTING_RANGES.items():
+        vr, el, t, tag = variables[name]
+        assert (tag, t.get("unit"), float(t.get("start")), float(t.get("min")), float(t.get("max"))) == \
+            (integer if unit is None else real, unit, start, lo, hi), name
+    # the defaults are the linear mesh (Table 1's mesh phasing 0.257 for mesh 2)
+    defaults = {n: float(variables[n][2].get("start")) for n in (p.name for p in MESH_PARAMETERS)}
+    assert defaults == {"contact_ratio_1": 1.7, "stiffness_ratio_1": 1.0, "mesh_phase_1": 0.0, "backlash_1": 0.0,
+                        "ste_amplitude_1": 0.0, "ste_second_1": 0.0, "ste_third_1": 0.0,
+                        "contact_ratio_2": 1.7, "stiffness_ratio_2": 1.0, "mesh_phase_2": 0.257, "backlash_2": 0.0,
+                        "ste_amplitude_2": 0.0, "ste_second_2": 0.0, "ste_third_2": 0.0}

@@ -143,10 +143,6 @@ def test_rigid_mode_components():
     assert np.all(c["eta"] == 1.0) and np.allclose(c["zeta"], t) and np.all(c["free_x0"] == 1.0)
 
 
-def _dimensionless(alpha, c_hat=0.1363, b=1.0):
-    return alpha, c_hat * b, b   # a = ĉ ω^{2−α} with ω = 1
-
-
 def test_alpha_one_closed_forms():
     """α = 1: Caputo = damped oscillator with the +δξ0 term; the paper's η has −δξ0."""
     al, a, b = 1.0, 0.27, 1.0
@@ -264,5 +260,6 @@ def test_errata_table1_torque_and_stiffness():
     phi0 = np.array([1.0, R[0] / R[1], R[0] * R[2] / (R[1] * R[3])])
     acc = phi0 @ np.array([100.0, 0.0, -258.4]) / (phi0 @ M_HAND @ phi0)
     assert acc == pytest.approx(1.19e4, rel=5e-3)
-    assert C * 1e-6 / 22.5 == pytest.approx(153.3, abs=0.1)     # N/µm per mm of face width
-    assert C * 1e-6 / 20.0 == pytest.approx(172.5, abs=0.1)
+    per_um = C * 1e-6                                          # N/µm
+    assert per_um / 22.5 == pytest.approx(153.3, abs=0.1)       # N/µm per mm of face width
+    assert per_um / 20.0 == pytest.approx(172.5, abs=0.1)

@@ -1,4 +1,4 @@
-"""Rules of the source tree (issue 10): no sys.path edits (the package is installed editable, test
+"""Rules of the source tree: no sys.path edits (the package is installed editable, test
 helpers come through pytest's pythonpath) and no import of another module's private name; no
 module under fmu_src/ longer than 700 lines."""
 import ast

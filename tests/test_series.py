@@ -1,4 +1,4 @@
-"""Tests of fracgear.series against references computed here with mpmath, independently of the module.
+"""Tests of fracgear.solvers.series against references computed here with mpmath, independently of the module.
 
 References: mpmath's Talbot inversion of p^m/D(p) (accepted only where two degrees agree), closed forms
 at α = 0 and α = 1, an mpmath residue + branch-cut quadrature written here for large √b·t (where Talbot
@@ -34,7 +34,9 @@ def unit(name, b):
 # ----------------------------------------------------------------------------- references
 def transform(name, alpha, a, b):
     """Laplace transform of the response (η' as −(a p^α + b)/D, which has no delta part)."""
-    D = lambda p: p ** 2 + a * p ** alpha + b
+    def D(p):
+        return p ** 2 + a * p ** alpha + b
+
     return {"step_response": lambda p: 1 / (p * D(p)),
             "zeta": lambda p: 1 / D(p),
             "eta": lambda p: p / D(p),
@@ -44,7 +46,9 @@ def transform(name, alpha, a, b):
 def pole(alpha, a, b):
     """Zero of p² + a p^α + b with 0 < arg p < π (mpmath, light- and heavy-damping starting points)."""
     A, B, al = mp.mpf(a), mp.mpf(b), mp.mpf(alpha)
-    D = lambda p: p ** 2 + A * p ** al + B
+    def D(p):
+        return p ** 2 + A * p ** al + B
+
     at = A * B ** (al / 2 - 1)
     for seed in (1j + at / 2 * mp.expjpi((al + 1) / 2), at ** (1 / (2 - al)) * mp.expjpi(1 / (2 - al))):
         p = mp.findroot(D, mp.sqrt(B) * seed)
@@ -53,7 +57,7 @@ def pole(alpha, a, b):
     raise AssertionError("pole not found")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def talbot(name, alpha, a, b, t, degree=None):
     """Fixed-Talbot inversion at two degrees; the value is used only if they agree to 1e-16.
 
@@ -78,10 +82,15 @@ def residue_cut(name, alpha, a, b, t):
         dD = 2 * p + A * al * p ** (al - 1)
         if m == -1:
             res = 2 * mp.re((mp.exp(p * t) - 1) / (p * dD))
-            f = lambda r: -mp.expm1(-r * t) * r ** (al - 1) / abs(r ** 2 + A * r ** al * mp.expjpi(al) + B) ** 2
+
+            def f(r):
+                return -mp.expm1(-r * t) * r ** (al - 1) / abs(r ** 2 + A * r ** al * mp.expjpi(al) + B) ** 2
         else:
             res = 2 * mp.re(p ** m * mp.exp(p * t) / dD)
-            f = lambda r: mp.exp(-r * t) * (-r) ** m * r ** al / abs(r ** 2 + A * r ** al * mp.expjpi(al) + B) ** 2
+
+            def f(r):
+                return mp.exp(-r * t) * (-r) ** m * r ** al / abs(r ** 2 + A * r ** al * mp.expjpi(al) + B) ** 2
+
         pts = sorted({mp.mpf(0), *(x / t for x in (0.1, 1, 10, 50)),
                       *(abs(p) * mp.mpf(2) ** k for k in range(-3, 4)),
                       *(mp.sqrt(B) * mp.mpf(10) ** k for k in range(-20, 7, 2))})
@@ -106,8 +115,12 @@ def closed_form(name, alpha, a, b, t):
                     return mp.exp(-d * s) * (T0 + (V0 + d * T0) * s)
                 return mp.re(mp.exp(-d * s) * (T0 * mp.cos(wd * s) + (V0 + d * T0) / wd * mp.sin(wd * s)))
 
-            zeta = lambda s: free(0, 1, s)                    # L⁻¹[1/D]
-            eta = lambda s: free(1, 0, s) - A * zeta(s)      # L⁻¹[p/D] = L⁻¹[(p + a)/D] − aζ
+            def zeta(s):                                     # L⁻¹[1/D]
+                return free(0, 1, s)
+
+            def eta(s):                                      # L⁻¹[p/D] = L⁻¹[(p + a)/D] − aζ
+                return free(1, 0, s) - A * zeta(s)
+
             if wd == 0:                                      # 1/(p (p + δ)²)
                 step = (1 - mp.exp(-d * t) * (1 + d * t)) / d ** 2
             else:                                            # partial fractions at p = 0, p1, p2

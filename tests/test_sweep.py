@@ -4,7 +4,9 @@ References are computed here: the final δ and peak forces of each run with `fra
 run serially in this process (one BLAS thread, as on the workers, so the bits must agree), the
 quasi-static mesh forces from the torque balance of the rigidly accelerating train written out
 by hand, the Monte Carlo samples with numpy's generator. One LocalCluster of 2 worker processes
-is shared by the tests (its start costs seconds); the issue's own check starts its own.
+is shared by the tests (its start costs seconds); the 4 x 4 grid on `--workers 2` starts its own.
+Sweeps over the mesh-nonlinearity parameters: the library and the FMU give the same rows, and a
+solver that cannot take a nonlinear mesh is an error row naming the parameter.
 """
 from __future__ import annotations
 
@@ -32,6 +34,24 @@ T_END, STEP, TAU_IN = 1e-3, 1e-5, 100.0
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def no_fmu_resources_on_the_import_path():
+    """Dask starts its worker processes with this process's sys.path. A Python FMU run in this process
+    (by another test file, or by a serial FMU sweep here) has put its resources/ folder in front, whose
+    fracgear is the FMUs' runtime part without the tooling: workers would import that copy and fail to
+    unpickle the sweep's tasks (ModuleNotFoundError: fracgear.tooling). The clusters of these tests
+    start from the import path without such folders."""
+    installed = Path(fracgear.__file__).resolve().parents[1]
+
+    def bundled(entry: str) -> bool:
+        folder = Path(entry or os.getcwd()).resolve()
+        return (folder / "fracgear").is_dir() and folder != installed
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sys, "path", [p for p in sys.path if not bundled(p)])
+        yield
+
+
 @pytest.fixture(scope="module")
 def scheduler():
     """Address of a 2-process LocalCluster. For the lost-worker test a task whose worker dies is not
@@ -45,17 +65,6 @@ def scheduler():
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
     yield cluster.scheduler_address
     cluster.close()
-
-
-@pytest.fixture(scope="module")
-def gear_fmus(tmp_path_factory) -> Path:
-    """Folder with the gear FMUs (FMI 2.0, 3.0), built here alone (the machine FMUs are not needed)."""
-    dest = tmp_path_factory.mktemp("fmu")
-    root = Path(__file__).resolve().parents[1]
-    res = subprocess.run([sys.executable, str(root / "build_fmu.py"), "--dest", str(dest), "--only", "fmi2", "fmi3",
-                          "--no-validate"], capture_output=True, text=True, cwd=root, timeout=600)
-    assert res.returncode == 0, res.stdout + res.stderr
-    return dest
 
 
 def cli(*argv, cwd):
@@ -77,7 +86,10 @@ def library_run(**params):
     return res.delta[-1], np.max(np.abs(res.force), axis=0)
 
 
-def static_forces(tau_in, train=GearTrain()):
+TABLE1 = GearTrain()
+
+
+def static_forces(tau_in, train=TABLE1):
     """Quasi-static mesh forces (N) under tau_in alone, by hand: the train accelerates rigidly,
     θ_in'' = a with i12 = r_2/r_1, i = i12·r_4/r_3, J_eq = J_1 + (J_2+J_3)/i12² + J_4/i² and a = tau_in/J_eq;
     F_1 = (tau_in − J_1 a)/r_1 (pinion), F_2 = J_4 (a/i)/r_4 (output gear)."""
@@ -95,7 +107,7 @@ def assert_same_table(a, b):
                                   check_exact=True, check_dtype=False)
 
 
-def test_issue_check_grid_on_two_workers(tmp_path):
+def test_grid_on_two_local_workers_gives_the_serial_library_numbers(tmp_path):
     res = cli("--param", "alpha_1=0.2:0.8:4", "--param", "alpha_2=0.2:0.8:4", "--t-end", T_END, "--step", STEP,
               "--tau-in", TAU_IN, "--workers", 2, "--out", "results.csv", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -230,10 +242,9 @@ def test_bad_input_exit_2(tmp_path, argv, message):
     assert not (tmp_path / "r.csv").exists()
 
 
-@pytest.mark.parametrize("fmu", ["GearTransmission.fmu", "GearTransmission_fmi3.fmu"])
-def test_fmu_gives_the_library_numbers(tmp_path, scheduler, gear_fmus, fmu):
+def test_fmu_gives_the_library_numbers(tmp_path, scheduler, fmu_path):
     res = cli("--param", "alpha_1=0.3,0.9", "--param", "c_alpha_2=1e6,5e6", "--t-end", 5e-4, "--scheduler", scheduler,
-              "--fmu", gear_fmus / fmu, "--out", "fmu.csv", cwd=tmp_path)
+              "--fmu", fmu_path, "--out", "fmu.csv", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     fmu = read(tmp_path / "fmu.csv")
     lib = fracgear.sweep({"alpha_1": [0.3, 0.9], "c_alpha_2": [1e6, 5e6]}, t_end=5e-4, workers=0)
@@ -250,19 +261,6 @@ def test_plot_png(tmp_path, scheduler):
     assert res.returncode == 0, res.stderr
     png = tmp_path / "r.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-
-
-def test_example_sweep_alpha(tmp_path, scheduler):
-    example = Path(__file__).resolve().parents[1] / "examples" / "sweep_alpha.py"
-    res = subprocess.run([sys.executable, str(example), "--points", "3", "--t-end", "5e-3", "--scheduler", scheduler,
-                          "--out", str(tmp_path)], capture_output=True, text=True, env=ENV, timeout=300)
-    assert res.returncode == 0, res.stderr
-    df = read(tmp_path / "sweep_alpha.csv")
-    assert list(df["alpha_1"]) == [0.0, 0.5, 1.0] and list(df["alpha_2"]) == [0.0, 0.5, 1.0]
-    # α = 0: elastic teeth, no damping, the start-up ringing never decays; α = 1: viscous, settles at once
-    assert math.isnan(df.loc[0, "decay_time"])
-    assert 0 < df.loc[2, "decay_time"] < df.loc[1, "decay_time"] < 5e-3
-    assert (tmp_path / "sweep_alpha.png").stat().st_size > 10_000
 
 
 def test_benchmark_smoke(tmp_path, scheduler):
@@ -295,3 +293,28 @@ def test_sweep_refuses_t_end_off_the_step_grid_and_creates_the_output_folder(tmp
                            progress=False)
     assert out.is_file() and len(table) == 2
     assert table["error"].astype(object).fillna("").eq("").all()
+
+
+# --- the mesh-nonlinearity parameters ----------------------------------------------------------------
+MESH_RESULTS = ("theta_in", "omega_in", "delta_1", "delta_2", "F_mesh_1", "F_mesh_2", "peak_F_mesh_1", "peak_F_mesh_2")
+
+
+def test_backlash_sweep_library_equals_fmu(fmu2):
+    """backlash_1 = 0 and 20 µm, 0.5 ms from rest (the gap closes, opens and closes again): the
+    FMU's rows equal the library's to 1e-10 of each column's scale, and the backlash changes the run."""
+    kw = dict(grid={"backlash_1": [0.0, 20e-6]}, fixed={"stiffness_ratio_2": 1.5}, t_end=5e-4, step=1e-5,
+              tau_in=100.0, tau_out=-258.4, workers=0)
+    lib = fracgear.sweep(**kw)
+    fmu = fracgear.sweep(**kw, fmu=fmu2)
+    assert (lib["error"] == "").all() and (fmu["error"] == "").all(), list(fmu["error"])
+    for col in MESH_RESULTS:
+        scale = np.max(np.abs(lib[col]))
+        assert np.max(np.abs(fmu[col] - lib[col])) <= 1e-10 * scale, col
+    assert abs(lib["F_mesh_1"][1] - lib["F_mesh_1"][0]) > 1e-3 * abs(lib["F_mesh_1"][0])
+
+
+def test_modal_sweep_of_a_nonlinear_mesh_is_an_error_row():
+    table = fracgear.sweep(grid={"backlash_1": [0.0, 1e-5]}, t_end=1e-4, solver="modal", workers=0)
+    assert table["error"][0] == ""
+    assert table["error"][1].startswith("ValueError: solver = 'modal' supports only the linear mesh")
+    assert "backlash_1 = 1e-05" in table["error"][1]

@@ -12,9 +12,10 @@ TABLE1 = dict(J=(0.001837, 0.003837, 0.000071, 0.01740), z=(51, 72, 19, 73), m=(
 
 def test_defaults_are_table_1():
     t = GearTrain()
-    assert (t.J_1, t.J_2, t.J_3, t.J_4) == TABLE1["J"]
-    assert (t.z_1, t.z_2, t.z_3, t.z_4) == TABLE1["z"]
-    assert (t.m_12, t.m_34) == TABLE1["m"]
+    J, z, m = TABLE1["J"], TABLE1["z"], TABLE1["m"]
+    assert (t.J_1, t.J_2, t.J_3, t.J_4) == J
+    assert (t.z_1, t.z_2, t.z_3, t.z_4) == z
+    assert (t.m_12, t.m_34) == m
     assert t.pressure_angle == pytest.approx(math.radians(20), rel=1e-15)
     assert (t.c_1, t.c_2, t.alpha_1, t.alpha_2, t.c_alpha_1, t.c_alpha_2) == (3.45e9, 3.45e9, 0.5, 0.5, 2.5e6, 2.5e6)
 

@@ -114,7 +114,7 @@ def _track_roots(fs, start, nsteps=40):
         s, ds = 0.0, 1.0 / nsteps
         while s < 1.0:
             sn = min(1.0, s + ds)
-            q, ok = _newton(lambda z: fs(z, sn), p)
+            q, ok = _newton(lambda z, sn=sn: fs(z, sn), p)
             if ok and abs(q - p) < 0.25 * abs(p) and q.imag > 0 and abs(np.angle(q)) < math.pi:
                 p, s = q, sn
                 ds = min(2 * ds, 0.1)
@@ -285,9 +285,13 @@ def single_mode_poles(alpha, a, b):
     eps, big = 1e-8 * math.sqrt(b), 1e8 * R
     rr = np.geomspace(eps, big, 40001)
     ph = np.linspace(0, math.pi, 20001)
-    P = lambda z: z * z + a * z ** alpha + b
+
+    def P(z):
+        return z * z + a * z ** alpha + b
+
     cutv = rr[::-1] ** 2 + a * rr[::-1] ** alpha * complex(math.cos(math.pi * alpha), math.sin(math.pi * alpha)) + b
-    z = np.concatenate([P(rr + 0j), P(big * np.exp(1j * ph[:-1])), cutv, P(eps * np.exp(1j * ph[::-1][1:])), P(rr[:1] + 0j)])
+    z = np.concatenate([P(rr + 0j), P(big * np.exp(1j * ph[:-1])), cutv, P(eps * np.exp(1j * ph[::-1][1:])),
+                        P(rr[:1] + 0j)])
     n = np.sum(np.diff(np.unwrap(np.angle(z)))) / (2 * math.pi)
     if abs(n - 1) > 1e-3:
         raise RuntimeError(f"single_mode: argument principle gives {n} poles in the upper half, expected 1")

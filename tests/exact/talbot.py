@@ -149,7 +149,7 @@ def _fixed_talbot(F, jobs, Rb, setting, dps):
             X = [[v * wts[k] for v in F(p)] for k, p in enumerate(nodes)]
             step = rd * mp.pi / M                # Im p_k = rd pi k / M
 
-            def erow(tm):                        # e^{t p_k}, k = 0..M-1
+            def erow(tm, step=step, M=M, xre=xre):   # e^{t p_k}, k = 0..M-1 (this window's nodes)
                 zs, zk, e = mp.expj(tm * step), mp.mpf(1), []
                 for k in range(M):
                     e.append(mp.exp(tm * xre[k]) * zk)

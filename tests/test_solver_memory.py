@@ -1,22 +1,93 @@
-"""The memory solver over long runs (issue 14): 1e5–1e6 steps against the tests' own exact references.
+"""The memory solver (`fracgear.solvers.memory.MemoryStepper`) and its kernel
+(`fracgear.solvers.kernels.soe_kernel`), against the tests' own exact references (tests/exact/:
+residues + branch cut, rigid mode in closed form with its acceleration in rational arithmetic;
+matrix-exponential march for α ∈ {0, 1}; it does not import fracgear).
 
-References: tests/exact/ (residues + branch cut, rigid mode in closed form with its acceleration in
-rational arithmetic; matrix-exponential march for α ∈ {0, 1}); it does not import fracgear.
-Error measure as in test_solvers_exact: per quantity (θ, ω, δ, F) the largest |solver − exact| over
-the sampled times divided by the largest |exact|. Bounds: ≤ 1e-6 at the default tolerance, ≤ 1e-8 at
-tolerance 1e-9. Samples: every step of the first 2 ms (the start-up vibration) and 200 more points.
+- the kernel: its symbol matches p^α, its limits, every internal variable relaxes;
+- 2 ms on the eight trains of tests/solver_cases.py: ≤ 1e-6 at the default tolerance, ≤ 1e-9 at
+  tolerance 1e-9, and from a quasi-static start;
+- long runs of the stiff mixed-order train (α = 0.97 and 0.05) and other orders: 1e5 steps (1 s),
+  1e6 steps marked slow; error measure per quantity (θ, ω, δ, F) the largest |solver − exact| over
+  the sampled times divided by the largest |exact|; bounds ≤ 1e-6 at the default tolerance, ≤ 1e-8
+  at tolerance 1e-9; samples every step of the first 2 ms (the start-up vibration) and 200 more points;
+- a rigid spin leaves the elastic state alone; fmpy's jittered steps; replay from a saved state.
 """
 import exact
 import numpy as np
 import pytest
+import solver_cases
+from solver_cases import CASES, STEP, T_END, TORQUE, case_reference
 
-from fracgear import GearTrain, make_stepper
+from fracgear import GearTrain, make_stepper, simulate
+from fracgear.solvers.kernels import soe_kernel
 
+
+# --- the kernel: a positive sum of exponentials for D^α -----------------------------------------------
+@pytest.mark.parametrize("alpha", [0.1, 0.5, 0.9])
+@pytest.mark.parametrize("tol", [1e-6, 1e-9])
+def test_soe_kernel_symbol_accuracy(alpha, tol):
+    """The SOE symbol matches p^α on the imaginary axis over 1e-3…1e5 rad/s to the tolerance."""
+    k = soe_kernel(alpha, tol, fastest=7e4)
+    assert np.all(k.weights > 0) and k.dashpot > 0
+    p = 1j * np.logspace(-3, 5, 300)
+    err = np.abs(k.laplace(p) - p ** alpha) / np.abs(p ** alpha)
+    assert err.max() < tol
+
+
+def test_soe_kernel_limits():
+    k0, k1 = soe_kernel(0.0, fastest=1.0), soe_kernel(1.0, fastest=1.0)
+    p = np.array([1j, 10 + 3j])
+    np.testing.assert_allclose(k0.laplace(p), 1.0)   # D^0 δ = δ − δ(0)
+    np.testing.assert_allclose(k1.laplace(p), p)     # D^1 δ = δ'
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.05, 0.5, 0.97, 1.0])
+def test_soe_kernel_slow_part_is_a_spring_not_a_zero_rate_node(alpha):
+    """Every internal variable relaxes (rate > 0); the slow part is the scalar spring on δ − δ(0)."""
+    k = soe_kernel(alpha, 1e-6, fastest=1e5)
+    assert np.all(k.rates > 0) and k.rates.size == k.weights.size
+    if alpha in (0.0, 1.0):   # the limits: a spring on δ − δ(0), a dashpot on δ'
+        assert k.rates.size == 0 and (k.spring, k.dashpot) == ((1.0, 0.0) if alpha == 0 else (0.0, 1.0))
+    else:
+        assert k.spring > 0 and k.dashpot > 0 and k.rates.size > 10
+    # the time-domain kernel tends to the spring for t → ∞
+    np.testing.assert_allclose(k.kernel(1e9), k.spring, rtol=1e-12)
+
+
+# --- 2 ms against the exact train ------------------------------------------------------------------
+@pytest.mark.parametrize("case", CASES)
+def test_default_tolerance_against_the_exact_train(case):
+    res = simulate(GearTrain(**CASES[case]), T_END, STEP, *TORQUE)
+    err = solver_cases.errors(res, case_reference(case))
+    assert max(err.values()) <= 1e-6, err
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_tight_tolerance_against_the_exact_train(case):
+    res = simulate(GearTrain(**CASES[case]), T_END, STEP, *TORQUE, tolerance=1e-9)
+    err = solver_cases.errors(res, case_reference(case))
+    assert max(err.values()) <= 1e-9, err
+
+
+def test_quasi_static_start_against_the_exact_train():
+    """Started from the static deflection of the torques: the exact response from that state."""
+    train = GearTrain(alpha_1=0.7, alpha_2=0.2, c_alpha_1=1e6)
+    tau = np.array([100.0, 0.0, -258.4])  # Table 1's unbalanced pair: the train accelerates
+    res = simulate(train, T_END, STEP, *tau, quasi_static=True)
+    theta_qs = res.theta[0]
+    ref = solver_cases.exact_response(train, steps=[(0.0, tau)], theta0=theta_qs)
+    err = solver_cases.errors(res, ref)
+    assert max(err.values()) <= 1e-6, err
+    # no start-up transient: δ stays at its initial value
+    np.testing.assert_allclose(ref["delta"], np.tile(ref["delta"][0], (201, 1)), rtol=1e-9)
+
+
+# --- long runs of the stiff mixed-order train --------------------------------------------------------------
 H = 1e-5
 QUANTITIES = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
 BOUND = {1e-6: 1e-6, 1e-9: 1e-8}
-# issue 14: extreme orders mixed, a stiff first stage, a nearly elastic heavy second one
-ISSUE = dict(alpha_1=0.97, alpha_2=0.05, c_1=2.5e9, c_alpha_1=3e4, c_alpha_2=1e9)
+# extreme orders mixed: a stiff, nearly viscous first stage, a nearly elastic heavy second one
+STIFF_MIXED_ORDERS = dict(alpha_1=0.97, alpha_2=0.05, c_1=2.5e9, c_alpha_1=3e4, c_alpha_2=1e9)
 UNBALANCED = np.array([100.0, 30.0, -200.0])   # N·m: the train accelerates
 
 
@@ -37,13 +108,13 @@ def march(stepper, steps, samples, torque):
     return out
 
 
-def reference(train, times, switches, omega0=(0.0, 0.0, 0.0)):
+def exact_outputs(train, times, switches, omega0=(0.0, 0.0, 0.0)):
     J = [train.J_1, train.J_2, train.J_3, train.J_4]
     return exact.train_response(J, train.base_radii, train.stiffnesses, train.c_alphas, train.alphas,
                                 times, switches, omega0=omega0)
 
 
-def errors(out, ref):
+def output_errors(out, ref):
     return {q: float(np.abs(out[:, sl] - ref[q]).max() / np.abs(ref[q]).max()) for q, sl in QUANTITIES.items()}
 
 
@@ -51,30 +122,31 @@ def check_long_run(kw, n, switches, omega0, tolerance):
     """Run n steps of H with the piecewise-constant torques `switches` [(t_k, τ_k)] and compare."""
     train = GearTrain(**kw)
     samples = sample_steps(n)
-    ref = reference(train, samples * H, switches, omega0)
+    ref = exact_outputs(train, samples * H, switches, omega0)
     starts = [round(t / H) for t, _ in switches]
     values = [np.asarray(v, float) for _, v in switches]
     torque = lambda k: values[np.searchsorted(starts, k, side="right") - 1]  # noqa: E731
     out = march(make_stepper(train, tolerance=tolerance, omega0=omega0), np.full(n, H), samples, torque)
-    err = errors(out, ref)
+    err = output_errors(out, ref)
     assert max(err.values()) <= BOUND[tolerance], err
     return err
 
 
 @pytest.mark.parametrize("tolerance", [1e-6, 1e-9])
 def test_accelerating_train_one_second(tolerance):
-    """Issue case to 1 s (1e5 steps): unbalanced torque, a reversal at 0.5 s, an initial spin of 1000 rad/s."""
-    train = GearTrain(**ISSUE)
+    """The stiff mixed-order train to 1 s (1e5 steps): unbalanced torque, a reversal at 0.5 s, an initial spin
+    of 1000 rad/s."""
+    train = GearTrain(**STIFF_MIXED_ORDERS)
     omega0 = 1000.0 * train.rigid_mode + np.array([0.0, 0.3, 0.0])
-    check_long_run(ISSUE, 100_000, [(0.0, UNBALANCED), (0.5, [-50.0, 10.0, 120.0])], omega0, tolerance)
+    check_long_run(STIFF_MIXED_ORDERS, 100_000, [(0.0, UNBALANCED), (0.5, [-50.0, 10.0, 120.0])], omega0, tolerance)
 
 
 @pytest.mark.parametrize("tolerance", [1e-6, 1e-9])
 def test_balanced_torque_one_second(tolerance):
     """Balanced torque: θ and ω are the small elastic motion; no spurious rigid drift from round-off."""
-    train = GearTrain(**ISSUE)
+    train = GearTrain(**STIFF_MIXED_ORDERS)
     tau = np.array([100.0, 0.0, -100.0 * train.ratios[2]])
-    check_long_run(ISSUE, 100_000, [(0.0, tau)], (0.0, 0.0, 0.0), tolerance)
+    check_long_run(STIFF_MIXED_ORDERS, 100_000, [(0.0, tau)], (0.0, 0.0, 0.0), tolerance)
 
 
 @pytest.mark.parametrize("kw", [dict(alpha_1=0.05, alpha_2=0.05), dict(alpha_1=0.3, alpha_2=0.8, c_alpha_2=4e5),
@@ -86,14 +158,14 @@ def test_other_orders_one_second(kw):
 @pytest.mark.slow
 def test_accelerating_train_ten_seconds():
     """1e6 steps, 10 s, at tolerance 1e-9 (the default tolerance is checked over 1 s above)."""
-    train = GearTrain(**ISSUE)
-    check_long_run(ISSUE, 1_000_000, [(0.0, UNBALANCED)], 1000.0 * train.rigid_mode, 1e-9)
+    train = GearTrain(**STIFF_MIXED_ORDERS)
+    check_long_run(STIFF_MIXED_ORDERS, 1_000_000, [(0.0, UNBALANCED)], 1000.0 * train.rigid_mode, 1e-9)
 
 
 def test_rigid_spin_leaves_elastic_state_bit_identical():
     """Ratios 2 and 4 make u0 = (1, 1/2, 1/8) and Gᵀu0 == 0 exact in floating point: a spin of
     1000 rad/s along u0 must leave δ, F and the kernel states bit for bit as without it."""
-    train = GearTrain(z_1=40, z_2=80, z_3=20, z_4=80, **ISSUE)
+    train = GearTrain(z_1=40, z_2=80, z_3=20, z_4=80, **STIFF_MIXED_ORDERS)
     u0 = train.rigid_mode
     assert np.array_equal(u0, [1.0, 0.5, 0.125]) and not np.any(train.mesh_vectors.T @ u0)
     still, spun = make_stepper(train), make_stepper(train, omega0=1000.0 * u0)
@@ -111,8 +183,8 @@ def test_rigid_spin_leaves_elastic_state_bit_identical():
 def test_rigid_spin_changes_delta_by_round_off_only(tolerance):
     """Table-1 geometry: ω0 + 1000·u0 rounded to floats has a non-rigid part of a few ulp of r·1000
     (~2.5e-15 m/s), whose true effect on δ is ~|Δv|/ω_1 ~ 1e-19 m (~5e-14 of max|δ|). Stated bound:
-    1e-12 of max|δ| and of max|F| over 1e5 steps (the old formulation: 5e-8 after 0.1 s)."""
-    train = GearTrain(**ISSUE)
+    1e-12 of max|δ| and of max|F| over 1e5 steps."""
+    train = GearTrain(**STIFF_MIXED_ORDERS)
     omega0 = np.array([0.0, 0.3, 0.0])
     samples = sample_steps(100_000)
     torque = lambda k: UNBALANCED  # noqa: E731
@@ -135,21 +207,21 @@ def test_fmpy_jittered_steps_match_exact_steps():
     and both with the exact solution to the tolerance."""
     steps = fmpy_steps(0.0, H, 100_000)
     assert len(np.unique(steps)) > 4 and np.abs(steps / H - 1).max() < 1e-10
-    train = GearTrain(**ISSUE)
+    train = GearTrain(**STIFF_MIXED_ORDERS)
     samples = sample_steps(100_000)
     torque = lambda k: UNBALANCED  # noqa: E731
     jitter_st = make_stepper(train, tolerance=1e-9)
     jitter = march(jitter_st, steps, samples, torque)
     const = march(make_stepper(train, tolerance=1e-9), np.full(100_000, H), samples, torque)
-    ref = reference(train, samples * H, [(0.0, UNBALANCED)])
+    ref = exact_outputs(train, samples * H, [(0.0, UNBALANCED)])
     for q, sl in QUANTITIES.items():
         assert np.abs(jitter[:, sl] - const[:, sl]).max() <= 1e-10 * np.abs(const[:, sl]).max(), q
-    assert max(errors(jitter, ref).values()) <= 1e-8
+    assert max(output_errors(jitter, ref).values()) <= 1e-8
     assert len(jitter_st._expm_cache) == 1   # one matrix exponential for all of fmpy's step values
 
 
 def test_jittered_replay_from_saved_state_is_bit_identical():
-    train = GearTrain(**ISSUE)
+    train = GearTrain(**STIFF_MIXED_ORDERS)
     steps = fmpy_steps(0.3, 2e-5, 3000)
     rng = np.random.default_rng(3)
     torques = rng.normal(0.0, 100.0, size=(3000, 3))

@@ -77,6 +77,21 @@ def test_cut_and_expm_agree_on_full_grid(name):
         assert e < 1e-11, (k, e)
 
 
+def test_cut_cross_checked_by_talbot_on_a_solver_case():
+    """The residue + branch-cut reference the solver tests use (tests/solver_cases.py) agrees with a
+    high-precision Talbot inversion (method A) on the mixed-order train."""
+    from solver_cases import CASES, QUANTITIES, TIMES, case_reference, exact_response
+
+    from fracgear import GearTrain
+
+    train = GearTrain(**CASES["mixed_0.3_0.8"])
+    sub = TIMES[::40]
+    talbot = exact_response(train, sub, method="talbot")
+    ref = case_reference("mixed_0.3_0.8")
+    for q in QUANTITIES:
+        assert np.abs(ref[q][::40] - talbot[q]).max() <= 1e-11 * np.abs(ref[q]).max()
+
+
 def test_initial_state_and_output_layout():
     res = run("alpha05", "cut", np.array([0.0, 1e-4]))
     assert res["theta"].shape == (2, 3) and res["omega"].shape == (2, 3)

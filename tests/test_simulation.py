@@ -1,5 +1,7 @@
-"""`fracgear.simulate` with the mesh outputs (Result.contact, .mesh_frequency, .dynamic_factor) and
-the settings of the nonlinear-mesh solver (event_tolerance, steps_per_mesh_cycle)."""
+"""`fracgear.simulate` (fracgear.simulation), the library driver: the forms of the torques (constant,
+array, function of time) and the time grid, the mesh outputs (Result.contact, .mesh_frequency,
+.dynamic_factor), and the settings of the nonlinear-mesh solver (event_tolerance,
+steps_per_mesh_cycle). The solvers' numbers are checked in tests/test_solver*.py."""
 import math
 
 import numpy as np
@@ -19,6 +21,22 @@ def static_forces(tau):
     the output gear's equations of motion."""
     a = tau @ U0 / (U0 @ (J * U0))
     return np.array([(tau[0] - J[0] * a) / R[0], (J[2] * U0[2] * a - tau[2]) / R[3]])
+
+
+def test_torque_forms_agree_and_the_grid_is_checked():
+    """A function of time and the array of its values give the same run; a torque array of the wrong
+    length and a t_end off the step grid are refused."""
+    train = GearTrain()
+    t = np.arange(101) * 1e-5
+    f = lambda s: 100.0 if s >= 2e-4 else 0.0  # noqa: E731
+    a = simulate(train, 1e-3, 1e-5, tau_in=f, tau_out=-50.0)
+    b = simulate(train, 1e-3, 1e-5, tau_in=np.where(t >= 2e-4, 100.0, 0.0), tau_out=np.full(101, -50.0))
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.force, b.force)
+    assert a.time[0] == 0.0 and len(a.time) == 101 and a.theta.shape == (101, 3) and a.delta.shape == (101, 2)
+    with pytest.raises(ValueError, match="tau_in"):
+        simulate(train, 1e-3, 1e-5, tau_in=np.zeros(7))
+    with pytest.raises(ValueError, match="multiple"):
+        simulate(train, 1e-3, 3e-4)
 
 
 def test_mesh_outputs_of_the_linear_mesh_follow_their_closed_forms():

@@ -1,6 +1,9 @@
-"""The co-simulation examples run: examples/gear_alone.sh (fmpy simulate + input CSV),
-examples/cosim_master.py (scripted master on fmpy's low-level API) and examples/cosim_libcosim.py
-(libcosimpy), with physical checks on what they write; step rejection by rollback in the master."""
+"""The examples run as a user runs them, with checks on what they write: examples/demo.py (what
+`make demo` runs), the co-simulation examples examples/gear_alone.sh (fmpy simulate + input CSV),
+examples/cosim_master.py (scripted master on fmpy's low-level API, with step rejection by rollback)
+and examples/cosim_libcosim.py (libcosimpy), examples/sweep_alpha.py and examples/mesh_resonance.py.
+"""
+import math
 import os
 import re
 import shutil
@@ -9,14 +12,17 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from conftest import load_module
 
 from fracgear import GearTrain
+from fracgear.solvers.base import OUTPUT_NAMES
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-ENV = {**os.environ, **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
+ENV = {**os.environ, **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                               "MKL_NUM_THREADS")}}
 TRAIN = GearTrain()
 
 
@@ -42,6 +48,24 @@ def fmu_folder(fmu_dir, drive_fmu, load_fmu, ssp_file, osp_file):
     return fmu_dir
 
 
+# --- the demo and the co-simulation examples -------------------------------------------------------
+@pytest.mark.slow
+def test_demo_script(fmu2, tmp_path):
+    """examples/demo.py (what `make demo` runs): fmpy simulate with the input file, summary, PNG."""
+    proc = subprocess.run([sys.executable, str(EXAMPLES / "demo.py"), "--fmu", str(fmu2),
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                          env=ENV)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    text = proc.stdout
+    for word in ("final speeds", "omega_in", "F_mesh_1", "F_mesh_2", "delta_1", "delta_2", "rpm"):
+        assert word in text
+    png = tmp_path / "demo.png"
+    assert png.exists() and png.stat().st_size > 10_000
+    data = np.genfromtxt(tmp_path / "demo_result.csv", delimiter=",", names=True)
+    assert data["time"][-1] == pytest.approx(0.01)
+    assert np.all(np.isfinite([data[n] for n in OUTPUT_NAMES]))
+
+
 @pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
 def test_gear_alone_shell_example(fmu2, tmp_path):
     out = run(["bash", str(EXAMPLES / "gear_alone.sh"), str(fmu2), str(tmp_path)], cwd=tmp_path)
@@ -55,7 +79,8 @@ def test_gear_alone_shell_example(fmu2, tmp_path):
     assert np.abs(d["F_mesh_2"][before] / (488.1733746 / r[3]) - 1).max() < 1e-8
     assert d["omega_in"][before] == pytest.approx(150.0, rel=1e-9)
     assert d["F_mesh_2"][(t > 0.002) & (t <= 0.004)].max() > 700.0 / r[3]       # the impact rings up
-    assert d["omega_in"][-1] < 150.0 and d["omega_in"][-1] / d["omega_out"][-1] == pytest.approx(TRAIN.ratios[2], rel=2e-3)
+    assert d["omega_in"][-1] < 150.0
+    assert d["omega_in"][-1] / d["omega_out"][-1] == pytest.approx(TRAIN.ratios[2], rel=2e-3)
     assert "before the impact" in out and "speeds at the end" in out
 
 
@@ -84,8 +109,9 @@ def test_cosim_master_example(fmu_folder, tmp_path):
 
 
 def test_cosim_libcosim_example(fmu_folder, tmp_path):
-    out = run([sys.executable, str(EXAMPLES / "cosim_libcosim.py"), "--system", str(fmu_folder / "OspSystemStructure.xml"),
-               "--out", str(tmp_path), "--stop", "0.025", "--settle", "0.02", "--compare-fmpy"], cwd=tmp_path)
+    out = run([sys.executable, str(EXAMPLES / "cosim_libcosim.py"),
+               "--system", str(fmu_folder / "OspSystemStructure.xml"), "--out", str(tmp_path),
+               "--stop", "0.025", "--settle", "0.02", "--compare-fmpy"], cwd=tmp_path)
     assert (tmp_path / "cosim_libcosim.png").stat().st_size > 20_000
     d = read_csv(tmp_path / "cosim_libcosim.csv")
     assert len(d["time"]) == 2501 and d["time"][-1] == pytest.approx(0.025)
@@ -133,3 +159,59 @@ def test_step_rejection_refines_where_the_coupling_changes_fast(fmu_folder):
     assert np.allclose(tf, tc) and np.allclose(tf, ta)
     err_coarse, err_adaptive = np.abs(wc - wf).max(), np.abs(wa - wf).max()
     assert err_adaptive < 0.5 * err_coarse, (err_adaptive, err_coarse)
+
+
+# --- parameter studies -------------------------------------------------------------------------------
+def test_sweep_alpha_example(tmp_path):
+    """3 values of α = α_1 = α_2 over 5 ms, run serially (`--workers 0`; the Dask paths of the sweep are
+    tested in test_sweep.py): the decay time falls with α."""
+    example = EXAMPLES / "sweep_alpha.py"
+    res = subprocess.run([sys.executable, str(example), "--points", "3", "--t-end", "5e-3", "--workers", "0",
+                          "--out", str(tmp_path)], capture_output=True, text=True, env=ENV, timeout=300)
+    assert res.returncode == 0, res.stderr
+    df = pd.read_csv(tmp_path / "sweep_alpha.csv")
+    assert list(df["alpha_1"]) == [0.0, 0.5, 1.0] and list(df["alpha_2"]) == [0.0, 0.5, 1.0]
+    # α = 0: elastic teeth, no damping, the start-up ringing never decays; α = 1: viscous, settles at once
+    assert math.isnan(df.loc[0, "decay_time"])
+    assert 0 < df.loc[2, "decay_time"] < df.loc[1, "decay_time"] < 5e-3
+    assert (tmp_path / "sweep_alpha.png").stat().st_size > 10_000
+
+
+F_FROM, F_TO, RAMP = 9000.0, 12000.0, 0.01    # Hz, Hz, s: the --quick settings
+
+
+def test_mesh_resonance_example_quick(tmp_path):
+    """examples/mesh_resonance.py --quick writes a table that obeys the physics.
+
+    Quick mode: α = 0.3, stage 1 mesh frequency ramped 9 → 12 kHz (and back) in 10 ms after 2 ms held.
+    Checked against numbers derived here, not by the example: the mesh cycles of a ramp (z_1·Δθ_in/2π
+    of the commanded speed profile), the mesh frequency of each cycle (the speed controller tracks the
+    commanded ramp to 1 %), and the force limit (with backlash the tooth force never pulls: dynamic
+    factor ≥ 0, while the two-sided linear mesh does pull near the resonance).
+    """
+    res = subprocess.run([sys.executable, str(EXAMPLES / "mesh_resonance.py"), "--quick", "--out", str(tmp_path)],
+                         capture_output=True, text=True, env=ENV, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "alpha = 0.3: ramps up and down differ" in res.stdout
+    table = pd.read_csv(tmp_path / "mesh_resonance.csv")
+    assert set(table["alpha"]) == {0.3}
+    # a linear ramp of the mesh frequency passes (F_FROM + F_TO)/2·RAMP = 105 mesh cycles; the table
+    # drops the first and the last, which the ramp's ends cut
+    cycles = (F_FROM + F_TO) / 2 * RAMP - 2
+    for (backlash, direction), rows in table.groupby(["backlash_1", "direction"]):
+        f = rows["mesh_frequency_1"].to_numpy()
+        assert abs(len(rows) - cycles) <= 1.5, (backlash, direction, len(rows))
+        start, end = (F_FROM, F_TO) if direction == "up" else (F_TO, F_FROM)
+        # the commanded ramp f(t) = start + a·t has rolled N(t) = start·t + a·t²/2 cycles at f = √(start² + 2aN);
+        # whole cycle k is centred at N = k + 1 ± 0.5
+        a = (end - start) / RAMP
+        commanded = np.sqrt(start ** 2 + 2 * a * (np.arange(len(f)) + 1.0))
+        assert np.abs(f - commanded).max() <= 0.01 * min(start, end), (backlash, direction)
+        if backlash > 0:
+            assert rows["least_dynamic_factor_1"].min() >= 0.0         # never pulls
+            assert rows["share_not_transmitting"].max() > 0.0         # the teeth do separate
+    linear = table[table["backlash_1"] == 0]
+    assert set(linear["direction"]) == {"up"}
+    assert linear["least_dynamic_factor_1"].min() < 0.0               # the two-sided mesh pulls
+    png = tmp_path / "mesh_resonance.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

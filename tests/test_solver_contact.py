@@ -149,7 +149,8 @@ def test_stiffness_wave_against_dop853(alpha):
                    stiffness_ratio_2=1.3)
     h, n = 1e-5, 300
     omega0 = tuple(300 * U0)
-    ref = ode_mesh(reference_train(gt), (alpha, alpha), BALANCED, np.arange(1, n + 1) * h, np.zeros(3), np.array(omega0))
+    ref = ode_mesh(reference_train(gt), (alpha, alpha), BALANCED, np.arange(1, n + 1) * h, np.zeros(3),
+                   np.array(omega0))
     errs = []
     for tol in (1e-9, 1e-11):
         out, _, st = run(gt, BALANCED, n, h, event_tolerance=tol, omega0=omega0)
@@ -163,7 +164,8 @@ def test_transmission_error_is_second_order_in_the_internal_step():
     """STE (harmonics 1 and 2) on mesh 1 with a viscous element (α = 1, the force sees the rate of
     the excitation) at 300 rad/s against DOP853; steps_per_mesh_cycle 64, 128, 256 give 2, 4, 8
     internal steps per 10 µs step."""
-    gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, ste_amplitude_1=2e-6, ste_second_1=0.5e-6)
+    gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, ste_amplitude_1=2e-6,
+                   ste_second_1=0.5e-6)
     h, n = 1e-5, 300
     omega0 = tuple(300 * U0)
     ref = ode_mesh(reference_train(gt), (1.0, 1.0), BALANCED, np.arange(1, n + 1) * h, np.zeros(3), np.array(omega0))

@@ -1,46 +1,20 @@
-"""Solver behaviour that needs no exact reference: physics checks, convergence order, state, errors."""
+"""What every solver does alike behind `fracgear.make_stepper` (the Stepper contract): physics checks
+(static forces, energy, quasi-static start, rigid rotation), state save/restore, the refusal of bad
+steps and of initial states beyond the linear model; the solvers against each other and, for a
+torque history from a pre-strained moving start, against the exact train (tests/exact/).
+Each solver's own checks are in tests/test_solver_<name>.py."""
 import math
 
 import numpy as np
 import pytest
+import solver_cases
+from solver_cases import STEP, T_END, TORQUE
 
 from fracgear import GearTrain, make_stepper, simulate
-from fracgear.solvers.kernels import soe_kernel
 
 
 def balanced(train, tau_in=100.0):
     return np.array([tau_in, 0.0, -tau_in * train.ratios[2]])
-
-
-@pytest.mark.parametrize("alpha", [0.1, 0.5, 0.9])
-@pytest.mark.parametrize("tol", [1e-6, 1e-9])
-def test_soe_kernel_symbol_accuracy(alpha, tol):
-    """The SOE symbol matches p^α on the imaginary axis over 1e-3…1e5 rad/s to the tolerance."""
-    k = soe_kernel(alpha, tol, fastest=7e4)
-    assert np.all(k.weights > 0) and k.dashpot > 0
-    p = 1j * np.logspace(-3, 5, 300)
-    err = np.abs(k.laplace(p) - p ** alpha) / np.abs(p ** alpha)
-    assert err.max() < tol
-
-
-def test_soe_kernel_limits():
-    k0, k1 = soe_kernel(0.0, fastest=1.0), soe_kernel(1.0, fastest=1.0)
-    p = np.array([1j, 10 + 3j])
-    np.testing.assert_allclose(k0.laplace(p), 1.0)   # D^0 δ = δ − δ(0)
-    np.testing.assert_allclose(k1.laplace(p), p)     # D^1 δ = δ'
-
-
-@pytest.mark.parametrize("alpha", [0.0, 0.05, 0.5, 0.97, 1.0])
-def test_soe_kernel_slow_part_is_a_spring_not_a_zero_rate_node(alpha):
-    """Issue 14: every internal variable relaxes (rate > 0); the slow part is the scalar spring on δ − δ(0)."""
-    k = soe_kernel(alpha, 1e-6, fastest=1e5)
-    assert np.all(k.rates > 0) and k.rates.size == k.weights.size
-    if alpha in (0.0, 1.0):   # the limits: a spring on δ − δ(0), a dashpot on δ'
-        assert k.rates.size == 0 and (k.spring, k.dashpot) == ((1.0, 0.0) if alpha == 0 else (0.0, 1.0))
-    else:
-        assert k.spring > 0 and k.dashpot > 0 and k.rates.size > 10
-    # the time-domain kernel tends to the spring for t → ∞
-    np.testing.assert_allclose(k.kernel(1e9), k.spring, rtol=1e-12)
 
 
 @pytest.mark.parametrize("solver", ["memory", "reference", "modal"])
@@ -69,21 +43,6 @@ def test_energy_conservation_elastic(solver):
     work = res.theta @ tau
     np.testing.assert_allclose(kinetic + strain, work, rtol=0, atol=1e-9 * np.abs(work).max())
     np.testing.assert_allclose(res.force, k * res.delta, rtol=1e-9, atol=1e-9 * np.abs(res.force).max())
-
-
-def test_reference_convergence_order_is_two():
-    """Errors of the reference solver against the memory solver at tolerance 1e-9 fall like h²."""
-    train = GearTrain(alpha_1=0.3, alpha_2=0.7, c_alpha_2=4e5)
-    tau = np.array([100.0, 0.0, -250.0])
-    t_end = 5e-4
-    exact = simulate(train, t_end, 5e-6, *tau, tolerance=1e-9).delta
-    errors = []
-    hs = [1e-6, 5e-7, 2.5e-7]
-    for h in hs:
-        d = simulate(train, t_end, h, *tau, solver="reference").delta[::int(round(5e-6 / h))]
-        errors.append(np.abs(d - exact).max() / np.abs(exact).max())
-    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
-    assert np.all(orders > 1.8) and np.all(orders < 2.2), (errors, orders)
 
 
 @pytest.mark.parametrize("solver", ["memory", "modal", "reference"])
@@ -132,39 +91,11 @@ def test_bad_step_rejected_without_changing_state(h, tau):
     assert np.array_equal(after["s"], before["s"]) and np.array_equal(after["outputs"], before["outputs"])
 
 
-def test_modal_needs_proportional_coupling():
-    with pytest.raises(ValueError, match="proportional.*memory"):
-        make_stepper(GearTrain(alpha_2=0.3), "modal")
-    with pytest.raises(ValueError, match="proportional.*memory"):
-        make_stepper(GearTrain(c_alpha_2=1e6), "modal")
-
-
 def test_unknown_solver_and_bad_tolerance():
     with pytest.raises(ValueError, match="solver = 'fast'.*memory, modal, reference"):
         make_stepper(GearTrain(), "fast")
     with pytest.raises(ValueError, match="tolerance"):
         make_stepper(GearTrain(), tolerance=0.5)
-
-
-def test_reference_needs_constant_step():
-    st = make_stepper(GearTrain(), "reference")
-    st.step(1e-6, [1.0, 0, 0])
-    with pytest.raises(ValueError, match="constant step"):
-        st.step(2e-6, [1.0, 0, 0])
-
-
-def test_simulate_torque_forms_agree():
-    train = GearTrain()
-    t = np.arange(101) * 1e-5
-    f = lambda s: 100.0 if s >= 2e-4 else 0.0  # noqa: E731
-    a = simulate(train, 1e-3, 1e-5, tau_in=f, tau_out=-50.0)
-    b = simulate(train, 1e-3, 1e-5, tau_in=np.where(t >= 2e-4, 100.0, 0.0), tau_out=np.full(101, -50.0))
-    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.force, b.force)
-    assert a.time[0] == 0.0 and len(a.time) == 101 and a.theta.shape == (101, 3) and a.delta.shape == (101, 2)
-    with pytest.raises(ValueError, match="tau_in"):
-        simulate(train, 1e-3, 1e-5, tau_in=np.zeros(7))
-    with pytest.raises(ValueError, match="multiple"):
-        simulate(train, 1e-3, 3e-4)
 
 
 @pytest.mark.parametrize("solver", ["memory", "modal", "reference"])
@@ -194,7 +125,7 @@ def test_initial_speed_rigid_rotation():
     (dict(theta0=(0.0, 0.0, 1.0)), "theta0", "r_3·theta_mid − r_4·theta_out"),
     (dict(quasi_static_tau=(1e9, 0.0, 0.0)), "quasi_static_tau", "r_1·theta_in − r_2·theta_mid")])
 def test_initial_state_beyond_the_linear_model_is_refused(solver, kw, name, text):
-    """Issue 15: ω_in(0) = 1e30 gave deflections of 1.9e18 m; a relative rotation of one radian is refused."""
+    """A relative rotation of one radian is refused (ω_in(0) = 1e30 would give deflections of ~1e18 m)."""
     with pytest.raises(ValueError) as info:
         make_stepper(GearTrain(), solver, **kw)
     msg = str(info.value)
@@ -212,3 +143,33 @@ def test_initial_state_limits_are_one_radian_of_relative_rotation():
         make_stepper(train, omega0=(1.01 * w1, 0.0, 0.0))
     big = 1e12 * train.rigid_mode        # a fast rigid spin alone is fine: no relative motion
     assert np.abs(make_stepper(train, omega0=big).outputs[6:]).max() < 1e-3 * r[0]
+
+
+# --- against each other and against the exact train --------------------------------------------------------
+def test_torque_history_and_initial_state_against_the_exact_train():
+    """Switching torques and an initial spin with pre-strained meshes (Caputo, element relaxed)."""
+    train = GearTrain(alpha_1=0.4, alpha_2=0.4)
+    theta0 = np.array([0.0, -2e-5, 1e-5])
+    omega0 = np.array([50.0, 50.0 / train.ratios[0] + 0.3, 50.0 / train.ratios[2]])
+    switch = [(0.0, np.array([80.0, 0.0, -100.0])), (5e-4, np.array([-20.0, 5.0, -434.0])),
+              (1.2e-3, np.array([0.0, 0.0, 0.0]))]
+    ref = solver_cases.exact_response(train, steps=switch, theta0=theta0, omega0=omega0)
+    times, tau = solver_cases.TIMES, np.zeros((201, 3))
+    for t_k, v in switch:
+        tau[times >= t_k - 1e-12] = v
+    for solver, bound in (("memory", 1e-6), ("modal", 1e-8)):
+        res = simulate(train, T_END, STEP, *tau.T, solver=solver, theta0=theta0, omega0=omega0)
+        err = solver_cases.errors(res, ref)
+        assert max(err.values()) <= bound, (solver, err)
+
+
+def test_all_three_solvers_agree():
+    train = GearTrain()
+    m = simulate(train, 1e-3, 1e-6, *TORQUE, solver="memory", tolerance=1e-9)
+    mo = simulate(train, 1e-3, 1e-5, *TORQUE, solver="modal")
+    r = simulate(train, 1e-3, 1e-6, *TORQUE, solver="reference")
+    for q in solver_cases.QUANTITIES:
+        a, b, c = getattr(m, q)[::10], getattr(mo, q), getattr(r, q)[::10]
+        scale = np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-8 * scale
+        assert np.abs(c - b).max() <= 1e-2 * scale
