@@ -1,9 +1,9 @@
 """The memory solver with a nonlinear mesh (`fracgear.solvers.contact.ContactStepper`) against independent
 solutions: the α = 0 backlash train in piecewise closed form, DOP853 with events for α ∈ {0, 1}
 (backlash with the force limit, stiffness wave, transmission error), the exact fractional train
-(residues + branch cut) for the first impact at fractional α, conservation of energy over 1e5
-steps of elastic rattle, and the invariances of the physics. Tolerances are relative to the
-largest |value| of each quantity over the run.
+(residues + branch cut) for the first impact at fractional α, conservation of energy over 1e4
+(and, marked slow, 1e5) steps of elastic rattle, and the invariances of the physics. Tolerances
+are relative to the largest |value| of each quantity over the run.
 """
 from __future__ import annotations
 
@@ -192,9 +192,11 @@ def test_a_rigid_spin_does_not_change_the_backlash_response():
         assert np.abs(a[:, i:j] - b[:, i:j]).max() <= 1e-9 * np.abs(a[:, i:j]).max()
 
 
-def test_elastic_rattle_conserves_energy_over_1e5_steps():
+@pytest.mark.parametrize("n", [10_000, pytest.param(100_000, marks=pytest.mark.slow)])
+def test_elastic_rattle_conserves_energy(n):
     """α = 0, no torque, both meshes with backlash, the train started with relative speeds: the
-    rattle (thousands of impacts) is conservative; kinetic + elastic energy stays constant."""
+    rattle (an impact every ~6 steps) is conservative; kinetic + elastic energy stays constant
+    over 1e4 steps, and over 1e5 in the slow run."""
     gt = GearTrain(alpha_1=0.0, alpha_2=0.0, c_alpha_1=0.0, c_alpha_2=0.0, backlash_1=20e-6, backlash_2=15e-6)
     st = make_stepper(gt, omega0=(3.0, 0.0, -1.0))
     M, k, b2 = np.diag(gt.mass_matrix), gt.stiffnesses, np.array([gt.backlash_1, gt.backlash_2]) / 2
@@ -205,10 +207,10 @@ def test_elastic_rattle_conserves_energy_over_1e5_steps():
 
     e0 = energy()
     worst = 0.0
-    for _ in range(100_000):
+    for _ in range(n):
         st.step(1e-5, np.zeros(3))
         worst = max(worst, abs(energy() - e0))
-    assert st.events > 1000
+    assert st.events > n // 10
     assert worst <= 1e-6 * e0
 
 
