@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import pyplot, save_figure
 
 import fracgear
 from fracgear.tooling.paper import figure_train, modal_coefficients
@@ -234,11 +235,7 @@ def main(argv=None) -> int:
 def plot(peaks_of: dict, bands: dict, args, path: Path) -> Path:
     """Peak dynamic factor per mesh cycle against mesh frequency, one panel per α, with the linear
     resonances and the bands where the two ramps differ."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(len(args.alphas), 1, figsize=(7.2, 3.0 * len(args.alphas) + 0.6), sharex=True,
                              squeeze=False)
     styles = {(False, "up"): dict(color="0.55", lw=1.6, label="no backlash (two-sided linear mesh)"),
@@ -265,10 +262,7 @@ def plot(peaks_of: dict, bands: dict, args, path: Path) -> Path:
     fig.suptitle(f"Table 1 train, stiffness_ratio_1 = {args.stiffness_ratio:g}{ste}, load {args.load:g} N·m, "
                  f"ramps of {args.ramp:g} s\ndashed: linear mesh resonances; shaded: the two ramps differ "
                  f"by > {HYSTERESIS:.0%}", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from _common import pyplot, save_figure
 
 import fracgear
 
@@ -71,11 +72,7 @@ def main(argv=None) -> int:
 
 def plot(table, path: Path, t_end: float) -> Path:
     """Peak mesh forces (with the quasi-static forces) and decay time versus α, one figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     a = table["alpha_1"]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
     for i, color in ((1, "C0"), (2, "C1")):
@@ -95,10 +92,7 @@ def plot(table, path: Path, t_end: float) -> Path:
     bottom.legend(fontsize=8)
     bottom.grid(alpha=0.3, which="both")
     fig.suptitle("Table 1 train, tau_in = 100 N·m stepped on at t = 0")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 if __name__ == "__main__":

@@ -163,32 +163,26 @@ static int get_values(const char *type, unsigned *vrs, size_t n)
         put("%d", status);
         for (k = 0; k < n; k++)
             put(" %.17g", x[k]);
-    } else if (!strcmp(type, "int")) {
-        int x[MAX_VALUES];
-        fmi3Int32 y[MAX_VALUES];
+    } else if (!strcmp(type, "int") || !strcmp(type, "bool")) {   /* both print as integers, booleans 0/1 */
+        const int boolean = type[0] == 'b';
+        int x[MAX_VALUES];   /* fmi2Integer and fmi2Boolean are int */
         if (version == 2) {
-            status = FN(fmi2GetIntegerTYPE, "fmi2GetInteger")(inst, vrs, n, x);
+            status = boolean ? FN(fmi2GetBooleanTYPE, "fmi2GetBoolean")(inst, vrs, n, x)
+                             : FN(fmi2GetIntegerTYPE, "fmi2GetInteger")(inst, vrs, n, x);
+        } else if (boolean) {
+            fmi3Boolean y[MAX_VALUES];
+            status = FN(fmi3GetBooleanTYPE, "fmi3GetBoolean")(inst, vrs, n, y, n);
+            for (k = 0; k < n; k++)
+                x[k] = y[k];
         } else {
+            fmi3Int32 y[MAX_VALUES];
             status = FN(fmi3GetInt32TYPE, "fmi3GetInt32")(inst, vrs, n, y, n);
             for (k = 0; k < n; k++)
                 x[k] = (int)y[k];
         }
         put("%d", status);
         for (k = 0; k < n; k++)
-            put(" %d", x[k]);
-    } else if (!strcmp(type, "bool")) {
-        fmi2Boolean x[MAX_VALUES];
-        fmi3Boolean y[MAX_VALUES];
-        if (version == 2) {
-            status = FN(fmi2GetBooleanTYPE, "fmi2GetBoolean")(inst, vrs, n, x);
-        } else {
-            status = FN(fmi3GetBooleanTYPE, "fmi3GetBoolean")(inst, vrs, n, y, n);
-            for (k = 0; k < n; k++)
-                x[k] = y[k] ? 1 : 0;
-        }
-        put("%d", status);
-        for (k = 0; k < n; k++)
-            put(" %d", x[k] ? 1 : 0);
+            put(" %d", boolean ? x[k] != 0 : x[k]);
     } else if (!strcmp(type, "string")) {
         const char *x[MAX_VALUES];
         status = version == 2 ? FN(fmi2GetStringTYPE, "fmi2GetString")(inst, vrs, n, x)

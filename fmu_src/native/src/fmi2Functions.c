@@ -233,7 +233,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* ---- FMU state (gear_instance.c, gear_state.c) ----------------------------------------------- */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    return c && FMUstate ? (fmi2Status)gear_get_fmu_state(GEAR(c), (GearState **)FMUstate) : fmi2Error;
+    return c ? (fmi2Status)gear_get_fmu_state(GEAR(c), (GearState **)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
@@ -243,18 +243,12 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
-    if (!c || !FMUstate)
-        return fmi2Error;
-    gear_state_free((GearState **)FMUstate);
-    return fmi2OK;
+    return c ? (fmi2Status)gear_free_fmu_state(GEAR(c), (GearState **)FMUstate) : fmi2Error;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
-    if (!c || !FMUstate || !size)
-        return fmi2Error;
-    *size = ((const GearState *)FMUstate)->size;
-    return fmi2OK;
+    return c ? (fmi2Status)gear_serialized_fmu_state_size(GEAR(c), (const GearState *)FMUstate, size) : fmi2Error;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
@@ -265,8 +259,8 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byt
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate)
 {
-    return c && FMUstate ? (fmi2Status)gear_deserialize_fmu_state(GEAR(c), (const unsigned char *)serializedState,
-                                                                  size, (GearState **)FMUstate) : fmi2Error;
+    return c ? (fmi2Status)gear_deserialize_fmu_state(GEAR(c), (const unsigned char *)serializedState, size,
+                                                      (GearState **)FMUstate) : fmi2Error;
 }
 
 /* ---- not offered (capability flags false in the modelDescription) ---------------------------- */

@@ -297,7 +297,7 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
 /* ---- FMU state (gear_instance.c, gear_state.c) ----------------------------------------------- */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    return instance && FMUState ? (fmi3Status)gear_get_fmu_state(GEAR(instance), (GearState **)FMUState) : fmi3Error;
+    return instance ? (fmi3Status)gear_get_fmu_state(GEAR(instance), (GearState **)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
@@ -307,18 +307,13 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState)
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 {
-    if (!instance || !FMUState)
-        return fmi3Error;
-    gear_state_free((GearState **)FMUState);
-    return fmi3OK;
+    return instance ? (fmi3Status)gear_free_fmu_state(GEAR(instance), (GearState **)FMUState) : fmi3Error;
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
 {
-    if (!instance || !FMUState || !size)
-        return fmi3Error;
-    *size = ((const GearState *)FMUState)->size;
-    return fmi3OK;
+    return instance ? (fmi3Status)gear_serialized_fmu_state_size(GEAR(instance), (const GearState *)FMUState, size)
+                    : fmi3Error;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size)
@@ -329,8 +324,8 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState)
 {
-    return instance && FMUState ? (fmi3Status)gear_deserialize_fmu_state(GEAR(instance), serializedState, size,
-                                                                         (GearState **)FMUState) : fmi3Error;
+    return instance ? (fmi3Status)gear_deserialize_fmu_state(GEAR(instance), serializedState, size,
+                                                             (GearState **)FMUState) : fmi3Error;
 }
 
 /* ---- stepping -------------------------------------------------------------------------------- */

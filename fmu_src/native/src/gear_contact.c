@@ -47,7 +47,8 @@ typedef struct {       /* E + (h - key)/2^level E A for one exact step h */
     double *P;         /* NULL: empty */
 } Corrected;
 
-struct GearContact {
+typedef struct {
+    GearStepper base;  /* first: the interface (gear_core.h) */
     GearExcitation ex[2];
     double half_gap[2];
     int two_sided[2];  /* backlash 0: the linear two-sided mesh */
@@ -70,7 +71,7 @@ struct GearContact {
     double theta_r, omega_r;
     Mode mode;
     int huge_state;    /* the outputs reached GEAR_HUGE: one piece per step, no events */
-};
+} GearContact;
 
 #define OFF(c) ((c)->ne)
 #define RATE(c) ((c)->ne + 2)
@@ -78,6 +79,25 @@ struct GearContact {
 #define TAU(c) ((c)->ne + 6)
 #define G0(c) ((c)->ne + 9)
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
+
+/* ---- memory ---------------------------------------------------------------------------------- */
+#define N_ARRAYS 9   /* rates, fel, Q, A, B, E, y, ynew, backup */
+
+/* the stepper with its caches and arrays (destroy of the interface) */
+static void contact_free(GearStepper *s)
+{
+    GearContact *c = (GearContact *)s;
+    double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->y, &c->ynew,
+                                       &c->backup};
+    int i, k;
+    for (i = 0; i < GEAR_LADDERS; i++)
+        for (k = 0; k <= GEAR_MAX_LEVEL; k++)
+            free(c->ladders[i].E[k]);
+    for (i = 0; i < GEAR_CORRECTED; i++)
+        free(c->corrected[i].P);
+    gear_free_arrays(N_ARRAYS, arrays);
+    free(c);
+}
 
 /* ---- the system ------------------------------------------------------------------------------ */
 /* W[shaft] . (x0, x1) */
@@ -369,9 +389,10 @@ static void outputs_of(const GearCore *g, const GearContact *c, const double F[2
     out[9] = F[1];
 }
 
-int gear_contact_step(GearContact *c, const GearCore *g, double h, const double tau[3], double f,
-                      double outputs[GEAR_N_OUTPUTS])
+static int contact_step(GearStepper *s, const GearCore *g, double h, const double tau[3], double f,
+                        double outputs[GEAR_N_OUTPUTS])
 {
+    GearContact *c = (GearContact *)s;
     const double theta_r = c->theta_r, omega_r = c->omega_r;
     const Mode mode = c->mode;
     double out[GEAR_N_OUTPUTS], F[2], *swap;
@@ -419,30 +440,62 @@ int gear_contact_step(GearContact *c, const GearCore *g, double h, const double 
     return 0;
 }
 
-/* ---- construction ---------------------------------------------------------------------------- */
-void gear_contact_free(GearContact *c)
+/* ---- the FMU state --------------------------------------------------------------------------- */
+/* y (na), theta_r, omega_r, the mode (6), huge_state */
+static size_t contact_state_size(const GearStepper *s)
 {
-    int i, k;
-    if (!c)
-        return;
-    for (i = 0; i < GEAR_LADDERS; i++)
-        for (k = 0; k <= GEAR_MAX_LEVEL; k++)
-            free(c->ladders[i].E[k]);
-    for (i = 0; i < GEAR_CORRECTED; i++)
-        free(c->corrected[i].P);
-    free(c->rates);
-    free(c->fel);
-    free(c->Q);
-    free(c->A);
-    free(c->B);
-    free(c->E);
-    free(c->y);
-    free(c->ynew);
-    free(c->backup);
-    free(c);
+    return (size_t)((const GearContact *)s)->na + 9;
 }
 
-GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const GearKernel kern[2],
+static void contact_save(const GearStepper *s, double *out)
+{
+    const GearContact *c = (const GearContact *)s;
+    int i;
+    memcpy(out, c->y, sizeof(double) * (size_t)c->na);
+    out += c->na;
+    out[0] = c->theta_r;
+    out[1] = c->omega_r;
+    for (i = 0; i < 6; i++)
+        out[2 + i] = c->mode.v[i / 3][i % 3];
+    out[8] = c->huge_state;
+}
+
+static int contact_load(GearStepper *s, const double *in)
+{
+    GearContact *c = (GearContact *)s;
+    const double *rest = in + c->na;
+    Mode mode;
+    int i;
+    for (i = 0; i < 6; i++) {   /* side in {-1, 0, 1}, transmits and level in {0, 1} */
+        const double v = rest[2 + i];
+        if (!(v == 0.0 || v == 1.0 || (i % 3 == 0 && v == -1.0)))
+            return -1;
+        mode.v[i / 3][i % 3] = (int)v;
+    }
+    if (!(rest[8] == 0.0 || rest[8] == 1.0) || in[c->na - 1] != 1.0)
+        return -1;
+    memcpy(c->y, in, sizeof(double) * (size_t)c->na);
+    c->theta_r = rest[0];
+    c->omega_r = rest[1];
+    c->mode = mode;
+    c->huge_state = rest[8] != 0.0;
+    return 0;
+}
+
+/* ---- the contact output (ContactStepper.contact_state) --------------------------------------- */
+static double contact_flank(const GearStepper *s, int i, double F)
+{
+    const GearContact *c = (const GearContact *)s;
+    if (c->two_sided[i])   /* always closed: the sign of the force tells the flank */
+        return F >= 0.0 ? 1.0 : -1.0;
+    return c->mode.v[i][1] ? c->mode.v[i][0] : 0.0;
+}
+
+/* ---- construction ---------------------------------------------------------------------------- */
+static const GearStepperOps OPS = {contact_step, contact_flank, contact_state_size, contact_save, contact_load,
+                                   contact_free};
+
+GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const GearKernel kern[2],
                               double outputs[GEAR_N_OUTPUTS])
 {
     GearContact *c = (GearContact *)calloc(1, sizeof(GearContact));
@@ -452,6 +505,7 @@ GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const 
     size_t nn;
     if (!c)
         return NULL;
+    c->base.ops = &OPS;
     gear_excitations(p, c->ex);
     ne = g->ne;
     na = ne + 12;
@@ -467,18 +521,15 @@ GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->two_sided[i] = c->half_gap[i] == 0.0;
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
-    c->rates = (double *)malloc(sizeof(double) * (size_t)(ne - 4 > 0 ? ne - 4 : 1));
-    c->fel = (double *)calloc((size_t)4 * na, sizeof(double));
-    c->Q = (double *)calloc((size_t)8 * na, sizeof(double));
-    c->A = (double *)malloc(sizeof(double) * nn);
-    c->B = (double *)malloc(sizeof(double) * nn);
-    c->E = (double *)malloc(sizeof(double) * nn);
-    c->y = (double *)calloc((size_t)na, sizeof(double));
-    c->ynew = (double *)calloc((size_t)na, sizeof(double));
-    c->backup = (double *)calloc((size_t)na, sizeof(double));
-    if (!c->rates || !c->fel || !c->Q || !c->A || !c->B || !c->E || !c->y || !c->ynew || !c->backup) {
-        gear_contact_free(c);
-        return NULL;
+    {
+        double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->y, &c->ynew,
+                                           &c->backup};
+        const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)4 * na, (size_t)8 * na, nn, nn, nn,
+                                    (size_t)na, (size_t)na, (size_t)na};
+        if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
+            contact_free(&c->base);
+            return NULL;
+        }
     }
     {   /* H = G' M^-1 G and (M^-1 G)' as fracgear forms them (M^-1 G first) */
         const double *r = g->r;
@@ -550,53 +601,5 @@ GearContact *gear_contact_new(const GearCore *g, const GearParameters *p, const 
             F[i] = c->mode.v[i][1] ? c->ex[i].factors[c->mode.v[i][2]] * p->c[i] * g0[i] : 0.0;
         outputs_of(g, c, F, outputs);
     }
-    return c;
-}
-
-/* ---- the FMU state --------------------------------------------------------------------------- */
-/* y (na), theta_r, omega_r, the mode (6), huge_state */
-size_t gear_contact_state_size(const GearContact *c)
-{
-    return (size_t)c->na + 9;
-}
-
-void gear_contact_save(const GearContact *c, double *out)
-{
-    int i;
-    memcpy(out, c->y, sizeof(double) * (size_t)c->na);
-    out += c->na;
-    out[0] = c->theta_r;
-    out[1] = c->omega_r;
-    for (i = 0; i < 6; i++)
-        out[2 + i] = c->mode.v[i / 3][i % 3];
-    out[8] = c->huge_state;
-}
-
-int gear_contact_load(GearContact *c, const double *in)
-{
-    const double *rest = in + c->na;
-    Mode mode;
-    int i;
-    for (i = 0; i < 6; i++) {   /* side in {-1, 0, 1}, transmits and level in {0, 1} */
-        const double v = rest[2 + i];
-        if (!(v == 0.0 || v == 1.0 || (i % 3 == 0 && v == -1.0)))
-            return -1;
-        mode.v[i / 3][i % 3] = (int)v;
-    }
-    if (!(rest[8] == 0.0 || rest[8] == 1.0) || in[c->na - 1] != 1.0)
-        return -1;
-    memcpy(c->y, in, sizeof(double) * (size_t)c->na);
-    c->theta_r = rest[0];
-    c->omega_r = rest[1];
-    c->mode = mode;
-    c->huge_state = rest[8] != 0.0;
-    return 0;
-}
-
-/* ---- the contact output (ContactStepper.contact_state) --------------------------------------- */
-double gear_contact_flank(const GearContact *c, int i, double F)
-{
-    if (c->two_sided[i])   /* always closed: the sign of the force tells the flank */
-        return F >= 0.0 ? 1.0 : -1.0;
-    return c->mode.v[i][1] ? c->mode.v[i][0] : 0.0;
+    return &c->base;
 }

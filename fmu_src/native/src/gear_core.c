@@ -1,8 +1,8 @@
 /* The shared core of both memory steppers, as fracgear.solvers.memory.MemoryCore (used by
  * gear_linear.c and gear_contact.c alike): the train's geometry, masses and rigid mode, the
  * elastic/rigid split W, the kernels built for it, the rigid acceleration (cached per torque) and the
- * initial state (Stepper's, with the quasi-static start); the 9-digit key of the propagator caches.
- * Uses gear_kernel.c and gear_mesh.c.
+ * initial state (Stepper's, with the quasi-static start); the 9-digit key of the propagator caches;
+ * the allocation of the steppers' arrays. Uses gear_kernel.c and gear_mesh.c.
  *
  * G (3 x 2) = mesh vectors (delta = G' theta), M = diag(J_1, J_2 + J_3, J_4). The rigid mode
  * u0 = (1, r1/r2, r1 r3/(r2 r4)) (G' u0 = 0) is advanced in closed form by the steppers; the
@@ -22,6 +22,25 @@ double gear_step_key(double h)
     char text[40];
     snprintf(text, sizeof text, "%.9g", h);
     return strtod(text, NULL);
+}
+
+/* ---- arrays ---------------------------------------------------------------------------------- */
+int gear_alloc_arrays(int count, double **const slot[], const size_t n[])
+{
+    int k, rc = 0;
+    for (k = 0; k < count; k++)
+        if (!(*slot[k] = (double *)calloc(n[k], sizeof(double))))
+            rc = -1;
+    return rc;
+}
+
+void gear_free_arrays(int count, double **const slot[])
+{
+    int k;
+    for (k = 0; k < count; k++) {
+        free(*slot[k]);
+        *slot[k] = NULL;
+    }
 }
 
 /* ---- the rigid acceleration ------------------------------------------------------------------ */

@@ -1,11 +1,15 @@
 /* The shared core of the two memory steppers (gear_core.c, as fracgear.solvers.memory.MemoryCore):
  * the train's geometry, the kernels, the rigid acceleration and the initial state, which
  * gear_linear.c (the linear mesh, as MemoryStepper) and gear_contact.c (the nonlinear mesh, as
- * fracgear.solvers.contact.ContactStepper) both build on. Uses gear_kernel.c and gear_mesh.c.
+ * fracgear.solvers.contact.ContactStepper) both build on, and the interface both implement
+ * (GearStepper). Uses gear_kernel.c and gear_mesh.c.
  */
 #ifndef GEAR_CORE_H
 #define GEAR_CORE_H
 
+#include <stddef.h>
+
+#include "gear_constants.h"
 #include "gear_kernel.h"
 #include "gear_mesh.h"
 #include "gear_parameters.h"
@@ -51,5 +55,39 @@ void gear_initial(const GearParameters *p, GearInitial *x);
 
 /* Round to 9 significant digits: the key of the propagator caches of both steppers. */
 double gear_step_key(double h);
+
+/* The arrays of doubles a stepper owns: *slot[k] gets n[k] zeroed doubles for k < count; 0, or -1
+ * when out of memory (what was allocated is for gear_free_arrays). gear_free_arrays frees *slot[k]
+ * (NULL or allocated) for k < count and sets it to NULL. */
+int gear_alloc_arrays(int count, double **const slot[], const size_t n[]);
+void gear_free_arrays(int count, double **const slot[]);
+
+/* ---- the stepper interface ------------------------------------------------------------------- */
+/* What both memory steppers implement, as fracgear.solvers.base.Stepper with its hooks:
+ * gear_linear_new and gear_contact_new each return a stepper whose struct starts with its
+ * GearStepper, the table of its functions; gear_system.c calls it through that table. */
+typedef struct GearStepper GearStepper;
+
+typedef struct {
+    /* Advance by h with torques tau held (f: their rigid acceleration) and write the outputs.
+     * 0: done; 1: the result would not be finite; 2: the step would need more than GEAR_MAX_PIECES
+     * internal steps for a roll-indexed mesh excitation (the nonlinear mesh only); -1: out of
+     * memory (all but 0: state and outputs unchanged). */
+    int (*step)(GearStepper *s, const GearCore *core, double h, const double tau[3], double f,
+                double outputs[GEAR_N_OUTPUTS]);
+    /* the contact output of mesh i with the transmitted force F: 1 front flanks in contact, 0
+     * apart (or the force limited to 0), -1 back flanks (a mesh always closed: the sign of F) */
+    double (*flank)(const GearStepper *s, int i, double F);
+    /* the dynamic state for the FMU state: the number of doubles, and copies out of / into it
+     * (load: 0, or -1 when the values are not a valid state, the stepper unchanged) */
+    size_t (*state_size)(const GearStepper *s);
+    void (*save)(const GearStepper *s, double *out);
+    int (*load)(GearStepper *s, const double *in);
+    void (*destroy)(GearStepper *s);
+} GearStepperOps;
+
+struct GearStepper {
+    const GearStepperOps *ops;
+};
 
 #endif

@@ -650,9 +650,12 @@ static GearStatus load_state(GearInstance *inst, const unsigned char *blob, size
 
 GearStatus gear_get_fmu_state(GearInstance *inst, GearState **state)
 {
-    GearState *st = *state;
+    GearState *st;
     unsigned char *data;
     size_t size;
+    if (!state)
+        return GEAR_ERROR;
+    st = *state;
     if (save_state(inst, &data, &size) != GEAR_OK)
         return GEAR_ERROR;
     if (!st) {
@@ -679,6 +682,24 @@ GearStatus gear_set_fmu_state(GearInstance *inst, const GearState *state)
     return load_state(inst, state->data, state->size);
 }
 
+GearStatus gear_free_fmu_state(GearInstance *inst, GearState **state)
+{
+    (void)inst;
+    if (!state)
+        return GEAR_ERROR;
+    gear_state_free(state);
+    return GEAR_OK;
+}
+
+GearStatus gear_serialized_fmu_state_size(GearInstance *inst, const GearState *state, size_t *size)
+{
+    (void)inst;
+    if (!state || !size)
+        return GEAR_ERROR;
+    *size = state->size;
+    return GEAR_OK;
+}
+
 GearStatus gear_serialize_fmu_state(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size)
 {
     if (!state || !buf) {
@@ -697,7 +718,10 @@ GearStatus gear_serialize_fmu_state(GearInstance *inst, const GearState *state, 
 GearStatus gear_deserialize_fmu_state(GearInstance *inst, const unsigned char *buf, size_t size,
                                       GearState **state)
 {
-    GearState *st = (GearState *)calloc(1, sizeof(GearState));
+    GearState *st;
+    if (!state)
+        return GEAR_ERROR;
+    st = (GearState *)calloc(1, sizeof(GearState));
     if (st)
         st->data = (unsigned char *)malloc(size ? size : 1);
     if (!st || !st->data || (size && !buf)) {

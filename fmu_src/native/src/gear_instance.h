@@ -54,11 +54,15 @@ GearStatus gear_set_string(GearInstance *inst, int index, const char *value);
 
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size);
 
-/* The FMU state (GearState, gear_state.h; its blob is also the serialised form): get fills *state
- * (a new one when *state is NULL), set restores it (a state that does not fit is refused, the
- * instance unchanged), the others as FMI defines them; gear_state_free frees one. */
+/* The FMU state (GearState, gear_state.h; its blob is also the serialised form), the six calls
+ * both FMI layers wrap: get fills *state (a new one when *state is NULL), set restores it (a state
+ * that does not fit is refused, the instance unchanged), free frees *state and sets it to NULL, the
+ * others as FMI defines them. A NULL where FMI passes an object or a place for one is refused
+ * (GEAR_ERROR). */
 GearStatus gear_get_fmu_state(GearInstance *inst, GearState **state);
 GearStatus gear_set_fmu_state(GearInstance *inst, const GearState *state);
+GearStatus gear_free_fmu_state(GearInstance *inst, GearState **state);
+GearStatus gear_serialized_fmu_state_size(GearInstance *inst, const GearState *state, size_t *size);
 GearStatus gear_serialize_fmu_state(GearInstance *inst, const GearState *state, unsigned char *buf, size_t size);
 GearStatus gear_deserialize_fmu_state(GearInstance *inst, const unsigned char *buf, size_t size,
                                       GearState **state);

@@ -256,6 +256,23 @@ static void balance(int n, double *A, double *d)
     }
 }
 
+/* out = A6 (b_{o+12} A6 + b_{o+10} A4 + b_{o+8} A2) + b_{o+6} A6 + b_{o+4} A4 + b_{o+2} A2 + b_o I of
+ * the degree-13 coefficients b (P3 = A6, A4, A2): o = 1 gives U / A, o = 0 gives V. T, T2: scratch
+ * (out may be T: T is read before out is written) */
+static void pade13_half(int n, const double *const *P3, int o, double *out, double *T, double *T2)
+{
+    const size_t nn = (size_t)n * n;
+    double c[3];
+    size_t i;
+    c[0] = B13[12 + o]; c[1] = B13[10 + o]; c[2] = B13[8 + o];
+    combine(n, T, 3, P3, c, 0.0);
+    matmul(n, P3[0], T, T2);
+    c[0] = B13[6 + o]; c[1] = B13[4 + o]; c[2] = B13[2 + o];
+    combine(n, out, 3, P3, c, B13[o]);
+    for (i = 0; i < nn; i++)
+        out[i] += T2[i];
+}
+
 int gear_expm(int n, const double *A0, double *E)
 {
     size_t nn = (size_t)n * n, i;
@@ -304,25 +321,12 @@ int gear_expm(int n, const double *A0, double *E)
         combine(n, V, terms, P, cv, b[0]);
     } else {
         const double *P3[3];
-        double c[3];
         matmul(n, A2, A2, A4);
         matmul(n, A4, A2, A6);
         P3[0] = A6; P3[1] = A4; P3[2] = A2;
-        c[0] = B13[13]; c[1] = B13[11]; c[2] = B13[9];
-        combine(n, T, 3, P3, c, 0.0);
-        matmul(n, A6, T, T2);
-        c[0] = B13[7]; c[1] = B13[5]; c[2] = B13[3];
-        combine(n, T, 3, P3, c, B13[1]);
-        for (i = 0; i < nn; i++)
-            T[i] += T2[i];
+        pade13_half(n, P3, 1, T, T, T2);
         matmul(n, A, T, U);
-        c[0] = B13[12]; c[1] = B13[10]; c[2] = B13[8];
-        combine(n, T, 3, P3, c, 0.0);
-        matmul(n, A6, T, T2);
-        c[0] = B13[6]; c[1] = B13[4]; c[2] = B13[2];
-        combine(n, V, 3, P3, c, B13[0]);
-        for (i = 0; i < nn; i++)
-            V[i] += T2[i];
+        pade13_half(n, P3, 0, V, T, T2);
     }
     /* (V - U) E = (V + U), refined once: R = (V + U) - (V - U) E in twice the precision (Dot2),
      * E += (V - U)^-1 R. The denominator of degree 13 at norm ~5 is ill-conditioned enough that the

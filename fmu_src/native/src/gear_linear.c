@@ -24,35 +24,33 @@
  * cache sizes do not change results: an entry dropped is computed again to the same bits */
 #define MAP_CACHE_SIZE 8
 
+/* an entry of the two LRU caches: of the maps per 9-digit key (cache), of the propagators per
+ * exact step size (steps) */
 typedef struct {
-    double key;       /* step size the maps were computed for (h rounded to 9 digits); 0: empty */
+    double key;       /* cache: h rounded to 9 digits; steps: the exact h; 0: empty */
     unsigned long used;
-    double *PT;       /* P(key)^T, N x ne row-major: column j of P contiguous (vectorised axpy) */
-    double *dPT;      /* (dP/dh)(key)^T, N x ne */
+    double *PT;       /* N x ne row-major, column j of P contiguous (vectorised axpy); cache: P(key)^T;
+                       * steps: (P(key) + (h - key) dP/dh(key))^T */
+    double *dPT;      /* cache: (dP/dh)(key)^T, N x ne; steps: NULL */
 } GearMap;
 
 typedef struct {
-    double h;         /* the exact step size; 0: empty */
-    unsigned long used;
-    double *PT;       /* (P(key) + (h - key) dP/dh(key))^T, N x ne */
-} GearStepMap;
-
-struct GearLinear {
+    GearStepper base;  /* first: the interface (gear_core.h) */
     int ne;            /* elastic state dimension 4 + n1 + n2 */
     int N;             /* augmented dimension ne + 5: (e, tau (3), delta0 (2)) */
     double *aug;       /* N x N row-major */
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
     GearMap cache[MAP_CACHE_SIZE];
-    GearStepMap steps[GEAR_STEP_CACHE_SIZE];
-    GearStepMap *last; /* the propagator of the previous step (no lookup while h repeats) */
+    GearMap steps[GEAR_STEP_CACHE_SIZE];
+    GearMap *last;     /* the propagator of the previous step (no lookup while h repeats) */
     unsigned long clock;
     double *work;      /* N: scratch for the next state */
     /* the dynamic state */
     double *s;         /* N: (e, tau, delta0) */
     double theta_r, omega_r;
-};
+} GearLinear;
 
-/* ---- propagators ----------------------------------------------------------------------------- */
+/* ---- memory ---------------------------------------------------------------------------------- */
 static int map_alloc(GearMap *mp, int ne, int N)
 {
     mp->PT = (double *)malloc(sizeof(double) * (size_t)ne * N);
@@ -70,6 +68,23 @@ static void map_free(GearMap *mp)
     mp->key = 0.0;
 }
 
+#define N_ARRAYS 4   /* aug, fcoef, s, work */
+
+/* the stepper with its caches and arrays (destroy of the interface) */
+static void linear_free(GearStepper *s)
+{
+    GearLinear *g = (GearLinear *)s;
+    double **const arrays[N_ARRAYS] = {&g->aug, &g->fcoef, &g->s, &g->work};
+    int i;
+    for (i = 0; i < MAP_CACHE_SIZE; i++)
+        map_free(&g->cache[i]);
+    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++)
+        map_free(&g->steps[i]);
+    gear_free_arrays(N_ARRAYS, arrays);
+    free(g);
+}
+
+/* ---- propagators ----------------------------------------------------------------------------- */
 /* P(key) and dP/dh(key), transposed, into the map; 0 or -1 (out of memory) */
 static int compute_map(const GearLinear *g, double key, GearMap *mp)
 {
@@ -109,26 +124,36 @@ static int compute_map(const GearLinear *g, double key, GearMap *mp)
     return 0;
 }
 
-static GearMap *find_map(GearLinear *g, double key)
+/* the entry of key among the n slots (marked used), or NULL with *victim the slot to fill: an
+ * empty one, else the least recently used */
+static GearMap *lookup(GearLinear *g, GearMap *slots, int n, double key, GearMap **victim)
 {
-    GearMap *victim = NULL;
     int i;
-    for (i = 0; i < MAP_CACHE_SIZE; i++) {
-        GearMap *mp = &g->cache[i];
+    *victim = NULL;
+    for (i = 0; i < n; i++) {
+        GearMap *mp = &slots[i];
         if (mp->PT && mp->key == key) {
             mp->used = ++g->clock;
             return mp;
         }
     }
-    for (i = 0; i < MAP_CACHE_SIZE; i++) {   /* an empty slot, else the least recently used */
-        GearMap *mp = &g->cache[i];
+    for (i = 0; i < n; i++) {
+        GearMap *mp = &slots[i];
         if (!mp->PT) {
-            victim = mp;
+            *victim = mp;
             break;
         }
-        if (!victim || mp->used < victim->used)
-            victim = mp;
+        if (!*victim || mp->used < (*victim)->used)
+            *victim = mp;
     }
+    return NULL;
+}
+
+static GearMap *find_map(GearLinear *g, double key)
+{
+    GearMap *victim, *mp = lookup(g, g->cache, MAP_CACHE_SIZE, key, &victim);
+    if (mp)
+        return mp;
     if (!victim->PT && map_alloc(victim, g->ne, g->N) != 0) {
         map_free(victim);
         return NULL;
@@ -143,30 +168,14 @@ static GearMap *find_map(GearLinear *g, double key)
 }
 
 /* the propagator of the exact step size h (LRU per h; from the map of its 9-digit key) */
-static GearStepMap *find_step(GearLinear *g, double h)
+static GearMap *find_step(GearLinear *g, double h)
 {
     const size_t n = (size_t)g->ne * g->N;
-    GearStepMap *victim = NULL;
-    GearMap *mp;
+    GearMap *victim, *mp = lookup(g, g->steps, GEAR_STEP_CACHE_SIZE, h, &victim);
     double key;
     size_t k;
-    int i;
-    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++) {
-        GearStepMap *sm = &g->steps[i];
-        if (sm->PT && sm->h == h) {
-            sm->used = ++g->clock;
-            return sm;
-        }
-    }
-    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++) {
-        GearStepMap *sm = &g->steps[i];
-        if (!sm->PT) {
-            victim = sm;
-            break;
-        }
-        if (!victim || sm->used < victim->used)
-            victim = sm;
-    }
+    if (mp)
+        return mp;
     key = gear_step_key(h);
     mp = find_map(g, key);
     if (!mp)
@@ -180,7 +189,7 @@ static GearStepMap *find_step(GearLinear *g, double h)
         for (k = 0; k < n; k++)
             victim->PT[k] = mp->PT[k] + dh * mp->dPT[k];
     }
-    victim->h = h;
+    victim->key = h;
     victim->used = ++g->clock;
     return victim;
 }
@@ -208,14 +217,15 @@ static void outputs_of(const GearCore *g, const GearLinear *l, const double *x, 
     }
 }
 
-int gear_linear_step(GearLinear *g, const GearCore *core, double h, const double tau[3], double f,
-                     double outputs[GEAR_N_OUTPUTS])
+static int linear_step(GearStepper *s, const GearCore *core, double h, const double tau[3], double f,
+                       double outputs[GEAR_N_OUTPUTS])
 {
+    GearLinear *g = (GearLinear *)s;
     const int ne = g->ne, N = g->N;
     double *e_new = g->work, out[GEAR_N_OUTPUTS], theta_r, omega_r, *tmp, held[3];
-    GearStepMap *sm = g->last;
+    GearMap *sm = g->last;
     int i;
-    if (!sm || sm->h != h) {   /* not the step size of the previous step */
+    if (!sm || sm->key != h) {   /* not the step size of the previous step */
         g->last = NULL;        /* find_step may reuse its slot */
         sm = find_step(g, h);
         if (!sm)
@@ -249,25 +259,43 @@ int gear_linear_step(GearLinear *g, const GearCore *core, double h, const double
     return 0;
 }
 
-/* ---- construction ---------------------------------------------------------------------------- */
-void gear_linear_free(GearLinear *g)
+/* ---- the mesh output and the FMU state ------------------------------------------------------- */
+static double linear_flank(const GearStepper *s, int i, double F)
 {
-    int i;
-    if (!g)
-        return;
-    for (i = 0; i < MAP_CACHE_SIZE; i++)
-        map_free(&g->cache[i]);
-    for (i = 0; i < GEAR_STEP_CACHE_SIZE; i++)
-        free(g->steps[i].PT);
-    free(g->aug);
-    free(g->fcoef);
-    free(g->s);
-    free(g->work);
-    free(g);
+    (void)s;
+    (void)i;
+    return F >= 0.0 ? 1.0 : -1.0;   /* always closed: the sign of the force tells the flank */
 }
 
-GearLinear *gear_linear_new(const GearCore *core, const GearParameters *p, const GearKernel kern[2],
-                            double outputs[GEAR_N_OUTPUTS])
+/* s (N: e, tau, delta0), theta_r, omega_r */
+static size_t linear_state_size(const GearStepper *s)
+{
+    return (size_t)((const GearLinear *)s)->N + 2;
+}
+
+static void linear_save(const GearStepper *s, double *out)
+{
+    const GearLinear *g = (const GearLinear *)s;
+    memcpy(out, g->s, sizeof(double) * (size_t)g->N);
+    out[g->N] = g->theta_r;
+    out[g->N + 1] = g->omega_r;
+}
+
+static int linear_load(GearStepper *s, const double *in)
+{
+    GearLinear *g = (GearLinear *)s;
+    memcpy(g->s, in, sizeof(double) * (size_t)g->N);
+    g->theta_r = in[g->N];
+    g->omega_r = in[g->N + 1];
+    return 0;
+}
+
+/* ---- construction ---------------------------------------------------------------------------- */
+static const GearStepperOps OPS = {linear_step, linear_flank, linear_state_size, linear_save, linear_load,
+                                   linear_free};
+
+GearStepper *gear_linear_new(const GearCore *core, const GearParameters *p, const GearKernel kern[2],
+                             double outputs[GEAR_N_OUTPUTS])
 {
     GearLinear *g = (GearLinear *)calloc(1, sizeof(GearLinear));
     const double *m = core->mass;
@@ -276,17 +304,18 @@ GearLinear *gear_linear_new(const GearCore *core, const GearParameters *p, const
     int i, j, k, ne, N, start;
     if (!g)
         return NULL;
+    g->base.ops = &OPS;
     ne = core->ne;
     N = ne + 5;
     g->ne = ne;
     g->N = N;
-    g->aug = (double *)calloc((size_t)N * N, sizeof(double));
-    g->fcoef = (double *)calloc((size_t)2 * N, sizeof(double));
-    g->s = (double *)calloc((size_t)N, sizeof(double));
-    g->work = (double *)calloc((size_t)N, sizeof(double));
-    if (!g->aug || !g->fcoef || !g->s || !g->work) {
-        gear_linear_free(g);
-        return NULL;
+    {
+        double **const arrays[N_ARRAYS] = {&g->aug, &g->fcoef, &g->s, &g->work};
+        const size_t n[N_ARRAYS] = {(size_t)N * N, (size_t)2 * N, (size_t)N, (size_t)N};
+        if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
+            linear_free(&g->base);
+            return NULL;
+        }
     }
     /* F_i = fcoef_i . s */
     start = 4;
@@ -342,26 +371,6 @@ GearLinear *gear_linear_new(const GearCore *core, const GearParameters *p, const
     outputs[7] = delta0[1];
     outputs[8] = p->c[0] * delta0[0];
     outputs[9] = p->c[1] * delta0[1];
-    return g;
+    return &g->base;
 }
 
-/* ---- the FMU state --------------------------------------------------------------------------- */
-/* s (N: e, tau, delta0), theta_r, omega_r */
-size_t gear_linear_state_size(const GearLinear *g)
-{
-    return (size_t)g->N + 2;
-}
-
-void gear_linear_save(const GearLinear *g, double *out)
-{
-    memcpy(out, g->s, sizeof(double) * (size_t)g->N);
-    out[g->N] = g->theta_r;
-    out[g->N + 1] = g->omega_r;
-}
-
-void gear_linear_load(GearLinear *g, const double *in)
-{
-    memcpy(g->s, in, sizeof(double) * (size_t)g->N);
-    g->theta_r = in[g->N];
-    g->omega_r = in[g->N + 1];
-}

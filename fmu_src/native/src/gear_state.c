@@ -12,7 +12,7 @@
  * mode, t_free, has system, ne, start_time, t_comm, values[GEAR_NVARS], then the strings and the
  * error message (length, bytes padded to 8), then with a system: stepped, the torques of the last
  * step (3), the solver state (linear mesh: s (ne + 5), theta_r, omega_r; nonlinear mesh:
- * gear_contact_save), outputs (10). */
+ * y (ne + 12), theta_r, omega_r, the mode (6), huge_state), outputs (10). */
 #define STATE_MAGIC 0x31454752414547ULL   /* "GEARGE1" */
 #define STATE_VERSION 2
 

@@ -1,12 +1,14 @@
 /* The gear train's system (see gear_system.h): builds the core and the stepper for the mesh, as
  * fracgear.solvers.make_stepper does for "memory" (MemoryStepper for the linear mesh,
- * ContactStepper for a nonlinear one), steps it and forms the mesh outputs
- * (fracgear.solvers.base.Stepper.mesh_outputs). Uses gear_core.c, gear_linear.c, gear_contact.c
- * and gear_mesh.c.
+ * ContactStepper for a nonlinear one), steps it through its table of functions and forms the mesh
+ * outputs (fracgear.solvers.base.Stepper.mesh_outputs). Uses gear_core.c, gear_linear.c,
+ * gear_contact.c and gear_mesh.c.
  */
 #include <stdlib.h>
 #include <string.h>
 
+#include "gear_contact.h"
+#include "gear_linear.h"
 #include "gear_system.h"
 
 GearSystem *gear_system_new(const GearParameters *p)
@@ -18,13 +20,13 @@ GearSystem *gear_system_new(const GearParameters *p)
     gear_structure(p, g->structure);
     if (gear_core_init(&g->core, p, kern) == 0) {
         if (gear_mesh_is_linear(p))
-            g->linear = gear_linear_new(&g->core, p, kern, g->outputs);
+            g->stepper = gear_linear_new(&g->core, p, kern, g->outputs);
         else
-            g->contact = gear_contact_new(&g->core, p, kern, g->outputs);
+            g->stepper = gear_contact_new(&g->core, p, kern, g->outputs);
     }
     gear_kernel_free(&kern[0]);
     gear_kernel_free(&kern[1]);
-    if (!g->linear && !g->contact) {
+    if (!g->stepper) {
         gear_system_free(g);
         return NULL;
     }
@@ -35,16 +37,15 @@ void gear_system_free(GearSystem *g)
 {
     if (!g)
         return;
-    gear_linear_free(g->linear);
-    gear_contact_free(g->contact);
+    if (g->stepper)
+        g->stepper->ops->destroy(g->stepper);
     free(g);
 }
 
 int gear_system_step(GearSystem *g, double h, const double tau[3])
 {
     const double f = gear_rigid_acceleration(&g->core, tau);
-    const int rc = g->contact ? gear_contact_step(g->contact, &g->core, h, tau, f, g->outputs)
-                              : gear_linear_step(g->linear, &g->core, h, tau, f, g->outputs);
+    const int rc = g->stepper->ops->step(g->stepper, &g->core, h, tau, f, g->outputs);
     if (rc == 0) {
         g->stepped = 1;
         memcpy(g->torque, tau, sizeof g->torque);
@@ -59,8 +60,7 @@ void gear_mesh_outputs(const GearSystem *g, const double tau_now[3], double out[
     int i;
     for (i = 0; i < 2; i++) {
         const double fs = S[i][0] * tau[0] + S[i][1] * tau[1] + S[i][2] * tau[2];
-        /* the linear mesh is always closed: the sign of the force tells the flank */
-        out[i] = g->contact ? gear_contact_flank(g->contact, i, F[i]) : (F[i] >= 0.0 ? 1.0 : -1.0);
+        out[i] = g->stepper->ops->flank(g->stepper, i, F[i]);
         out[2 + i] = gear_mesh_frequency(g->core.teeth[i], g->outputs[3 + i]);
         out[4 + i] = gear_dynamic_factor(F[i], fs);
     }
@@ -69,21 +69,15 @@ void gear_mesh_outputs(const GearSystem *g, const double tau_now[3], double out[
 /* ---- the FMU state --------------------------------------------------------------------------- */
 size_t gear_system_state_size(const GearSystem *g)
 {
-    return g->contact ? gear_contact_state_size(g->contact) : gear_linear_state_size(g->linear);
+    return g->stepper->ops->state_size(g->stepper);
 }
 
 void gear_system_save(const GearSystem *g, double *out)
 {
-    if (g->contact)
-        gear_contact_save(g->contact, out);
-    else
-        gear_linear_save(g->linear, out);
+    g->stepper->ops->save(g->stepper, out);
 }
 
 int gear_system_load(GearSystem *g, const double *in)
 {
-    if (g->contact)
-        return gear_contact_load(g->contact, in);
-    gear_linear_load(g->linear, in);
-    return 0;
+    return g->stepper->ops->load(g->stepper, in);
 }

@@ -1,7 +1,8 @@
 /* The gear train's system (gear_system.c): the stepper chosen for the parameters, as
  * fracgear.solvers.make_stepper chooses for "memory" (gear_linear.c for the linear mesh,
- * gear_contact.c for a nonlinear one), its outputs and the mesh outputs. Uses gear_core.c,
- * gear_linear.c, gear_contact.c and gear_mesh.c. No global state: every system owns its memory.
+ * gear_contact.c for a nonlinear one), stepped through its interface (GearStepper, gear_core.h),
+ * its outputs and the mesh outputs. Uses gear_core.c, gear_linear.c, gear_contact.c and
+ * gear_mesh.c. No global state: every system owns its memory.
  */
 #ifndef GEAR_SYSTEM_H
 #define GEAR_SYSTEM_H
@@ -9,16 +10,13 @@
 #include <stddef.h>
 
 #include "gear_constants.h"
-#include "gear_contact.h"
 #include "gear_core.h"
-#include "gear_linear.h"
 #include "gear_parameters.h"
 
 typedef struct {
     double structure[GEAR_N_STRUCT]; /* the structural key of the parameters it was built for */
     GearCore core;
-    GearLinear *linear;    /* the stepper: one of linear (the linear mesh) */
-    GearContact *contact;  /* and contact (a nonlinear mesh) */
+    GearStepper *stepper;  /* gear_linear_new's (the linear mesh) or gear_contact_new's (a nonlinear one) */
     double outputs[GEAR_N_OUTPUTS];
     int stepped;           /* a step was made: torque holds its torques (the dynamic factor) */
     double torque[3];
