@@ -646,6 +646,7 @@ def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
     assert a == b
 
 
+@pytest.mark.slow   # two valgrind runs of ~60-90 s each: make test-all
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_valgrind_clean(unpacked, host, version):
