@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model.mesh import dynamic_factors, mesh_frequencies, static_forces
+from .model.mesh import dynamic_factors, mesh_frequencies
 from .model.train import GearTrain
 from .solvers import make_stepper
 from .solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
@@ -106,6 +106,6 @@ def _mesh_rows(stepper, out, torque):
         frequency = mesh_frequencies(stepper.train, out[:, 3:6].T).T
         held = np.vstack([torque[:1], torque[:-1]])
         rows, index = np.unique(held, axis=0, return_inverse=True)
-        static = np.array([static_forces(stepper._static_rows, row) for row in rows.tolist()])[index.reshape(-1)]
+        static = np.array([stepper.static_forces(row) for row in rows.tolist()])[index.reshape(-1)]
         factor = dynamic_factors(out[:, 8:10], static)
     return frequency, factor

@@ -158,6 +158,11 @@ class Stepper(ABC):
             raise ValueError(f"torques (tau_in, tau_mid, tau_out) = {tau.tolist()!r} must be 3 finite numbers (N.m)")
         return h, tau
 
+    def static_forces(self, tau) -> tuple[float, float]:
+        """The quasi-static tooth forces (N) of the torques tau (N·m), rigid acceleration included, in
+        floats (`model.mesh.static_forces`): what the dynamic factors refer to."""
+        return static_forces(self._static_rows, tau)
+
     def _contacts(self, force: list[float]) -> list[int]:
         """Per mesh: 1 front flank transmitting, 0 separated, −1 back flank, for the current tooth
         forces (the linear two-sided mesh is always closed: the sign of its force tells the flank)."""
@@ -178,7 +183,7 @@ class Stepper(ABC):
             tau = (0.0, 0.0, 0.0)
         out = self.outputs.tolist()
         force = out[8:10]
-        factors = [dynamic_factor(f, s) for f, s in zip(force, static_forces(self._static_rows, tau))]
+        factors = [dynamic_factor(f, s) for f, s in zip(force, self.static_forces(tau))]
         return (self._contacts(force) + [mesh_frequency(z, w) for z, w in zip(self._teeth, out[3:5])]
                 + factors)
 
