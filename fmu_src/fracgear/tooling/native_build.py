@@ -136,7 +136,7 @@ def _entry(v) -> str:
                                                   "GearTransmission.fmu")
     elif v.start is not None:
         start = float(v.start)
-    if meta is not None and hasattr(meta, "minimum"):       # a train.Parameter: a range
+    if meta is not None and meta.kind in ("real", "integer"):   # a numeric Parameter: a range
         check = "GEAR_CHECK_RANGE"
         lo, hi = meta.minimum, meta.maximum
         has_lo, has_hi = int(lo != float("-inf")), int(hi != float("inf"))
