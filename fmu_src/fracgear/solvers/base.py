@@ -10,8 +10,9 @@ A solver is a subclass of :class:`Stepper` that names itself (``solver``) and im
 
 and may extend ``_signature()`` (what a saved state must agree on: solver, parameters, settings),
 ``_quasi_static_deflection(tau)`` (the deflection that balances held torques at the start) and
-``contact_state()``. `Stepper` does the rest: checks of the initial state and of each step, time,
-the outputs vector and its views, mesh outputs, get/set of the state.
+``_contacts(force)`` (the contact state per mesh; the linear mesh: the sign of the force). `Stepper`
+does the rest: checks of the initial state and of each step, time, the outputs vector and its views,
+mesh outputs, get/set of the state.
 """
 from __future__ import annotations
 
