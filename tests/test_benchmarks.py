@@ -91,3 +91,14 @@ def test_bench_mesh_smoke(tmp_path, fmu_dir):
         assert case["us_per_step"] > 0 and case["c_host_us_per_step"] > 0, name
     assert set(native["backlash"]["contact_1_samples"]) == {"-1", "0", "1"}        # the native FMU opens it too
     assert "| linear mesh (the linear path) |" in out
+
+
+def test_bench_memory_solver_smoke(tmp_path):
+    """The memory-solver benchmark runs and its errors against tests/exact hold the tolerance they were
+    measured at (each case at both tolerances; the error is relative to the largest exact value)."""
+    run("bench_memory_solver.py", "--smoke", "--out", tmp_path)
+    data = json.loads((tmp_path / "memory_solver_smoke.json").read_text())
+    assert {c["tolerance"] for c in data["accuracy"]} == {1e-6, 1e-9}
+    for case in data["accuracy"]:
+        assert case["steps"] == 1000 and case["error"] <= case["tolerance"], case
+    assert data["cost"] and all(row["us_per_step"] > 0 and row["state_size"] in (102, 146) for row in data["cost"])
