@@ -158,3 +158,16 @@ def test_invalid_mesh_option_exits_2_with_the_range(capsys, argv, text):
     with pytest.raises(SystemExit) as exc:
         cli.main(["modes", *argv])
     assert exc.value.code == 2 and text in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command, module, extra", [(["figures", "--out", "figs", "--quick"], "matplotlib", "plot"),
+                                                     (["sweep", "--param", "alpha_1=0.3", "--t-end", "1e-4",
+                                                       "--workers", "0", "--out", "s.csv"], "pandas", "sweep")])
+def test_a_missing_extra_is_named_with_its_pip_command(command, module, extra, monkeypatch, tmp_path, capsys):
+    """Without the optional packages of a command (here: made unimportable), the command says which
+    extra installs them, with exit status 1, instead of a traceback."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(sys.modules, module, None)     # `import module` now raises ModuleNotFoundError
+    assert cli.main(command) == 1
+    err = capsys.readouterr().err
+    assert f"needs the package '{module}'" in err and f'pip install "fracgear[{extra}]"' in err, err

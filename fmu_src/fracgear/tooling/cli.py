@@ -231,6 +231,12 @@ def build_parser():
     return parser
 
 
+# the optional packages of the commands, by the extra of pyproject.toml that installs them
+EXTRAS = {"figures": {"matplotlib": "plot", "PIL": "plot", "tqdm": "plot"},
+          "sweep": {"dask": "sweep", "distributed": "sweep", "pandas": "sweep", "tqdm": "sweep", "fmpy": "fmu",
+                    "matplotlib": "plot"}}
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -239,6 +245,13 @@ def main(argv=None):
         return 0
     try:
         return args.func(args.subparser, args)
+    except ModuleNotFoundError as exc:   # an optional dependency of this command is not installed
+        extra = EXTRAS.get(args.command, {}).get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(f"fracgear {args.command}: needs the package {exc.name!r}, which the '{extra}' extra installs: "
+              f'pip install "fracgear[{extra}]"', file=sys.stderr)
+        return 1
     except BrokenPipeError:   # output piped into `head` & co.: stop quietly
         import os
 
