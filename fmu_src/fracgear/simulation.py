@@ -9,6 +9,7 @@ import numpy as np
 from .model.mesh import dynamic_factors, mesh_frequencies
 from .model.train import GearTrain
 from .solvers import make_stepper
+from .solvers.linalg import one_blas_thread
 from .solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
 
@@ -89,10 +90,11 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     if progress:
         from tqdm import tqdm
         steps = tqdm(steps, desc=f"fracgear {solver}", unit="step")
-    for k in steps:
-        stepper.step(step, torque[k - 1])
-        out[k] = stepper.outputs
-        contact[k] = stepper.contact_state()
+    with one_blas_thread():   # once per run: the steps' products on one BLAS thread
+        for k in steps:
+            stepper.step(step, torque[k - 1])
+            out[k] = stepper.outputs
+            contact[k] = stepper.contact_state()
     frequency, factor = _mesh_rows(stepper, out, torque)
     return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver,
                   contact, frequency, factor)

@@ -14,6 +14,7 @@ from ..model.train import MESH_PARAMETERS, PARAMETERS, GearTrain
 from ..parameters import Choice, Parameter, Switch
 from ..solvers import SOLVERS, make_stepper
 from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+from ..solvers.linalg import one_blas_thread
 from ..solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 from .spec import ModelSpec, Settings
 from .variables import Var, check_table, parameter_variable
@@ -133,6 +134,9 @@ def _gear_start(settings: Settings, t0: float):
             "solver = 'modal' needs proportional coupling (alpha_1 == alpha_2 and c_alpha_1/c_1 == "
             f"c_alpha_2/c_2), got alpha_1 = {train.alpha_1!r}, alpha_2 = {train.alpha_2!r}, c_alpha_1/c_1 = "
             f"{k[0]:.6g}, c_alpha_2/c_2 = {k[1]:.6g}; use solver = 'memory' for this parameter set")
+    # the importer's process runs the steps' products on one BLAS thread from here on (a threaded BLAS
+    # doubles the cost of a communication step; docs/fmu.md)
+    one_blas_thread()
     stepper = make_stepper(train, solver, tolerance=tolerance, event_tolerance=event_tolerance,
                            steps_per_mesh_cycle=steps_per_mesh_cycle, theta0=theta0, omega0=omega0,
                            quasi_static_tau=None if qs_tau is None else np.array(qs_tau))

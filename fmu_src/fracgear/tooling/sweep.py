@@ -40,6 +40,7 @@ import numpy as np
 from ..model.train import PARAMETER_BY_NAME, GearTrain
 from ..simulation import Result, simulate, step_count
 from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
+from ..solvers.linalg import one_blas_thread
 
 if TYPE_CHECKING:   # pandas is imported when a table is made (the `sweep` extra)
     import pandas as pd
@@ -224,19 +225,6 @@ def _simulate_fmu(path: str, train: GearTrain, gear: Sequence[str], tau, t_end, 
                   y[:, 10:12].astype(int), y[:, 12:14], y[:, 14:16])
 
 
-_ONE_BLAS_THREAD = []
-
-
-def _one_blas_thread() -> None:
-    """Limit BLAS to one thread in this worker process, once: a threaded BLAS rounds differently
-    (sums split across threads), and every run must give the same bits wherever it runs. Dask's
-    nannies set OPENBLAS_NUM_THREADS=1 already; this also covers `dask worker --no-nanny`."""
-    if not _ONE_BLAS_THREAD:
-        from threadpoolctl import threadpool_limits
-
-        _ONE_BLAS_THREAD.append(threadpool_limits(1, user_api="blas"))
-
-
 def run_one(run: dict, settings: _Settings) -> dict:
     """One row: the run's inputs, its results (RESULT_COLUMNS + metrics), wall_time and error."""
     row = dict(run)
@@ -278,7 +266,10 @@ def _local_fmu(data: bytes) -> str:
 
 
 def _run_batch_on_worker(batch: list[dict], settings: _Settings, fmu_data: bytes | None = None) -> list[dict]:
-    _one_blas_thread()
+    # one BLAS thread in this worker process: a threaded BLAS rounds differently (sums split across
+    # threads), and every run must give the same bits wherever it runs (Dask's nannies set
+    # OPENBLAS_NUM_THREADS=1 already; this also covers `dask worker --no-nanny`)
+    one_blas_thread()
     if fmu_data is not None:
         settings = replace(settings, fmu=_local_fmu(fmu_data))
     return [run_one(run, settings) for run in batch]
@@ -295,9 +286,7 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
     bar = tqdm(total=len(todo), desc="fracgear sweep", unit="run", disable=not progress)
     try:
         if scheduler is None and workers == 0:
-            from threadpoolctl import threadpool_limits
-
-            with threadpool_limits(1, user_api="blas"):   # as on the workers (see _one_blas_thread)
+            with one_blas_thread():   # as on the workers (see _run_batch_on_worker)
                 for run in todo:
                     on_row(run_one(run, settings))
                     bar.update()
