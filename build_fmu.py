@@ -159,7 +159,7 @@ def validate_ssd(ssp: Path) -> list[str]:
     from fmpy.ssp.ssd import read_ssd
     try:
         ssd = read_ssd(str(ssp), validate=True)
-    except Exception as e:
+    except Exception as e:   # report any parser/schema error
         return [f"SystemStructure.ssd: {type(e).__name__}: {e}"]
     problems = []
     names = [c.name for c in ssd.system.elements]

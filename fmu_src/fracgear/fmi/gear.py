@@ -19,9 +19,6 @@ from ..solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 from .spec import ModelSpec, Settings
 from .variables import Var, check_table, parameter_variable
 
-# =================================================================================================
-# the gear
-# =================================================================================================
 GEAR_DESCRIPTION = ("Two-stage spur gear transmission with fractional Kelvin-Voigt tooth coupling "
                     "(Hedrih & Nikolic-Stanojevic 2010, corrected): torque inputs, angle/speed/"
                     "mesh deflection/tooth force outputs")
@@ -103,7 +100,6 @@ def gear_variables(solvers=SOLVERS) -> tuple[Var, ...]:
                         *map(parameter_variable, MESH_SETTINGS)))
 
 
-
 def _gear_settings(values: dict) -> Settings:
     inputs = values["inputs"]
     qs = bool(values["start_quasi_static"])
@@ -149,13 +145,16 @@ def _gear_step(stepper, t: float, h: float, inputs: list) -> None:
     stepper.step(h, inputs)
 
 
+def _gear_outputs(stepper, inputs: list) -> list:
+    outputs = stepper.outputs.tolist()
+    return outputs + stepper.mesh_outputs(inputs, outputs)
+
+
 GEAR = ModelSpec(
     name="GearTransmission", description=GEAR_DESCRIPTION, variables=gear_variables(),
     settings=_gear_settings, start=_gear_start, step=_gear_step,
-    outputs=lambda stepper, inputs: stepper.outputs.tolist() + stepper.mesh_outputs(inputs),
+    outputs=_gear_outputs,
     feedthrough=False,                 # the outputs are states of the train
     stop_time=0.01,                    # s: a load step at 1 ms has rung out (modes at 5.6 and 10.5 kHz)
     step_size=1e-5,                    # s: ~10 samples per period of the fastest mode
 )
-
-

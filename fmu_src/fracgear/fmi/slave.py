@@ -136,7 +136,7 @@ class Slave:
             if level >= ERROR and self.binding.version == "2.0":
                 print(f"{self.spec.name} ({self.instance_name}): {msg}", file=sys.stderr, flush=True)
             self.log(msg.replace("%", "%%") if self.binding.printf_logger else msg, self.binding.status(level))
-        except Exception:
+        except Exception:   # never let logging raise into pythonfmu
             pass
 
     def _enter_error(self, reason: str) -> None:
@@ -242,7 +242,7 @@ class Slave:
             if self._model is not None and self._model[0] == settings:
                 return None
             model = self.spec.start(settings, self._start_time)
-        except Exception as e:
+        except Exception as e:   # nothing may escape into pythonfmu
             reason = "invalid parameters: " + (str(e) if isinstance(e, ValueError) else f"{type(e).__name__}: {e}")
             if key != self._tried:
                 self._tried = key
@@ -293,7 +293,7 @@ class Slave:
     def do_step(self, current_time, step_size):
         try:
             return self._do_step(float(current_time), float(step_size))
-        except Exception as e:
+        except Exception as e:   # last line of defence: nothing may escape into pythonfmu
             self._enter_error(f"doStep(t = {current_time!r}, h = {step_size!r}) failed: {type(e).__name__}: {e}")
             return self.binding.step_result(ERROR)
 

@@ -173,16 +173,17 @@ class Stepper(ABC):
         """The contact state of both meshes (see `_contacts`)."""
         return np.array(self._contacts(self.force.tolist()))
 
-    def mesh_outputs(self, tau=None) -> list[float]:
+    def mesh_outputs(self, tau=None, outputs: list[float] | None = None) -> list[float]:
         """contact_1, contact_2 (int), mesh_frequency_1, _2 (Hz), dynamic_factor_1, _2 (1): the
         dynamic factor refers to the static force of the torques of the last step (before the first
-        step: of `tau`, zeros if None). Floats throughout: inf or nan where the torques are near the
-        float range, never an exception."""
+        step: of `tau`, zeros if None). `outputs`: `self.outputs` as a list when the caller has it
+        already. Floats throughout: inf or nan where the torques are near the float range, never an
+        exception."""
         if self.torque is not None:
             tau = self.torque.tolist()
         elif tau is None:
             tau = (0.0, 0.0, 0.0)
-        out = self.outputs.tolist()
+        out = self.outputs.tolist() if outputs is None else outputs
         force = out[8:10]
         factors = [dynamic_factor(f, s) for f, s in zip(force, self.static_forces(tau))]
         return (self._contacts(force) + [mesh_frequency(z, w) for z, w in zip(self._teeth, out[3:5])]

@@ -249,7 +249,7 @@ def run_one(run: dict, settings: _Settings) -> dict:
         if settings.metrics is not None:
             row.update({k: float(v) for k, v in settings.metrics(train, res).items()})
         row["error"] = ""
-    except Exception as exc:
+    except Exception as exc:   # every failure becomes the row's error text
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_time"] = time.perf_counter() - t0
     return row
@@ -315,7 +315,7 @@ def _execute(todo: list[dict], settings: _Settings, workers, scheduler, batch: i
                 for fut in as_completed(futures):
                     try:
                         rows = fut.result()
-                    except Exception as exc:
+                    except Exception as exc:   # no result: the task's worker died
                         # (KilledWorker after Dask's retries) or its result was lost with a worker (cancelled)
                         lost = isinstance(exc, (KilledWorker, CancelledError))
                         error = f"{'lost worker' if lost else 'task failed'}: {type(exc).__name__}: {exc}"
