@@ -175,7 +175,7 @@ def test_rigid_spin_leaves_elastic_state_bit_identical():
         spun.step(H, tau)
         assert np.array_equal(still.outputs[6:10], spun.outputs[6:10]), k
     a, b = still.get_state(), spun.get_state()
-    assert np.array_equal(a["s"][:-2], b["s"][:-2]) and np.array_equal(a["delta0"], b["delta0"])  # (e, θ_r, ω_r)
+    assert still.modal and np.array_equal(a["z"], b["z"]) and np.array_equal(a["delta0"], b["delta0"])  # modal e
     assert not np.array_equal(still.outputs[3:6], spun.outputs[3:6])
 
 
@@ -202,9 +202,9 @@ def fmpy_steps(start, interval, n):
 
 
 def test_fmpy_jittered_steps_match_exact_steps():
-    """fmpy's steps jitter by up to ~1e-11 relative (20 distinct values over 1e5 steps): one expm,
-    first-order corrected per step value; the outputs agree with constant steps to 1e-10 relative
-    and both with the exact solution to the tolerance."""
+    """fmpy's steps jitter by up to ~1e-11 relative (20 distinct values over 1e5 steps), each stepped
+    exactly in the modal form; the outputs agree with constant steps to 1e-10 relative and both with
+    the exact solution to the tolerance."""
     steps = fmpy_steps(0.0, H, 100_000)
     assert len(np.unique(steps)) > 4 and np.abs(steps / H - 1).max() < 1e-10
     train = GearTrain(**STIFF_MIXED_ORDERS)
@@ -217,7 +217,7 @@ def test_fmpy_jittered_steps_match_exact_steps():
     for q, sl in QUANTITIES.items():
         assert np.abs(jitter[:, sl] - const[:, sl]).max() <= 1e-10 * np.abs(const[:, sl]).max(), q
     assert max(output_errors(jitter, ref).values()) <= 1e-8
-    assert len(jitter_st._expm_cache) == 1   # one matrix exponential for all of fmpy's step values
+    assert jitter_st.modal   # no matrix exponential for any of fmpy's step values
 
 
 def test_jittered_replay_from_saved_state_is_bit_identical():

@@ -88,7 +88,8 @@ def test_bad_step_rejected_without_changing_state(h, tau):
         st.step(h, tau)
     after = st.get_state()
     assert after["time"] == before["time"]
-    assert np.array_equal(after["s"], before["s"]) and np.array_equal(after["outputs"], before["outputs"])
+    for key in ("z", "rigid", "delta0", "outputs"):
+        assert np.array_equal(after[key], before[key]), key
 
 
 def test_unknown_solver_and_bad_tolerance():

@@ -30,6 +30,9 @@ class Result:
     dynamic_factor: np.ndarray  # (N, 2): F_i / F_static,i of the torques of the step just taken (row 0: of torque[0])
 
 
+_BLOCK = 4096   # steps per `Stepper.run` call: the progress bar's granularity
+
+
 def _torque_samples(name, value, time):
     """Torque values held over each step: constant, callable of t, or array on the output grid."""
     n = len(time)
@@ -86,15 +89,20 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
     contact = np.empty((n + 1, 2), dtype=int)
     out[0] = stepper.outputs
     contact[0] = stepper.contact_state()
-    steps = range(1, n + 1)
+    # the run in blocks of steps (`Stepper.run`), the progress bar advanced per block
+    blocks = range(1, n + 1, _BLOCK)
+    bar = None
     if progress:
         from tqdm import tqdm
-        steps = tqdm(steps, desc=f"fracgear {solver}", unit="step")
+        bar = tqdm(total=n, desc=f"fracgear {solver}", unit="step")
     with one_blas_thread():   # once per run: the steps' products on one BLAS thread
-        for k in steps:
-            stepper.step(step, torque[k - 1])
-            out[k] = stepper.outputs
-            contact[k] = stepper.contact_state()
+        for k in blocks:
+            end = min(k + _BLOCK, n + 1)
+            out[k:end], contact[k:end] = stepper.run(step, torque[k - 1:end - 1])
+            if bar is not None:
+                bar.update(end - k)
+    if bar is not None:
+        bar.close()
     frequency, factor = _mesh_rows(stepper, out, torque)
     return Result(time, out[:, 0:3], out[:, 3:6], out[:, 6:8], out[:, 8:10], torque, solver,
                   contact, frequency, factor)
@@ -107,7 +115,9 @@ def _mesh_rows(stepper, out, torque):
     with np.errstate(over="ignore", invalid="ignore"):   # torques near the float range, as mesh_outputs
         frequency = mesh_frequencies(stepper.train, out[:, 3:6].T).T
         held = np.vstack([torque[:1], torque[:-1]])
-        rows, index = np.unique(held, axis=0, return_inverse=True)
-        static = np.array([stepper.static_forces(row) for row in rows.tolist()])[index.reshape(-1)]
+        # the static forces of each run of equal torque rows, repeated over the run
+        first = np.flatnonzero(np.r_[True, np.any(held[1:] != held[:-1], axis=1)])
+        static = np.array([stepper.static_forces(row) for row in held[first].tolist()])
+        static = static[np.repeat(np.arange(len(first)), np.diff(np.r_[first, len(held)]))]
         factor = dynamic_factors(out[:, 8:10], static)
     return frequency, factor

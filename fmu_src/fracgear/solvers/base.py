@@ -196,6 +196,18 @@ class Stepper(ABC):
         self.torque = tau
         self.time += h
 
+    def run(self, h: float, torques) -> tuple[np.ndarray, np.ndarray]:
+        """Steps of h (s) with the torque rows of `torques` (N, 3) held one after the other: the
+        outputs (N, 10) and the contact states (N, 2) after each step, as `step`, `outputs` and
+        `contact_state` give them (a solver may do the same operations faster)."""
+        out = np.empty((len(torques), 10))
+        contact = np.empty((len(torques), 2), dtype=int)
+        for k, tau in enumerate(torques):
+            self.step(h, tau)
+            out[k] = self.outputs
+            contact[k] = self._contacts(self.force.tolist())
+        return out, contact
+
     # --- state ----------------------------------------------------------------------------
     def _signature(self) -> dict[str, Any]:
         return {"solver": self.solver, "parameters": self.train.as_dict()}

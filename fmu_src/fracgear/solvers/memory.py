@@ -6,6 +6,7 @@ from collections import OrderedDict
 from fractions import Fraction
 
 import numpy as np
+import scipy.linalg
 
 from .base import HUGE, Stepper, mesh_values
 from .kernels import soe_kernel
@@ -77,7 +78,8 @@ class MemoryCore(Stepper):
 
 
 class MemoryStepper(MemoryCore):
-    """Exact stepping of the sum-of-exponentials system; cost per step independent of history.
+    """Exact stepping of the sum-of-exponentials system; cost per step independent of history and of
+    the step size.
 
     The motion splits into the rigid mode u0 (Gᵀu0 = 0, u0[0] = 1) and the elastic subsystem
     e = (δ (2), v = Gᵀω (2), φ_1, φ_2):
@@ -86,31 +88,48 @@ class MemoryStepper(MemoryCore):
     and the rigid coordinate: θ_r' = ω_r, ω_r' = u0ᵀτ / m_r with m_r = u0ᵀ M u0. The train is
     θ = u0 θ_r + W δ, ω = u0 ω_r + W v with W = M⁻¹G (GᵀM⁻¹G)⁻¹ (GᵀW = I, u0ᵀ M W = 0).
     The rigid speed never enters the elastic equations, so a rigid spin cannot reach δ, F or the
-    kernel states, and δ never comes from a difference of large angles. With τ held, the elastic
-    state advances exactly (e ↦ P(h)·(e, τ, δ0), one matrix exponential per step size) and the
-    rigid one in closed form; the outputs are a fixed linear map of the new state.
+    kernel states, and δ never comes from a difference of large angles.
+
+    e' = A e + B u with u = (τ, δ0) held over a step. A is diagonalised once: A = V Λ V⁻¹, from the
+    eigenvectors of the balanced matrix D⁻¹AD (`scipy.linalg.matrix_balance`; their condition
+    number `modal_condition` is ~3 for Table 1 against ~2e5 unbalanced), and the state is kept in
+    modal coordinates z = V⁻¹e, which advance exactly and elementwise for any step size h:
+        z ↦ e^{λh} z + ψ(λ, h) V⁻¹B u,   ψ = (e^{λh} − 1)/λ  (the input held over the step),
+    O(n) per step and no matrix exponential for a new h. The outputs are Re(LV z) plus the rigid and
+    δ0 columns of the output map. Where the balanced eigenvectors are ill-conditioned (a mode
+    near critical damping, `MODAL_CONDITION_LIMIT`), the stepper uses the matrix exponential
+    of the augmented system instead (one per step size, cached), which needs no eigenvectors.
     """
 
     solver = "memory"
-    CACHE_SIZE = 16   # propagators per exact step size, and matrix exponentials per 9-digit key, kept (LRU)
+    CACHE_SIZE = 16   # step sizes whose propagators (modal factors or matrix exponentials) are kept (LRU)
+    MODAL_CONDITION_LIMIT = 1e6   # balanced eigenvector condition number beyond which the modal form is not used
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
                  quasi_static_tau=None) -> None:
         super().__init__(train, tolerance=tolerance, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
         self._build_system()
         ne = self.ne
-        # s = (e (ne), θ_r, ω_r, f, τ (3), δ0 (2)), f = u0ᵀτ/m_r the rigid acceleration (rad/s²);
-        # both buffers carry δ0, f and τ are written at each step
+        # s = (e (ne), θ_r, ω_r, f, τ (3), δ0 (2)), f = u0ᵀτ/m_r the rigid acceleration (rad/s²)
         self.s = np.zeros(ne + 8)
         self.s[0:2] = self.delta_initial
         self.s[2:4] = mesh_values(self.G, self.omega_initial)
         self.s[ne] = self.theta_in_initial - self.W[0] @ self.delta_initial
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
-        self._snew = self.s.copy()
-        self._h = None                  # step size of the propagator in use (hot path of _advance)
-        self._cache = OrderedDict()     # exact h -> P(h)
-        self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
+        self._h = None                  # step size of the propagator at hand (hot path of _advance)
+        self._cache = {}                # exact h -> propagator (oldest first)
+        self._build_modes()
+        if self.modal:
+            # zx = (z (ne), θ_r, ω_r, 1): the outputs are Re(LVx · zx)
+            self.zx = np.zeros(ne + 3, dtype=complex)
+            self.zx[:ne] = self.Vinv @ self.s[:ne]
+            self.zx[ne:] = self.s[ne], self.s[ne + 1], 1.0
+            self._z = self.zx[:ne]
+            self._cb = np.empty(10, dtype=complex)
+        else:
+            self._snew = self.s.copy()
+            self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
         self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
                           train.stiffnesses * self.delta_initial)
@@ -146,6 +165,57 @@ class MemoryStepper(MemoryCore):
         L[8:10, ne + 6:] = fmap[:, ne + 3:]
         self.ne, self.aug, self.L = ne, aug, L
 
+    def _build_modes(self):
+        """The modal form of the elastic generator, if its balanced eigenvectors are well conditioned."""
+        ne = self.ne
+        A = self.aug[:ne, :ne]
+        Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+        lam, Vb = np.linalg.eig(Ab)
+        Vb = Vb / np.linalg.norm(Vb, axis=0)
+        self.modal_condition = float(np.linalg.cond(Vb))
+        self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0))
+        if not self.modal:
+            return
+        order = np.argsort(lam.imag != 0.0, kind="stable")       # the real eigenvalues first
+        lam, Vb = lam[order], Vb[:, order]
+        Vb_inv = np.linalg.inv(Vb)
+        self.lam = lam
+        self._n_real = nr = int(np.count_nonzero(lam.imag == 0.0))
+        self._lam_real = lam[:nr].real.copy()
+        self._inv_lam_real = 1.0 / self._lam_real
+        self._lam_complex = lam[nr:].copy()
+        self._two_over_lam_complex = 2.0 / self._lam_complex
+        self.Vinv = Vb_inv / scale[None, :]                   # V⁻¹ = Vb⁻¹ D⁻¹
+        V = Vb * scale[:, None]                                # V = D Vb
+        self.VinvB = self.Vinv @ self.aug[:ne, ne:]           # the inputs (τ, δ0) in modal coordinates
+        LVx = np.zeros((10, ne + 3), dtype=complex)
+        LVx[:, :ne] = self.L[:, :ne] @ V
+        LVx[:, ne:ne + 2] = self.L[:, ne:ne + 2]
+        LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]   # the δ0 part of the forces
+        self.LVx = LVx
+        self._g = None                                         # V⁻¹B u of the torques at hand
+
+    def _modal_factors(self, h):
+        """(e^{λh}, ψ(λ, h)) per mode for step size h, cached per exact h (LRU), ψ = expm1(λh)/λ to
+        full relative accuracy also for the slow kernel modes (|λh| down to ~1e-11): real arithmetic
+        for the real eigenvalues (most of them), expm1(x) = 2 e^{x/2} sinh(x/2) for the complex ones."""
+        P = self._cache.get(h)
+        if P is not None:
+            return P
+        nr = self._n_real
+        mu, psi = np.empty(self.ne, dtype=complex), np.empty(self.ne, dtype=complex)
+        x = self._lam_real * h
+        mu[:nr] = np.exp(x)
+        psi[:nr] = np.expm1(x) * self._inv_lam_real
+        x = self._lam_complex * (0.5 * h)
+        half = np.exp(x)
+        mu[nr:] = half * half
+        psi[nr:] = half * np.sinh(x) * self._two_over_lam_complex
+        P = self._cache[h] = (mu, psi)
+        if len(self._cache) > self.CACHE_SIZE:
+            del self._cache[next(iter(self._cache))]   # the oldest entry
+        return P
+
     def _elastic_maps(self, key):
         """expm(Aug·key)[:ne] and its derivative in h, Aug[:ne]·expm(Aug·key), cached per key."""
         maps = self._expm_cache.get(key)
@@ -160,17 +230,15 @@ class MemoryStepper(MemoryCore):
         return maps
 
     def _propagator(self, h):
-        """P(h): s = (e, θ_r, ω_r, f, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h (LRU).
+        """Without the modal form, P(h): s = (e, θ_r, ω_r, f, τ, δ0) ↦ new (e, θ_r, ω_r), cached per exact h.
 
         Elastic rows: the matrix exponential is computed for key = h rounded to 9 significant
         digits and corrected to first order, P(key) + (h − key)·dP/dh(key) (error ~(h − key)²,
-        |h − key| ≤ 5e-10 h). Importers compute communication steps as differences of time
-        points, which vary in the last bits: those steps share one expm, and the result is
-        continuous in h and depends on h alone (bit-identical replays). Rigid rows: closed form.
+        |h − key| ≤ 5e-10 h): importers' steps, differences of time points, share one expm and the
+        result depends on h alone. Rigid rows: closed form.
         """
         P = self._cache.get(h)
         if P is not None:
-            self._cache.move_to_end(h)
             return P
         ne = self.ne
         key = float(f"{h:.9g}")
@@ -183,41 +251,121 @@ class MemoryStepper(MemoryCore):
         P[ne + 1, ne + 1], P[ne + 1, ne + 2] = 1.0, h                    # ω_r += h f
         self._cache[h] = P
         if len(self._cache) > self.CACHE_SIZE:
-            self._cache.popitem(last=False)
+            del self._cache[next(iter(self._cache))]
         return P
 
+    def _new_torques(self, t):
+        """Take the torques t (list of 3) into the state: rigid acceleration, input slots, overflow flag."""
+        ne = self.ne
+        self._tau = t
+        self.s[ne + 2:ne + 6] = [self._rigid_acceleration(*t)] + t
+        self._huge_load = not sum(map(abs, t)) < HUGE
+        if self.modal:
+            self._g = self.VinvB @ self.s[ne + 3:]
+            self._h = None              # the forcing term of the step is rebuilt
+        else:
+            self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
+
     def _advance(self, h, tau):
-        # hot path: two matrix-vector products into preallocated buffers; the propagator of the
-        # last step size is kept at hand (no cache lookup while h stays the same)
-        if h != self._h:
-            self._P = self._propagator(h)
-            self._h = h
-        s, snew, ne = self.s, self._snew, self.ne
         t = tau.tolist()
-        if t != self._tau:              # new torques: into the (f, τ) slots of both buffers
-            self._tau = t
-            s[ne + 2:ne + 6] = snew[ne + 2:ne + 6] = [self._rigid_acceleration(*t)] + t
-            self._huge_load = not sum(map(abs, t)) < HUGE
+        if t != self._tau:
+            self._new_torques(t)
         if self._huge_load or self._huge_state:
             # expected overflow: torques (or a state left by them) near the float range, as the
             # reliability tests feed on purpose; the step then yields inf/nan outputs, which the
             # caller sees (the FMUs reject such a step and keep their state)
             with np.errstate(over="ignore", invalid="ignore"):
-                np.dot(self._P, s, out=snew[:ne + 2])
-                np.dot(self.L, snew, out=self.outputs)
+                self._step(h)
                 self._huge_state = not np.abs(self.outputs).max() < HUGE
         else:
+            self._step(h)
+
+    def _step(self, h):
+        if not self.modal:
+            # two matrix-vector products into preallocated buffers; the propagator of the last step
+            # size kept at hand
+            if h != self._h:
+                self._P = self._propagator(h)
+                self._h = h
+            s, snew, ne = self.s, self._snew, self.ne
             np.dot(self._P, s, out=snew[:ne + 2])
             np.dot(self.L, snew, out=self.outputs)
-        self.s, self._snew = snew, s
+            self.s, self._snew = snew, s
+            return
+        # hot path: z ↦ μ z + c (c = ψ V⁻¹B u, kept while h and the torques stay), the rigid mode in
+        # closed form, one complex product for the outputs
+        if h != self._h:
+            self._mu, psi = self._modal_factors(h)
+            self._c = psi * self._g
+            self._h = h
+        s, ne, zx = self.s, self.ne, self.zx
+        z = self._z
+        z *= self._mu
+        z += self._c
+        f = s[ne + 2]
+        theta_r, omega_r = s[ne], s[ne + 1]
+        s[ne] = theta_r = theta_r + h * omega_r + 0.5 * h * h * f
+        s[ne + 1] = omega_r = omega_r + h * f
+        zx[ne] = theta_r
+        zx[ne + 1] = omega_r
+        np.dot(self.LVx, zx, out=self._cb)
+        self.outputs[:] = self._cb.real
+
+    def run(self, h, torques) -> tuple[np.ndarray, np.ndarray]:
+        """`Stepper.run` with the modal form's step inlined: the same operations as `step`, so the
+        same bits, without the per-step calls (simulate's linear path)."""
+        torques = np.asarray(torques, dtype=float)
+        if not self.modal or len(torques) == 0 or not np.abs(torques).sum(axis=1).max() < HUGE \
+                or self._huge_state:
+            return super().run(h, torques)
+        h, _ = self._check_step(h, torques[0])
+        ne, s, zx, z, LVx = self.ne, self.s, self.zx, self._z, self.LVx
+        dot, multiply = np.dot, np.multiply
+        out = np.empty((len(torques), 10), dtype=complex)   # the products as `step` forms them
+        rows = torques.tolist()
+        half_h2 = 0.5 * h * h
+        time = self.time
+        theta_r, omega_r = float(s[ne]), float(s[ne + 1])
+        mu = c = f = None
+        for k, t in enumerate(rows):
+            if t != self._tau or h != self._h or mu is None:
+                if t != self._tau:
+                    self._new_torques(t)
+                if h != self._h:
+                    self._mu, psi = self._modal_factors(h)
+                    self._c = psi * self._g
+                    self._h = h
+                mu, c, f = self._mu, self._c, float(s[ne + 2])
+            multiply(z, mu, out=z)
+            z += c
+            theta_r = theta_r + h * omega_r + half_h2 * f
+            omega_r = omega_r + h * f
+            zx[ne] = theta_r
+            zx[ne + 1] = omega_r
+            dot(LVx, zx, out=out[k])
+            time += h
+        s[ne], s[ne + 1] = theta_r, omega_r
+        self.time = time
+        self.torque = torques[-1].copy()
+        out = out.real.copy()
+        self.outputs[:] = out[-1]
+        return out, np.where(out[:, 8:10] >= 0.0, 1, -1)
 
     def _memory(self):
         ne = self.ne
+        if self.modal:
+            return {"z": self._z, "rigid": self.s[ne:ne + 2], "delta0": self.s[ne + 6:]}
         return {"s": self.s[:ne + 2], "delta0": self.s[ne + 6:]}
 
     def _restore(self, m):
         ne = self.ne
-        self.s[:ne + 2] = m["s"]
-        self.s[ne + 6:] = self._snew[ne + 6:] = m["delta0"]
+        if self.modal:
+            self._z[:] = m["z"]
+            self.s[ne:ne + 2] = m["rigid"]
+            self.s[ne + 6:] = m["delta0"]
+            self.LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
+            self._tau = None            # the modal inputs V⁻¹B u (with δ0) are rebuilt at the next step
+        else:
+            self.s[:ne + 2] = m["s"]
+            self.s[ne + 6:] = self._snew[ne + 6:] = m["delta0"]
         self._huge_state = True         # unknown magnitude: the next step checks it
-
