@@ -172,7 +172,7 @@ class MemoryStepper(MemoryCore):
         Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         lam, Vb = np.linalg.eig(Ab)
         Vb = Vb / np.linalg.norm(Vb, axis=0)
-        self.modal_condition = float(np.linalg.cond(Vb))
+        self.modal_condition = float(np.linalg.cond(Vb, 1))   # 1-norm: the native FMU computes the same
         self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0))
         if not self.modal:
             return
