@@ -10,91 +10,118 @@ Every case runs the same calls on every FMU, in three ways:
 - ``cli``: the plain ``fmpy simulate`` command (exit status, message, size of the output, rows of
   the result), for the cases a command line can express.
 
-The expected outcome of every case for every FMU is in ONE table, :data:`EXPECTED`, below: where the
-FMUs differ today it says so there (and docs/fmu.md, "Error contract", states the same table).
+The contract is the same for every FMU (below, and docs/fmu.md, "Error contract"); what it leaves to each
+FMU is ONE table, :data:`EXPECTED`. Where a Python FMU does not meet the contract with the pythonfmu
+binary it ships, the (FMU, case) pair is in one of the gap sets next to it and runs as a strict xfail.
 """
 from __future__ import annotations
 
 import math
 import os
+import selectors
 import site
 import subprocess
 import sys
 import sysconfig
+import time
 import zipfile
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ALL_FMUS, ALL_FMUS_BY_FILE, built_fmu
 
+from fracgear import GearTrain
+
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
-HANG = "hang"            # fmpy simulate does not end (killed at the timeout)
 HERE = Path(__file__).resolve().parent
 FMPY = Path(sys.executable).with_name("fmpy")          # the `fmpy` command of this environment
 H = 1e-5
 
 # =================================================================================================
-# What each FMU does: ONE table. A change that unifies the behaviour edits this table (and the table
-# of docs/fmu.md, "Error contract", which states it for users).
+# The contract (docs/fmu.md, "Error contract"), the same for all six FMUs:
+# - an invalid parameter set: exitInitializationMode returns Error with a message naming the parameter,
+#   the value and the valid range; every doStep then returns Error;
+# - a step the FMU cannot take (NaN/inf input, step size 0, < 0 or NaN, a step from another time than the
+#   FMU's, a step too large for the model): doStep returns Error, the state unchanged (restoring a saved FMU
+#   state, or correcting the input and stepping again, goes on exactly); never Discard, never a request to
+#   terminate;
+# - no call answers Fatal;
+# - plain `fmpy simulate` exits non-zero with the message, briefly, and writes no result, or exits 0 with
+#   the complete result.
+# What the contract leaves to each FMU is the table EXPECTED.
 # =================================================================================================
+CONTRACT_STATUS = ERROR      # of exitInitializationMode (invalid set) and of every doStep that cannot be done
+
+
 @dataclass(frozen=True)
 class Expect:
-    """The measured outcome of each case for one FMU (FMI statuses OK 0, WARNING 1, DISCARD 2, ERROR 3, FATAL 4)."""
+    """What the contract leaves open, per FMU (FMI statuses OK 0, WARNING 1, DISCARD 2, ERROR 3, FATAL 4)."""
     warns_at_set: bool       # an out-of-range value set in initialisation mode is logged as a Warning at once
-    invalid_parameter: tuple  # (exitInitializationMode, first doStep, second doStep) with an out-of-range parameter
-    terminates: bool         # a refused doStep also asks to end the simulation (fmi2Terminated / terminateSimulation)
-    invalid_input: int       # doStep with a NaN / +inf / -inf input (state unchanged: the next good step is exact)
-    step_size: tuple         # doStep with h = 0, h < 0, h = NaN, and from a time the FMU is not at
-    set_output: tuple        # (setReal of an output, the next doStep)
-    unknown_vr: tuple        # (setReal of value reference 9999, the next doStep)
-    fixed_parameter: tuple   # (setReal of a fixed parameter after initialisation, the next doStep)
-    cli_parameter: int       # exit status of `fmpy simulate --start-values <parameter> <out of range>`
-    cli_input: int | str     # exit status of `fmpy simulate --start-values <input> nan`, or HANG
+    bad_set: tuple           # (a set the standard answers with Error: an output, value reference 9999, a fixed
+    #                          parameter after initialisation; the next doStep)
 
 
-# A Discard of pythonfmu 0.7.0 (FMI 2.0) always comes with fmi2Terminated = true: fmpy then ends the
-# result where it is and exits 0. Its exitInitializationMode can report a failure only as Fatal.
-PYTHONFMU2 = Expect(warns_at_set=True, invalid_parameter=(FATAL, DISCARD, DISCARD), terminates=True,
-                    invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(OK, DISCARD),
-                    unknown_vr=(OK, DISCARD), fixed_parameter=(OK, DISCARD), cli_parameter=1, cli_input=0)
-# The native FMUs refuse a bad call with Error and go on; a Discard keeps fmi2Terminated false, and
-# fmpy's FMI 2.0 loop then repeats the refused step for ever.
-NATIVE = Expect(warns_at_set=False, invalid_parameter=(ERROR, ERROR, ERROR), terminates=False,
-                invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(ERROR, OK),
-                unknown_vr=(ERROR, OK), fixed_parameter=(ERROR, OK), cli_parameter=1, cli_input=HANG)
-EXPECTED = {
-    "gear2": PYTHONFMU2,
-    # pythonfmu3 reports the invalid set at the first doStep (Error) and the error state as Error
-    "gear3": Expect(warns_at_set=True, invalid_parameter=(OK, ERROR, ERROR), terminates=False,
-                    invalid_input=DISCARD, step_size=(DISCARD,) * 4, set_output=(OK, ERROR),
-                    unknown_vr=(OK, ERROR), fixed_parameter=(OK, ERROR), cli_parameter=1, cli_input=1),
-    "native2": NATIVE,
-    "native3": replace(NATIVE, cli_input=1),
-    "drive": PYTHONFMU2,
-    "load": PYTHONFMU2,
-}
-HANGS = {"native2": "fmpy's FMI 2.0 loop repeats a step the FMU discards without asking to terminate "
-                    "(fmi2Terminated false): `fmpy simulate` never ends"}
+# pythonfmu cannot return Error from a setter (an exception there is Fatal): the Python FMUs answer OK,
+# log the Error and refuse every doStep until a valid FMU state is restored (the error state).
+PYTHON = Expect(warns_at_set=True, bad_set=(OK, CONTRACT_STATUS))
+# The native FMUs refuse the set with Error (the value is not set) and step on.
+NATIVE = Expect(warns_at_set=False, bad_set=(ERROR, OK))
+EXPECTED = {"gear2": PYTHON, "gear3": PYTHON, "native2": NATIVE, "native3": NATIVE, "drive": PYTHON, "load": PYTHON}
+
+# Where a Python FMU does not meet the contract with the pythonfmu binary it ships today: (FMU, case) pairs,
+# each run as a strict xfail (cases of the plain command line are "cli:<case>"). Remove a pair, or a whole
+# set, once the binary reports what the contract says.
+PYTHONFMU_070 = ("pythonfmu 0.7.0 (the binary of the Python FMI 2.0 FMUs) reports an exception in "
+                 "exitInitializationMode as Fatal and a failed doStep only as Discard with fmi2Terminated = true "
+                 "(fmpy then exits 0 with a truncated result)")
+PYTHONFMU_070_GAPS = {(fmu, case) for fmu in ("gear2", "drive", "load") for case in (
+    "invalid_parameter", "nan_input", "inf_input", "-inf_input", "step_size", "set_output", "unknown_vr",
+    "fixed_parameter", "cli:invalid_parameter", "cli:inf_input", "cli:nan_row", "cli:zero_step",
+    "cli:negative_step")} | {("gear2", "too_large_step"), ("gear2", "cli:too_large_step")}
+PYTHONFMU3 = ("pythonfmu3 0.3.4 (the binary of the Python FMI 3.0 FMU) answers every exception of the slave, "
+              "also the invalid parameter set it raises in exitInitializationMode, with Fatal")
+PYTHONFMU3_GAPS = {("gear3", "invalid_parameter"), ("gear3", "cli:invalid_parameter")}
+GAPS = {**dict.fromkeys(PYTHONFMU_070_GAPS, PYTHONFMU_070), **dict.fromkeys(PYTHONFMU3_GAPS, PYTHONFMU3)}
+# what such an FMU answers instead, by call (for tests/test_fmu_errors.py)
+GAP_STATUS = {PYTHONFMU_070: {"exit": FATAL, "step": DISCARD}, PYTHONFMU3: {"exit": FATAL, "step": ERROR}}
+
+
+def gap_marks(key: str, case: str) -> list:
+    """The strict xfail of a known gap of FMU `key` in `case`, else nothing."""
+    reason = GAPS.get((key, case))
+    return [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+
+
+def expected_status(key: str, case: str, call: str) -> int:
+    """The status of `call` ("exit" or "step") that fails in `case`: the contract's, or while (key, case) is
+    a known gap, what the FMU answers today."""
+    reason = GAPS.get((key, case))
+    return GAP_STATUS[reason][call] if reason else CONTRACT_STATUS
 
 
 @dataclass(frozen=True)
 class Model:
     """What the cases need to know of a model: a parameter with an invalid value and its range text,
-    an input with a good value, an output, a fixed parameter with another valid value."""
+    an input with a good value, an output, a fixed parameter with another valid value; for the gear, start
+    values and a step size the model cannot take (too many internal steps)."""
     bad: tuple[str, float, str]
     input: tuple[str, float]
     output: str
     fixed: tuple[str, float]
     others: dict = field(default_factory=dict)    # further inputs of a run
+    too_large: tuple[dict, float] | None = None
 
 
-GEAR = Model(("alpha_1", 1.5, "valid range [0, 1]"), ("tau_in", 100.0), "F_mesh_1", ("c_1", 1e9), {"tau_out": -258.4})
+# a stiffness wave with the pinion at 1000 rad/s needs 2^18 internal steps in 1 s (at most 2^16 are taken)
+SPIN = dict(zip(("omega_in_0", "omega_mid_0", "omega_out_0"), (1000.0 * GearTrain().rigid_mode).tolist()))
+GEAR = Model(("alpha_1", 1.5, "valid range [0, 1]"), ("tau_in", 100.0), "F_mesh_1", ("c_1", 1e9), {"tau_out": -258.4},
+             too_large=({"stiffness_ratio_1": 1.5, **SPIN}, 1.0))
 MODELS = {"gear2": GEAR, "gear3": GEAR, "native2": GEAR, "native3": GEAR,
           "drive": Model(("s_breakdown", 2.0, "valid range (0, 1]"), ("omega", 100.0), "tau", ("K_p", 3.0)),
           "load": Model(("T_mean", -1.0, "valid range [0, inf) N.m"), ("omega", 20.0), "tau", ("T_mean", 10.0))}
-assert set(MODELS) == set(EXPECTED) == set(ALL_FMUS) and set(HANGS) <= set(EXPECTED)
+assert set(MODELS) == set(EXPECTED) == set(ALL_FMUS) and {k for k, _ in GAPS} <= set(EXPECTED)
 
 
 # =================================================================================================
@@ -151,10 +178,14 @@ def case_invalid_parameter(m):
 
 
 def case_invalid_input(m, bad):
+    """A bad input refused twice, and the two ways on: restoring the state saved before (what FMI asks after
+    Error), and correcting the input and stepping again."""
     name, good = m.input
-    return [*initialised(m), *steps(3, "good"), _op("set", name, bad, tag="set"), _op("step", H, tag="bad"),
-            _op("set", name, good), _op("step", H, tag="recover"), _op("outputs", tag="out"), _op("terminate"),
-            _op("free"), *reference(m, 4)]
+    return [*initialised(m), *steps(3, "good"), _op("getstate"), _op("set", name, bad, tag="set"),
+            _op("step", H, tag="bad"), _op("setstate", tag="restore"), _op("step", H, tag="recover"),
+            _op("set", name, bad), _op("step", H, tag="bad_again"), _op("set", name, good),
+            _op("step", H, tag="recover_again"), _op("outputs", tag="out"), _op("terminate"), _op("free"),
+            *reference(m, 5)]
 
 
 def case_step_size(m):
@@ -162,6 +193,15 @@ def case_step_size(m):
             _op("step", -H, tag="negative"), _op("step", math.nan, tag="nan"), _op("step_back", H, tag="wrong_time"),
             _op("outputs", tag="after"), _op("step", H, tag="recover"), _op("outputs", tag="out"), _op("terminate"),
             _op("free"), *reference(m, 4)]
+
+
+def case_too_large_step(m):
+    """A step the model cannot take at that size (the gear: a stiffness wave at speed), then a short one."""
+    values, h = m.too_large
+    start = [_op("instantiate"), _op("enter"), *[_op("set", k, v) for k, v in values.items()]]
+    return [*start, _op("exit"), _op("outputs", tag="before"), _op("step", h, tag="big"), _op("outputs", tag="after"),
+            _op("step", H, tag="recover"), _op("outputs", tag="out"), _op("terminate"), _op("free"),
+            *start, _op("exit"), _op("step", H), _op("outputs", tag="reference"), _op("terminate"), _op("free")]
 
 
 def _error_state(m, bad: Op):
@@ -204,7 +244,12 @@ CASES = {"default": case_default, "invalid_parameter": case_invalid_parameter,
          "nan_input": lambda m: case_invalid_input(m, math.nan), "inf_input": lambda m: case_invalid_input(m, math.inf),
          "-inf_input": lambda m: case_invalid_input(m, -math.inf), "step_size": case_step_size,
          "set_output": case_set_output, "unknown_vr": case_unknown_vr, "fixed_parameter": case_fixed_parameter,
-         "state": case_state, "reset": case_reset}
+         "state": case_state, "reset": case_reset, "too_large_step": case_too_large_step}
+
+
+def cases_of(key: str) -> list[str]:
+    """The cases that apply to FMU `key` (a step too large for the model: the gear only)."""
+    return [c for c in CASES if c != "too_large_step" or MODELS[key].too_large]
 
 
 # =================================================================================================
@@ -444,14 +489,14 @@ def host_runs(fmi_host, unpacked):
             host = HostEngine(fmi_host, path, unpacked(path))
             if host.preload and not Path(host.preload[0]).is_file():
                 pytest.skip("this Python has no shared libpython: a C host cannot load a pythonfmu binary")
-            m = MODELS[ALL_FMUS_BY_FILE[path.name]]
-            cache[path] = host.run_cases({case: make(m) for case, make in CASES.items()})
+            key = ALL_FMUS_BY_FILE[path.name]
+            cache[path] = host.run_cases({case: CASES[case](MODELS[key]) for case in cases_of(key)})
         return cache[path]
     return get
 
 
 # =================================================================================================
-# the checks of each case (EXPECTED says what differs between the FMUs)
+# the checks of each case: the contract, and what EXPECTED leaves to each FMU
 # =================================================================================================
 def tagged(run: list[Done]) -> dict[str, Done]:
     return {d.op.tag: d for d in run if d.op.tag}
@@ -463,9 +508,18 @@ def logged(done: Done, level=ERROR) -> list[str]:
 
 def check_untagged_calls_ok(run):
     """Every call a case does not look at (instantiate, the good sets and steps, terminate of a
-    healthy instance, free) succeeds."""
+    healthy instance, free) succeeds, and no call of the case answers or logs Fatal."""
     bad = [(d.op, d.status, d.messages) for d in run if d.op.tag is None and d.status > WARNING]
     assert not bad, bad
+    fatal = [(d.op, d.status, d.messages) for d in run if d.status >= FATAL or any(s >= FATAL for s, _ in d.messages)]
+    assert not fatal, fatal
+
+
+def check_refused(done: Done, *words):
+    """A doStep refused by the contract: Error, no request to terminate, one message saying why."""
+    assert (done.status, done.terminated) == (CONTRACT_STATUS, False), (done.op, done.status, done.terminated)
+    text = logged(done, DISCARD)
+    assert len(text) == 1 and "rejected, state unchanged" in text[0] and all(w in text[0] for w in words), text
 
 
 def check_default(key, m, run):
@@ -477,58 +531,59 @@ def check_default(key, m, run):
 
 
 def check_invalid_parameter(key, m, run):
-    e, t = EXPECTED[key], tagged(run)
+    t = tagged(run)
     name, value, range_text = m.bad
-    assert (t["init"].status, t["step0"].status, t["step1"].status) == e.invalid_parameter
+    assert (t["init"].status, t["step0"].status, t["step1"].status) == (CONTRACT_STATUS,) * 3
     assert t["set"].status == OK
     warned = [x for x in logged(t["set"], WARNING) if f"{name} = {value!r} is out of range; {range_text}" in x]
-    assert bool(warned) == e.warns_at_set, t["set"].messages
+    assert bool(warned) == EXPECTED[key].warns_at_set, t["set"].messages
     line = f"invalid parameters: {name} = {value!r} is out of range; {range_text}"
     assert line in logged(t["init"]), t["init"].messages
     for step in ("step0", "step1"):
-        assert f"cannot step: {line}" in logged(t[step]), t[step].messages
-    assert t["step0"].terminated == (e.terminates and t["step0"].status == DISCARD)
+        assert f"cannot step: {line}" in logged(t[step]) and not t[step].terminated, t[step].messages
     # the instance stays alive: the value reads back, outputs are readable, it terminates cleanly
     assert t["readback"].status == OK and t["readback"].values == [value]
     assert t["out"].status == OK and all(math.isfinite(x) for x in t["out"].values)
     assert t["terminate"].status == OK
-    fatal = [d.op for d in run if any(s >= FATAL for s, _ in d.messages)]
-    assert fatal == ([t["init"].op] if e.invalid_parameter[0] == FATAL else []), fatal
     check_untagged_calls_ok(run)
 
 
 def check_invalid_input(key, m, run):
-    e, t = EXPECTED[key], tagged(run)
+    t = tagged(run)
     name = m.input[0]
-    assert (t["set"].status, t["bad"].status, t["recover"].status) == (OK, e.invalid_input, OK)
-    assert t["bad"].terminated == e.terminates
-    text = logged(t["bad"], DISCARD)
-    assert len(text) == 1 and "rejected, state unchanged" in text[0] and name in text[0] and "finite" in text[0], text
-    assert t["out"].values == t["reference"].values          # the refused step changed nothing
+    assert t["set"].status == OK
+    for bad in ("bad", "bad_again"):
+        check_refused(t[bad], name, "finite")
+    assert (t["restore"].status, t["recover"].status, t["recover_again"].status) == (OK, OK, OK)
+    assert t["out"].values == t["reference"].values          # the refused steps changed nothing
     check_untagged_calls_ok(run)
 
 
 def check_step_size(key, m, run):
-    e, t = EXPECTED[key], tagged(run)
-    calls = ("zero", "negative", "nan", "wrong_time")
-    assert tuple(t[c].status for c in calls) == e.step_size
-    for c in calls:
-        text = logged(t[c], DISCARD)
-        reason = "the FMU is at t = " if c == "wrong_time" else "step size h = "
-        assert len(text) == 1 and "rejected, state unchanged" in text[0] and reason in text[0], (c, text)
-        assert t[c].terminated == (e.terminates and t[c].status == DISCARD)
+    t = tagged(run)
+    for c in ("zero", "negative", "nan", "wrong_time"):
+        check_refused(t[c], "the FMU is at t = " if c == "wrong_time" else "step size h = ")
     assert t["after"].values == t["before"].values
     assert t["recover"].status == OK and t["out"].values == t["reference"].values
     check_untagged_calls_ok(run)
 
 
-def _check_error_state(key, m, run, expected, words):
+def check_too_large_step(key, m, run):
     t = tagged(run)
-    assert (t["set"].status, t["step"].status) == expected
+    check_refused(t["big"], "internal steps")
+    assert t["after"].values == t["before"].values
+    assert t["recover"].status == OK and t["out"].values == t["reference"].values
+    check_untagged_calls_ok(run)
+
+
+def _check_error_state(key, m, run, words):
+    t = tagged(run)
+    assert (t["set"].status, t["step"].status) == EXPECTED[key].bad_set
     text = logged(t["set"])
     assert len(text) == 1 and all(w in text[0] for w in words), t["set"].messages
     if t["step"].status != OK:                  # the error state: the step says why it refuses
         assert any(text[0].split(";")[0] in x for x in logged(t["step"])), t["step"].messages
+        assert not t["step"].terminated
     # the way out: restore a state saved before the bad call; the run goes on exactly
     assert t["restore"].status == OK and t["recover"].status == OK
     assert t["out"].values == t["reference"].values
@@ -536,15 +591,15 @@ def _check_error_state(key, m, run, expected, words):
 
 
 def check_set_output(key, m, run):
-    _check_error_state(key, m, run, EXPECTED[key].set_output, [m.output, "output"])
+    _check_error_state(key, m, run, [m.output, "output"])
 
 
 def check_unknown_vr(key, m, run):
-    _check_error_state(key, m, run, EXPECTED[key].unknown_vr, ["value reference 9999"])
+    _check_error_state(key, m, run, ["value reference 9999"])
 
 
 def check_fixed_parameter(key, m, run):
-    _check_error_state(key, m, run, EXPECTED[key].fixed_parameter, [m.fixed[0]])
+    _check_error_state(key, m, run, [m.fixed[0]])
 
 
 def check_state(key, m, run):
@@ -564,25 +619,58 @@ def check_reset(key, m, run):
 CHECKS = {"default": check_default, "invalid_parameter": check_invalid_parameter, "nan_input": check_invalid_input,
           "inf_input": check_invalid_input, "-inf_input": check_invalid_input, "step_size": check_step_size,
           "set_output": check_set_output, "unknown_vr": check_unknown_vr, "fixed_parameter": check_fixed_parameter,
-          "state": check_state, "reset": check_reset}
+          "state": check_state, "reset": check_reset, "too_large_step": check_too_large_step}
 assert set(CHECKS) == set(CASES)
 
 
 # =================================================================================================
 # the tests
 # =================================================================================================
-@pytest.mark.parametrize("case", list(CASES))
+FMI_CALLS = [pytest.param(key, case, marks=gap_marks(key, case), id=f"{key}-{case}")
+             for key in ALL_FMUS for case in cases_of(key)]
+
+
+@pytest.mark.parametrize("key, case", FMI_CALLS)
 @pytest.mark.parametrize("way", ["api", "host"])
-def test_fmi_calls(any_fmu, way, case, host_runs):
-    """Each case on each FMU through fmpy (api) and through the C host (host): the statuses of
-    EXPECTED, the messages, and nothing corrupted."""
-    key = ALL_FMUS_BY_FILE[any_fmu.name]
+def test_fmi_calls(fmu_dir, way, key, case, host_runs):
+    """Each case on each FMU through fmpy (api) and through the C host (host): the contract's statuses,
+    what EXPECTED leaves to the FMU, the messages, and nothing corrupted."""
+    path = built_fmu(fmu_dir, ALL_FMUS[key])
     m = MODELS[key]
-    run = ApiEngine(any_fmu).run(CASES[case](m)) if way == "api" else host_runs(any_fmu)[case]
+    run = ApiEngine(path).run(CASES[case](m)) if way == "api" else host_runs(path)[case]
     CHECKS[case](key, m, run)
     if case == "default" and way == "host":       # the same numbers through both importers
-        api = tagged(ApiEngine(any_fmu).run(CASES[case](m)))
+        api = tagged(ApiEngine(path).run(CASES[case](m)))
         assert tagged(run)["out"].values == api["out"].values
+
+
+LOG_CAP = 200_000        # bytes of output after which a run of `fmpy simulate` is stopped (a flood, not a report)
+CLI_TIMEOUT = 120        # s: every case ends within seconds (at most ~5 s measured); a hang is stopped here
+
+
+def run_capped(cmd: list[str], cwd: Path, timeout: float = CLI_TIMEOUT, cap: int = LOG_CAP) -> tuple[int | str, str]:
+    """Run `cmd` with stdout and stderr in one pipe: (exit status, or "timeout" / "flood" when it had to be
+    killed, the output, at most about `cap` bytes)."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    out, deadline = bytearray(), time.monotonic() + timeout
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env=env) as proc:
+        with selectors.DefaultSelector() as sel:
+            sel.register(proc.stdout, selectors.EVENT_READ)
+            while len(out) <= cap and time.monotonic() < deadline:
+                if sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                    chunk = os.read(proc.stdout.fileno(), 65536)
+                    if not chunk:
+                        break
+                    out += chunk
+        try:
+            status = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            status = None
+        if len(out) > cap or status is None:
+            proc.kill()
+            proc.wait()
+            status = "flood" if len(out) > cap else "timeout"
+    return status, out.decode(errors="replace")
 
 
 def _default_rows(md) -> int:
@@ -594,56 +682,73 @@ def _default_rows(md) -> int:
     return round((stop - start) / step) + 1
 
 
-def _cli_cases():
-    """(FMU, case) for every FMU; a known hang is an expected failure (and slow: it runs until the timeout)."""
-    for key in ALL_FMUS:
-        for case in ("default", "invalid_parameter", "invalid_input"):
-            marks = []
-            if case == "invalid_input" and EXPECTED[key].cli_input == HANG:
-                marks = [pytest.mark.slow,
-                         pytest.mark.xfail(raises=subprocess.TimeoutExpired, strict=True, reason=HANGS[key])]
-            yield pytest.param(key, case, marks=marks, id=f"{key}-{case}")
+# a stiffness wave with backlash: the command of docs/fmu.md completes with the train at rest (no torque) and
+# is refused at its first step of 0.1 s once the pinion runs fast (100 N.m: 2^17 internal steps needed)
+WAVE = ["backlash_1", "20e-6", "stiffness_ratio_1", "1.5"]
+WAVE_RUN = ["--stop-time", "1", "--output-interval", "0.1"]
+# case: (what it gives, the gear FMUs only); "complete": exit 0 with the whole result, else the call that fails
+CLI_CASES = {"default": ("complete", False), "invalid_parameter": ("exit", False), "inf_input": ("step", False),
+             "nan_row": ("step", False), "zero_step": ("step", False), "negative_step": ("step", False),
+             "wave_at_rest": ("complete", True), "too_large_step": ("step", True)}
 
 
-@pytest.mark.parametrize("key, case", list(_cli_cases()))
-def test_fmpy_simulate(fmu_dir, key, case, tmp_path):
-    """The plain `fmpy simulate` command: exit status, what it prints (and how much), the result file."""
-    from fmpy import read_model_description
-    any_fmu = built_fmu(fmu_dir, ALL_FMUS[key])
-    e, m, md = EXPECTED[key], MODELS[key], read_model_description(str(any_fmu))
-    version = md.fmiVersion[0]
-    start = {"default": [], "invalid_parameter": [m.bad[0], repr(m.bad[1])], "invalid_input": [m.input[0], "nan"]}
-    out, log = tmp_path / "result.csv", tmp_path / "log.txt"
-    cmd = [str(FMPY), "simulate", str(any_fmu), "--output-file", str(out)]
-    if start[case]:
-        cmd += ["--start-values", *start[case]]
-    native = not md.coSimulation.needsExecutionTool
-    with open(log, "wb") as f:       # a file, not a pipe: a hanging run may print without end
-        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=tmp_path, timeout=6 if native else 60,
-                              env={**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
-    text = log.read_text(errors="replace")
-    assert len(text) < 10_000, text[:3000]                 # a report, not a flood
-    if case == "default":
-        assert proc.returncode == 0, text
-        data = np.genfromtxt(out, delimiter=",", names=True)
+def _cli_args(case: str, m: Model, md, tmp_path: Path) -> list[str]:
+    if case == "invalid_parameter":
+        return ["--start-values", m.bad[0], repr(m.bad[1])]
+    if case == "inf_input":
+        return ["--start-values", m.input[0], "inf"]
+    if case == "nan_row":            # an input file with a NaN a tenth into the default experiment
         stop = float(md.defaultExperiment.stopTime)
-        assert len(data) == _default_rows(md) and data["time"][-1] == pytest.approx(stop, rel=1e-12)
+        names, good = [m.input[0], *m.others], [m.input[1], *m.others.values()]
+        rows = [[0.0, *good], [stop / 10, math.nan, *good[1:]], [stop, *good]]
+        (tmp_path / "input.csv").write_text("\n".join(",".join(map(str, r)) for r in [["time", *names], *rows]))
+        return ["--input-file", "input.csv"]
+    if case == "zero_step":
+        return ["--output-interval", "0"]
+    if case == "negative_step":
+        return ["--output-interval=-1e-05"]
+    if case == "wave_at_rest":
+        return ["--start-values", *WAVE, *WAVE_RUN]
+    if case == "too_large_step":
+        return ["--start-values", *WAVE, m.input[0], repr(m.input[1]), *WAVE_RUN]
+    assert case == "default", case
+    return []
+
+
+CLI_WORDS = {"inf_input": ["finite"], "nan_row": ["finite"], "zero_step": ["step size h = 0.0"],
+             "negative_step": ["step size h = -1e-05"], "too_large_step": ["internal steps"]}
+CLI_RUNS = [pytest.param(key, case, marks=gap_marks(key, f"cli:{case}"), id=f"{key}-{case}")
+            for key in ALL_FMUS for case, (_, gear_only) in CLI_CASES.items() if not gear_only or MODELS[key].too_large]
+
+
+@pytest.mark.parametrize("key, case", CLI_RUNS)
+def test_fmpy_simulate(fmu_dir, key, case, tmp_path):
+    """The plain `fmpy simulate` command: it exits 0 with the complete result, or exits 1 with the message
+    (and which FMI call failed with Error) and no result file; it prints little and ends in seconds."""
+    from fmpy import read_model_description
+    path = built_fmu(fmu_dir, ALL_FMUS[key])
+    m, md = MODELS[key], read_model_description(str(path))
+    version, gives = md.fmiVersion[0], CLI_CASES[case][0]
+    out = tmp_path / "result.csv"
+    cmd = [str(FMPY), "simulate", str(path), "--output-file", str(out), *_cli_args(case, m, md, tmp_path)]
+    status, text = run_capped(cmd, tmp_path)
+    assert len(text) < 10_000, (status, text[:3000])                 # a report, not a flood
+    if gives == "complete":
+        assert status == 0, text
+        data = np.genfromtxt(out, delimiter=",", names=True)
+        stop = float(md.defaultExperiment.stopTime) if case == "default" else 1.0
+        rows = _default_rows(md) if case == "default" else 11
+        assert len(data) == rows and data["time"][-1] == pytest.approx(stop, rel=1e-12)
         assert all(np.isfinite(data[k]).all() for k in data.dtype.names)
         return
+    failing = "ExitInitializationMode" if gives == "exit" else "DoStep"
+    assert status == 1 and not out.exists(), (status, text)
+    assert f"fmi{version}{failing} failed with status {CONTRACT_STATUS} (error)" in text, text
     if case == "invalid_parameter":
         name, value, range_text = m.bad
-        exit_status, first_step = e.invalid_parameter[:2]
-        failing = (f"fmi{version}ExitInitializationMode failed with status {exit_status}" if exit_status > WARNING
-                   else f"fmi{version}DoStep failed with status {first_step}")
-        assert proc.returncode == e.cli_parameter, text
         assert f"invalid parameters: {name} = {value!r} is out of range; {range_text}" in text, text
-        assert failing in text and not out.exists(), text
         return
-    assert proc.returncode == e.cli_input, text
-    if e.cli_input == 0:             # the refused first step ends the result at the start, without a word
-        data = np.genfromtxt(out, delimiter=",", names=True)
-        assert np.all(data["time"] == 0.0) and text == "", text
-    else:
-        assert f"fmi{version}DoStep failed with status {e.invalid_input}" in text and not out.exists(), text
-        lines = [x for x in text.splitlines() if "rejected, state unchanged" in x]
-        assert lines and m.input[0] in lines[0] and "finite" in lines[0], text
+    lines = [x for x in text.splitlines() if "rejected, state unchanged" in x]
+    assert lines and all(w in lines[0] for w in CLI_WORDS[case]), text
+    if case in ("inf_input", "nan_row"):
+        assert m.input[0] in lines[0], text

@@ -5,7 +5,7 @@ random valid parameter sets and torque histories:
 - a run split by an FMU state save, serialisation and restore into a fresh instance equals the
   unsplit run bit for bit;
 - invalid parameter values never raise out of the slave: they are rejected with a message naming
-  the parameter, the value and the valid range (FMI 2.0: exitInitializationMode raises on purpose);
+  the parameter, the value and the valid range (exitInitializationMode raises on purpose);
 - arbitrary (also non-finite or huge) torques: every step either runs with finite outputs or is
   rejected with the state unchanged;
 - the inclusive ends of the ranges are valid; a step that breaks the solver keeps the last good
@@ -44,8 +44,8 @@ class Slave:
         self.set(**values)
         try:
             g.exit_initialization_mode()
-        except InvalidParameters:         # FMI 2.0: pythonfmu reports it as fmi2Fatal
-            assert kind == "fmi2" and g.lifecycle is Lifecycle.INVALID
+        except InvalidParameters:         # an invalid set fails exitInitializationMode (both FMI versions)
+            assert g.lifecycle is Lifecycle.INVALID
 
     def set(self, **values):
         self.g.set_values(**values)

@@ -5,40 +5,40 @@ reference solver's constant step, a type mismatch, logging off). What every FMU 
 parameter, a non-finite input, a bad step size, a bad call, a state round trip and a reset (and the
 plain ``fmpy simulate`` command) is the contract suite, tests/test_fmi_contract.py.
 
-An invalid parameter set is logged with status Error when initialisation ends. Under FMI 2.0
-exitInitializationMode then fails (fmi2Fatal: pythonfmu 0.7.0's doStep can only return Discard,
-which importers take for the end of the simulation) and the message also goes to stderr; under
-FMI 3.0 every doStep fails with fmi3Error. Either way the instance stays usable (values readable,
-a valid FMU state can be restored).
+An invalid parameter set is logged with status Error when initialisation ends, and
+exitInitializationMode fails; every doStep then fails too. A refused step leaves the state unchanged.
+The statuses are those of the contract suite (Error), or, where a Python FMU does not meet it with the
+pythonfmu binary it ships, what it answers instead (tests/test_fmi_contract.py, expected_status). Either
+way the instance stays usable (values readable, a valid FMU state can be restored).
 """
 import math
 
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
+from test_fmi_contract import expected_status
 
-OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+OK = 0
 
 
-def failed_status(g, kind):
-    """Status of a failed doStep: FMI 2.0 always discards; FMI 3.0 reports errors as errors."""
-    return DISCARD if (not g.fmi3 or kind == "discard") else ERROR
+def status(g, case: str, call: str = "step") -> int:
+    """The status of the failing `call` ("exit" or "step") the contract suite expects of this gear FMU in
+    `case` (one of its cases: invalid_parameter, inf_input, unknown_vr, ...)."""
+    return expected_status("gear3" if g.fmi3 else "gear2", case, call)
 
 
 def errors(g):
     """Messages of status Discard or worse, without pythonfmu's own Fatal note of the exception that
-    reports an invalid FMI 2.0 parameter set (it carries no text: pythonfmu 0.7.0 loses it)."""
+    reports an invalid parameter set with its binary."""
     return [m for s, m in g.messages if s >= 2 and not m.startswith("Fatal py exception encountered")]
 
 
 def initialize_invalid(g, **values):
-    """Initialise with an invalid parameter set: FMI 2.0 fails exitInitializationMode (Fatal)."""
-    if g.fmi3:
-        g.initialize(**values)
-        return
+    """Initialise with an invalid parameter set: exitInitializationMode fails."""
     with pytest.raises(FMICallException) as e:
         g.initialize(**values)
-    assert e.value.status == FATAL and "fmi2ExitInitializationMode" in str(e.value)
+    assert e.value.status == status(g, "invalid_parameter", "exit")
+    assert f"fmi{3 if g.fmi3 else 2}ExitInitializationMode" in str(e.value)
     g.time = 0.0
 
 
@@ -60,7 +60,7 @@ def test_invalid_parameter_is_reported_and_steps_fail(fmu_path, open_fmu, name, 
     assert "invalid parameters" in msgs[-1]
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    assert e.value.status == failed_status(g, "error")
+    assert e.value.status == status(g, "invalid_parameter")
     assert all(w in errors(g)[-1] for w in words)
     assert g.get(name if name != "solver" else "tau_in") is not None     # the instance is alive
 
@@ -109,17 +109,18 @@ def test_numerically_unusable_parameter_set_is_rejected_cleanly(fmu_path, open_f
     try:
         g.initialize(**values)
         refused_at_start = False
-    except FMICallException as e:              # FMI 2.0: exitInitializationMode fails (Fatal)
-        assert not g.fmi3 and e.status == FATAL
+    except FMICallException as e:              # exitInitializationMode fails: the invalid-parameter path
+        assert e.status == status(g, "invalid_parameter", "exit")
         refused_at_start, g.time = True, 0.0
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    assert e.value.status == failed_status(g, "error")
     line = errors(g)[0]
     if "numerically unusable" in line:         # at initialisation: the invalid-parameter path
-        assert line.startswith("invalid parameters:") and refused_at_start != g.fmi3, line
+        assert line.startswith("invalid parameters:") and refused_at_start, line
+        assert e.value.status == status(g, "invalid_parameter")
     else:                                      # at the first step: the error state
         assert "numerically usable range" in line and not refused_at_start, line
+        assert e.value.status == status(g, "fixed_parameter")
     assert np.all(np.isfinite(g.outputs()))
 
 
@@ -130,7 +131,7 @@ def test_logging_off(fmu_path, open_fmu):
     initialize_invalid(g, J_1=-1.0)
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    assert e.value.status == failed_status(g, "error")
+    assert e.value.status == status(g, "invalid_parameter")
     if g.fmi3:
         assert all(s >= 1 for s, _ in g.messages)
     else:
@@ -142,7 +143,7 @@ def test_logging_off(fmu_path, open_fmu):
     ("tau_out", [1e250] * 6),
 ], ids=["tau_in huge", "tau_out huge repeated"])
 def test_huge_torques_run_finite_or_are_rejected(fmu_path, open_fmu, name, values):
-    """Each step with a huge finite torque either runs with finite outputs or is refused (Discard,
+    """Each step with a huge finite torque either runs with finite outputs or is refused (Error,
     state unchanged), never inf/nan; rolled back to a state saved before, the run is exact."""
     g, twin = open_fmu(fmu_path, name="g"), open_fmu(fmu_path, name="twin")
     for x in (g, twin):
@@ -160,9 +161,10 @@ def test_huge_torques_run_finite_or_are_rejected(fmu_path, open_fmu, name, value
             assert "rejected, state unchanged" in errors(g)[-1]
         before = g.outputs()
         assert np.all(np.isfinite(before)), (value, before)
-    assert set(statuses) <= {OK, DISCARD}, statuses
+    refused = status(g, "inf_input")
+    assert set(statuses) <= {OK, refused}, statuses
     if name == "tau_in":                  # moderate ones run, overflowing ones are refused
-        assert statuses[:3] == [OK, OK, OK] and DISCARD in statuses[3:], statuses
+        assert statuses[:3] == [OK, OK, OK] and refused in statuses[3:], statuses
     g.restore(saved, time=t_saved)
     g.set(tau_in=100.0, tau_out=-258.4)
     assert np.array_equal(g.run([1e-5] * 3), twin.run([1e-5] * 3))
@@ -177,7 +179,7 @@ def test_integer_variable_set_as_real_puts_the_instance_in_the_error_state(fmu_p
     assert "is not a settable real variable" in errors(g)[-1] and "error state" in errors(g)[-1]
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    assert e.value.status == failed_status(g, "error") and np.array_equal(g.outputs(), before)
+    assert e.value.status == status(g, "unknown_vr") and np.array_equal(g.outputs(), before)
     assert g.get("z_1") == 51                         # the value was not set
     g.restore(state, time=t)
     g.step(1e-5)
@@ -189,7 +191,7 @@ def test_reference_solver_rejects_a_changed_step_size(fmu3, open_fmu):
     g.step(1e-5)
     with pytest.raises(FMICallException) as e:
         g.step(2e-5)
-    assert e.value.status == DISCARD and "constant step" in errors(g)[-1]
+    assert e.value.status == status(g, "step_size") and "constant step" in errors(g)[-1]
     g.step(1e-5)                     # the constant step still works (g.time was not advanced)
 
 
@@ -229,7 +231,7 @@ def test_error_state_with_logging_off(fmu_path, open_fmu):
     g.set(c_1=1e9)                                  # a fixed parameter after initialisation
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
-    assert e.value.status == (3 if g.fmi3 else 2)
+    assert e.value.status == status(g, "fixed_parameter")
     g.restore(state, time=t)                        # the way out: restore a valid state
     g.step(1e-5)
     assert g.get("c_1") == 3.45e9

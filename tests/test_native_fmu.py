@@ -463,7 +463,7 @@ def _enter_initialisation(s, three: bool):
 @pytest.mark.parametrize("version", VERSIONS)
 def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
     """Non-finite torques, non-finite, zero or negative step sizes, a step from the wrong time: doStep
-    refuses (Discard) and the next good step gives the result of a run without the refused ones."""
+    refuses (Error) and the next good step gives the result of a run without the refused ones."""
     from fmpy.fmi1 import FMICallException
     three = version == "3.0"
     a, vrs = _slave(native_dir, version, "a")
@@ -491,18 +491,18 @@ def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
     saved = state_bytes()
     for bad_tau in (float("nan"), float("inf"), 1e308):     # 1e308: the result would overflow
         set_a(tau, [bad_tau, 0.0, -bad_tau])
-        with pytest.raises(FMICallException, match="status 2"):
+        with pytest.raises(FMICallException, match="status 3"):
             a.doStep(t, DT)
         assert get_a(outs) == before
     set_a(tau, list(TORQUE))
     for bad_h in (float("nan"), float("inf"), 0.0, -DT):
-        with pytest.raises(FMICallException, match="status 2"):
+        with pytest.raises(FMICallException, match="status 3"):
             a.doStep(t, bad_h)
         assert get_a(outs) == before
-    with pytest.raises(FMICallException, match="status 2"):
+    with pytest.raises(FMICallException, match="status 3"):
         a.doStep(t + 5 * DT, DT)
     set_a(tau, [1e308, 0.0, -1e308])
-    with pytest.raises(FMICallException, match="status 2"):
+    with pytest.raises(FMICallException, match="status 3"):
         a.doStep(t, DT)
     set_a(tau, list(TORQUE))
     assert state_bytes() == saved     # the whole FMU state, byte for byte
@@ -518,7 +518,7 @@ def test_rejected_steps_leave_the_state_unchanged(native_dir, version):
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_step_needing_too_many_internal_steps_is_refused(native_dir, version):
-    """A stiffness wave at 1000 rad/s needs 2^18 internal steps for h = 1 s: Discard with a message,
+    """A stiffness wave at 1000 rad/s needs 2^18 internal steps for h = 1 s: Error with a message,
     state unchanged (a short step then gives what a fresh instance gives), as the library refuses it."""
     from fmpy.fmi1 import FMICallException
     three = version == "3.0"
@@ -531,7 +531,7 @@ def test_a_step_needing_too_many_internal_steps_is_refused(native_dir, version):
         (s.setFloat64 if three else s.setReal)([vrs[k] for k in start], list(start.values()))
         s.exitInitializationMode()
         if refuse:
-            with pytest.raises(FMICallException, match="status 2"):
+            with pytest.raises(FMICallException, match="status 3"):
                 s.doStep(0.0, 1.0)
         s.doStep(0.0, 1e-5)
         runs.append((s.getFloat64 if three else s.getReal)([vrs["F_mesh_1"], vrs["omega_in"]]))

@@ -75,11 +75,13 @@ FMI2 = Binding(
                   "modelIdentifier", "canNotUseMemoryManagementFunctions"),
     pythonfmu="pythonfmu")
 
-# FMI 3.0 through pythonfmu3, which passes doStep's status through (fmi3Discard, fmi3Error) and
-# forwards Warning and Error messages to the importer also with debug logging off.
+# FMI 3.0 through pythonfmu3, which passes doStep's status through (fmi3Error) and forwards Warning
+# and Error messages to the importer also with debug logging off. An invalid parameter set is
+# reported at exitInitializationMode as under FMI 2.0: pythonfmu3 0.3.4 ignores the return value of
+# exit_initialization_mode and answers every Python exception with fmi3Fatal (never fmi3Error).
 FMI3 = Binding(
     version="3.0", vr_offset=1, time_vr=0, token="instantiationToken", printf_logger=False,
-    fails_at_initialisation=False,
+    fails_at_initialisation=True,
     types={"real": "Float64", "integer": "Int32", "boolean": "Boolean", "string": "String"},
     capabilities=("needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUState",
                   "canSerializeFMUState", "modelIdentifier", "canHandleVariableCommunicationStepSize"),

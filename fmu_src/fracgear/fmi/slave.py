@@ -6,19 +6,21 @@ starts the model when initialisation ends, steps it, serves the typed getters an
 both FMI versions, logs with FMI status and saves and restores FMU states. Its lifecycle is one
 :class:`Lifecycle` value plus a reason (why it cannot step). The error contract (docs/fmu.md):
 
-- a rejected step (non-finite or too large inputs, a bad step size, a communication point that
-  does not continue the FMU's time, an input that would make the outputs non-finite) leaves the
-  state unchanged and returns Discard;
+- a rejected step (non-finite or too large inputs, a bad step size, a step the model cannot take
+  at that size, a communication point that does not continue the FMU's time, an input that would
+  make the outputs non-finite) leaves the state unchanged and returns Error (never Discard, which
+  importers take for the end of the simulation or repeat); the instance steps on once the input
+  or the step is corrected, or after a saved FMU state is restored;
 - an invalid parameter set is logged with status Error naming the parameter, the value and the
-  valid range; it makes exitInitializationMode fail (FMI 2.0) or every doStep fail with
-  fmi3Error (FMI 3.0), see :mod:`fracgear.fmi.bindings` for why the versions differ;
+  valid range, and makes exitInitializationMode fail (the slave raises :class:`InvalidParameters`;
+  what status the pythonfmu wrapper makes of that: :mod:`fracgear.fmi.bindings`); every doStep
+  then fails with Error;
 - a call the FMI standard would answer with Error (a failed setFMUstate, changing a fixed
   parameter after initialisation, setting an output or an unknown value reference, a step that
   broke the model) puts the instance into the error state: it keeps its last consistent state and
   values, and every doStep fails until a valid FMU state is restored or the instance is reset.
 
-Apart from the invalid parameter set under FMI 2.0, no callback lets an exception escape into
-pythonfmu (which would report Fatal).
+Apart from the invalid parameter set, no callback lets an exception escape into pythonfmu.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ import math
 import sys
 from typing import Any
 
-from .bindings import DISCARD, ERROR, OK, WARNING, Binding
+from .bindings import ERROR, OK, WARNING, Binding
 from .model_description import model_description
 from .spec import ModelSpec
 from .state_codec import fmu_state_from_bytes, fmu_state_to_bytes
@@ -280,10 +282,11 @@ class Slave:
             return
         self.lifecycle, self.reason = Lifecycle.INVALID, reason
         if self.binding.fails_at_initialisation:
-            # pythonfmu 0.7.0 answers the exception with fmi2Fatal and releases (Py_XDECREF) the
-            # instance, its class and its log queue, and releases them again in freeInstance, without
-            # forgetting the pointers. Two extra references to each keep the instance alive and both
-            # releases harmless: it goes on answering (doStep: Discard) until it is freed.
+            # pythonfmu 0.7.0 and pythonfmu3 0.3.4 answer the exception with Fatal and release
+            # (Py_XDECREF) the instance, its class and its log queue (pythonfmu3 after passing the
+            # queued messages on), and release them again in freeInstance (pythonfmu3: also in reset),
+            # without forgetting the pointers. Two extra references to each keep the instance alive
+            # and both releases harmless: it goes on answering (every doStep fails) until it is freed.
             _RAISED.append((self, self, type(self), type(self), self.log_queue, self.log_queue))
             raise InvalidParameters(reason)
 
@@ -298,8 +301,8 @@ class Slave:
             return self.binding.step_result(ERROR)
 
     def _reject(self, t, h, why) -> Any:
-        self._log(f"doStep(t = {t!r}, h = {h!r}) rejected, state unchanged: {why}", DISCARD)
-        return self.binding.step_result(DISCARD)
+        self._log(f"doStep(t = {t!r}, h = {h!r}) rejected, state unchanged: {why}", ERROR)
+        return self.binding.step_result(ERROR)
 
     def _do_step(self, t: float, h: float):
         if self.lifecycle is not Lifecycle.STEPPING:

@@ -443,6 +443,12 @@ GearStatus gear_set_string(GearInstance *inst, int index, const char *value)
     return GEAR_OK;
 }
 
+/* A step the FMU cannot take (non-finite torques, a step size that is not finite and positive, a
+ * step not starting where the last one ended, a result that would not be finite, too many internal
+ * steps) returns Error with the instance unchanged: after Error FMI 2.0 and 3.0 let a master restore
+ * an FMU state and go on (this FMU also steps on directly). Not Discard: with fmi2Terminated false
+ * fmpy's FMI 2.0 loop repeats a discarded step without end, with it true fmpy takes the Discard for
+ * the normal end of the simulation and writes a truncated result. */
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size)
 {
     char t[64], h[64];   /* the step's time and size, formatted for messages only */
@@ -460,9 +466,9 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
     }
     if (!(step_size > 0.0 && step_size < HUGE_VAL)) {
         FORMAT_STEP();
-        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: step size h = %s is "
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: step size h = %s is "
                  "out of range; valid range (0, inf) s", t, h, h);
-        return GEAR_DISCARD;
+        return GEAR_ERROR;
     }
     if (!inst->t_free && !(fabs(current_time - inst->t_comm)
                            <= GEAR_STEP_RELATIVE * step_size
@@ -470,10 +476,10 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         char now[64];
         FORMAT_STEP();
         format_double(now, sizeof now, inst->t_comm);
-        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the FMU is at t = %s "
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: the FMU is at t = %s "
                  "(a step must start where the previous one ended, or at the time of a restored FMU state)",
                  t, h, now);
-        return GEAR_DISCARD;
+        return GEAR_ERROR;
     }
     torques(inst, tau);
     if (!(isfinite(tau[0]) && isfinite(tau[1]) && isfinite(tau[2]))) {
@@ -482,24 +488,24 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         format_double(a, sizeof a, tau[0]);
         format_double(b, sizeof b, tau[1]);
         format_double(c, sizeof c, tau[2]);
-        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: torques (tau_in, "
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: torques (tau_in, "
                  "tau_mid, tau_out) = [%s, %s, %s] must be 3 finite numbers (N.m)", t, h, a, b, c);
-        return GEAR_DISCARD;
+        return GEAR_ERROR;
     }
     rc = gear_system_step(inst->sys, step_size, tau);
     if (rc != 0)
         FORMAT_STEP();
 #undef FORMAT_STEP
     if (rc == 1) {
-        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: the outputs would not "
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: the outputs would not "
                  "be finite (torques, step size or state too large for this parameter set)", t, h);
-        return GEAR_DISCARD;
+        return GEAR_ERROR;
     }
     if (rc == 2) {
-        gear_log(inst, GEAR_DISCARD, "doStep(t = %s, h = %s) rejected, state unchanged: at this speed the "
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: at this speed the "
                  "stiffness wave or transmission error would need more than %d internal steps (steps_per_mesh_cycle "
                  "per mesh cycle); take shorter communication steps", t, h, GEAR_MAX_PIECES);
-        return GEAR_DISCARD;
+        return GEAR_ERROR;
     }
     if (rc != 0) {
         gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) failed, state unchanged: out of memory", t, h);

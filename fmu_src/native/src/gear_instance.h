@@ -52,6 +52,7 @@ GearStatus gear_set_number(GearInstance *inst, int index, GearKind kind, double 
 GearStatus gear_get_string(GearInstance *inst, int index, const char **value);
 GearStatus gear_set_string(GearInstance *inst, int index, const char *value);
 
+/* Error (with a message, the instance unchanged) for a step it cannot take; see gear_instance.c */
 GearStatus gear_do_step(GearInstance *inst, double current_time, double step_size);
 
 /* The FMU state (GearState, gear_state.h; its blob is also the serialised form), the six calls
