@@ -1,6 +1,7 @@
 """The memory solver: exact stepping of the sum-of-exponentials system of the linear mesh."""
 from __future__ import annotations
 
+import cmath
 import math
 from collections import OrderedDict
 from fractions import Fraction
@@ -94,7 +95,7 @@ class MemoryStepper(MemoryCore):
     eigenvectors of the balanced matrix D⁻¹AD (`scipy.linalg.matrix_balance`; their condition
     number `modal_condition` is ~3 for Table 1 against ~2e5 unbalanced), and the state is kept in
     modal coordinates z = V⁻¹e, which advance exactly and elementwise for any step size h:
-        z ↦ e^{λh} z + ψ(λ, h) V⁻¹B u,   ψ = (e^{λh} − 1)/λ  (the input held over the step),
+        z ↦ e^{λh} z + expm1(λh) Λ⁻¹V⁻¹B u   (the input held over the step),
     O(n) per step and no matrix exponential for a new h. The outputs are Re(LV z) plus the rigid and
     δ0 columns of the output map. Where the balanced eigenvectors are ill-conditioned (a mode
     near critical damping, `MODAL_CONDITION_LIMIT`), the stepper uses the matrix exponential
@@ -102,7 +103,7 @@ class MemoryStepper(MemoryCore):
     """
 
     solver = "memory"
-    CACHE_SIZE = 16   # step sizes whose propagators (modal factors or matrix exponentials) are kept (LRU)
+    CACHE_SIZE = 16   # step sizes whose propagators (modal factors or matrix exponentials) are kept (oldest dropped)
     MODAL_CONDITION_LIMIT = 1e6   # balanced eigenvector condition number beyond which the modal form is not used
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
@@ -118,7 +119,7 @@ class MemoryStepper(MemoryCore):
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
         self._h = None                  # step size of the propagator at hand (hot path of _advance)
-        self._cache = {}                # exact h -> propagator (oldest first)
+        self._cache = OrderedDict()     # exact h -> propagator (oldest first)
         self._build_modes()
         if self.modal:
             # zx = (z (ne), θ_r, ω_r, 1): the outputs are Re(LVx · zx)
@@ -173,47 +174,56 @@ class MemoryStepper(MemoryCore):
         lam, Vb = np.linalg.eig(Ab)
         Vb = Vb / np.linalg.norm(Vb, axis=0)
         self.modal_condition = float(np.linalg.cond(Vb, 1))   # 1-norm: the native FMU computes the same
-        self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0))
-        if not self.modal:
-            return
         order = np.argsort(lam.imag != 0.0, kind="stable")       # the real eigenvalues first
         lam, Vb = lam[order], Vb[:, order]
+        nr = int(np.count_nonzero(lam.imag == 0.0))
+        # LAPACK gives each complex pair as (λ, conj λ) side by side; the step relies on it
+        paired = np.array_equal(lam[nr + 1::2], lam[nr::2].conj())
+        self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0) and paired)
+        if not self.modal:
+            return
         Vb_inv = np.linalg.inv(Vb)
         self.lam = lam
-        self._n_real = nr = int(np.count_nonzero(lam.imag == 0.0))
+        self._n_real = nr
         self._lam_real = lam[:nr].real.copy()
-        self._inv_lam_real = 1.0 / self._lam_real
-        self._lam_complex = lam[nr:].copy()
-        self._two_over_lam_complex = 2.0 / self._lam_complex
+        self._complex_pairs = lam[nr::2].tolist()
         self.Vinv = Vb_inv / scale[None, :]                   # V⁻¹ = Vb⁻¹ D⁻¹
         V = Vb * scale[:, None]                                # V = D Vb
-        self.VinvB = self.Vinv @ self.aug[:ne, ne:]           # the inputs (τ, δ0) in modal coordinates
+        # Λ⁻¹V⁻¹B: the inputs (τ, δ0) in modal coordinates, over λ (the forcing of a step is expm1(λh)·Λ⁻¹V⁻¹B u)
+        self.VinvB = (self.Vinv @ self.aug[:ne, ne:]) / lam[:, None]
         LVx = np.zeros((10, ne + 3), dtype=complex)
         LVx[:, :ne] = self.L[:, :ne] @ V
         LVx[:, ne:ne + 2] = self.L[:, ne:ne + 2]
         LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]   # the δ0 part of the forces
         self.LVx = LVx
-        self._g = None                                         # V⁻¹B u of the torques at hand
+        self._g = None                                         # Λ⁻¹V⁻¹B u of the torques at hand
 
     def _modal_factors(self, h):
-        """(e^{λh}, ψ(λ, h)) per mode for step size h, cached per exact h (LRU), ψ = expm1(λh)/λ to
-        full relative accuracy also for the slow kernel modes (|λh| down to ~1e-11): real arithmetic
-        for the real eigenvalues (most of them), expm1(x) = 2 e^{x/2} sinh(x/2) for the complex ones."""
+        """(e^{λh}, expm1(λh)) per mode for step size h, cached per exact h (oldest dropped first);
+        expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
+        e^{λh} − 1 would keep none: numpy's real expm1 for the real eigenvalues (all but a few), and
+        for the few complex ones expm1(x) = 2 e^{x/2} sinh(x/2) in scalar complex arithmetic (numpy
+        calls on 4 elements would cost more than the rest of the step)."""
         P = self._cache.get(h)
         if P is not None:
             return P
         nr = self._n_real
-        mu, psi = np.empty(self.ne, dtype=complex), np.empty(self.ne, dtype=complex)
+        mu, m1 = P = np.empty((2, self.ne), dtype=complex)
         x = self._lam_real * h
-        mu[:nr] = np.exp(x)
-        psi[:nr] = np.expm1(x) * self._inv_lam_real
-        x = self._lam_complex * (0.5 * h)
-        half = np.exp(x)
-        mu[nr:] = half * half
-        psi[nr:] = half * np.sinh(x) * self._two_over_lam_complex
-        P = self._cache[h] = (mu, psi)
+        m1[:nr] = np.expm1(x)
+        mu[:nr] = np.exp(x)             # (a plain assignment casts to complex ~3x faster than a ufunc's out=)
+        if nr < self.ne:
+            half_h = 0.5 * h
+            mc, pc = [], []
+            for lam in self._complex_pairs:     # one λ of each conjugate pair (λ, conj λ)
+                e = cmath.exp(lam * half_h)
+                m, p = e * e, 2.0 * e * cmath.sinh(lam * half_h)
+                mc += (m, m.conjugate())
+                pc += (p, p.conjugate())
+            P[:, nr:] = mc, pc
+        self._cache[h] = P
         if len(self._cache) > self.CACHE_SIZE:
-            del self._cache[next(iter(self._cache))]   # the oldest entry
+            self._cache.popitem(last=False)   # the oldest entry
         return P
 
     def _elastic_maps(self, key):
@@ -251,7 +261,7 @@ class MemoryStepper(MemoryCore):
         P[ne + 1, ne + 1], P[ne + 1, ne + 2] = 1.0, h                    # ω_r += h f
         self._cache[h] = P
         if len(self._cache) > self.CACHE_SIZE:
-            del self._cache[next(iter(self._cache))]
+            self._cache.popitem(last=False)
         return P
 
     def _new_torques(self, t):
@@ -292,11 +302,11 @@ class MemoryStepper(MemoryCore):
             np.dot(self.L, snew, out=self.outputs)
             self.s, self._snew = snew, s
             return
-        # hot path: z ↦ μ z + c (c = ψ V⁻¹B u, kept while h and the torques stay), the rigid mode in
+        # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay), the rigid mode in
         # closed form, one complex product for the outputs
         if h != self._h:
-            self._mu, psi = self._modal_factors(h)
-            self._c = psi * self._g
+            self._mu, m1 = self._modal_factors(h)
+            self._c = m1 * self._g
             self._h = h
         s, ne, zx = self.s, self.ne, self.zx
         z = self._z
@@ -332,8 +342,8 @@ class MemoryStepper(MemoryCore):
                 if t != self._tau:
                     self._new_torques(t)
                 if h != self._h:
-                    self._mu, psi = self._modal_factors(h)
-                    self._c = psi * self._g
+                    self._mu, m1 = self._modal_factors(h)
+                    self._c = m1 * self._g
                     self._h = h
                 mu, c, f = self._mu, self._c, float(s[ne + 2])
             multiply(z, mu, out=z)
