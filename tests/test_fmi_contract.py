@@ -648,10 +648,11 @@ LOG_CAP = 200_000        # bytes of output after which a run of `fmpy simulate` 
 CLI_TIMEOUT = 120        # s: every case ends within seconds (at most ~5 s measured); a hang is stopped here
 
 
-def run_capped(cmd: list[str], cwd: Path, timeout: float = CLI_TIMEOUT, cap: int = LOG_CAP) -> tuple[int | str, str]:
-    """Run `cmd` with stdout and stderr in one pipe: (exit status, or "timeout" / "flood" when it had to be
-    killed, the output, at most about `cap` bytes)."""
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+def run_capped(cmd: list[str], cwd: Path, timeout: float = CLI_TIMEOUT, cap: int = LOG_CAP,
+               env: dict | None = None) -> tuple[int | str, str]:
+    """Run `cmd` (environment: this one, BLAS on one thread, and `env`) with stdout and stderr in one pipe:
+    (exit status, or "timeout" / "flood" when it had to be killed, the output, at most about `cap` bytes)."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", **(env or {})}
     out, deadline = bytearray(), time.monotonic() + timeout
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env=env) as proc:
         with selectors.DefaultSelector() as sel:
@@ -662,15 +663,28 @@ def run_capped(cmd: list[str], cwd: Path, timeout: float = CLI_TIMEOUT, cap: int
                     if not chunk:
                         break
                     out += chunk
-        try:
-            status = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            status = None
-        if len(out) > cap or status is None:
+        status: int | str = "flood"
+        if len(out) <= cap:
+            try:
+                status = proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                status = "timeout"
+        if isinstance(status, str):
             proc.kill()
             proc.wait()
-            status = "flood" if len(out) > cap else "timeout"
     return status, out.decode(errors="replace")
+
+
+def test_run_capped_stops_a_flood_and_a_hang(tmp_path):
+    """The guard of the command-line cases: a process printing without end is stopped at the cap, one that
+    hangs at the timeout, and a normal one gives its exit status and output."""
+    t0 = time.monotonic()
+    status, text = run_capped([sys.executable, "-c", "while True: print('x' * 999)"], tmp_path, timeout=60)
+    assert status == "flood" and LOG_CAP < len(text) < LOG_CAP + 70_000 and time.monotonic() - t0 < 30
+    t0 = time.monotonic()
+    status, _ = run_capped([sys.executable, "-c", "import time; time.sleep(60)"], tmp_path, timeout=1)
+    assert status == "timeout" and time.monotonic() - t0 < 30
+    assert run_capped([sys.executable, "-c", "print('done'); raise SystemExit(3)"], tmp_path) == (3, "done\n")
 
 
 def _default_rows(md) -> int:

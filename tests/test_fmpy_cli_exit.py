@@ -10,13 +10,12 @@ default one. Whether glibc notices the corruption depends on the heap layout;
 runs under that tunable (a regression shows deterministically) and the reference solver under both.
 A default run of every FMU through the command line is in tests/test_fmi_contract.py.
 """
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_fmi_contract import run_capped
 
 from fracgear import GearTrain
 
@@ -41,10 +40,9 @@ def test_plain_fmpy_simulate_exits_0_with_a_complete_csv(fmu_path, solver, env, 
     cmd = [str(FMPY), "simulate", str(fmu_path), "--input-file", str(INPUT), "--output-file", str(out)]
     if solver:
         cmd += ["--start-values", "solver", solver]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path,
-                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1", **ENVIRONMENTS[env]})
-    assert proc.returncode == 0, f"exit status {proc.returncode}\n{proc.stdout}{proc.stderr}"
-    assert "corrupted" not in proc.stderr and "free()" not in proc.stderr, proc.stderr
+    status, text = run_capped(cmd, tmp_path, timeout=300, env=ENVIRONMENTS[env])   # output capped, no hang
+    assert status == 0, f"exit status {status}\n{text[-3000:]}"
+    assert "corrupted" not in text and "free()" not in text, text[-3000:]
 
     data = np.genfromtxt(out, delimiter=",", names=True)
     n = round(STOP / STEP)
