@@ -1,7 +1,6 @@
 """The memory solver: exact stepping of the sum-of-exponentials system of the linear mesh."""
 from __future__ import annotations
 
-import cmath
 import math
 from collections import OrderedDict
 from fractions import Fraction
@@ -185,8 +184,8 @@ class MemoryStepper(MemoryCore):
         Vb_inv = np.linalg.inv(Vb)
         self.lam = lam
         self._n_real = nr
-        self._lam_real = lam[:nr].real.copy()
-        self._complex_pairs = lam[nr::2].tolist()
+        self._rates = np.concatenate((lam[:nr].real, lam[nr::2].real))
+        self._pair_frequencies = lam[nr::2].imag.tolist()
         self.Vinv = Vb_inv / scale[None, :]                   # V⁻¹ = Vb⁻¹ D⁻¹
         V = Vb * scale[:, None]                                # V = D Vb
         # Λ⁻¹V⁻¹B: the inputs (τ, δ0) in modal coordinates, over λ (the forcing of a step is expm1(λh)·Λ⁻¹V⁻¹B u)
@@ -201,27 +200,30 @@ class MemoryStepper(MemoryCore):
     def _modal_factors(self, h):
         """(e^{λh}, expm1(λh)) per mode for step size h, cached per exact h (oldest dropped first);
         expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
-        e^{λh} − 1 would keep none: numpy's real expm1 for the real eigenvalues (all but a few), and
-        for the few complex ones expm1(x) = 2 e^{x/2} sinh(x/2) in scalar complex arithmetic (numpy
-        calls on 4 elements would cost more than the rest of the step)."""
+        e^{λh} − 1 would keep none: numpy's real expm1 and exp for the real eigenvalues (all but a
+        few) and the real parts of the complex pairs."""
         P = self._cache.get(h)
         if P is not None:
             return P
         nr = self._n_real
-        mu, m1 = P = np.empty((2, self.ne), dtype=complex)
-        x = self._lam_real * h
-        m1[:nr] = np.expm1(x)
-        mu[:nr] = np.exp(x)             # (a plain assignment casts to complex ~3x faster than a ufunc's out=)
+        P = np.zeros((2, self.ne), dtype=complex)
+        parts = P.view(float)           # (real, imaginary) interleaved: real modes without casting
+        em1 = np.expm1(self._rates * h)   # the real eigenvalues, then the real parts of the pairs
+        parts[1, 0:2 * nr:2] = em1[:nr]
+        np.add(em1[:nr], 1.0, out=parts[0, 0:2 * nr:2])   # e^{λh} = 1 + expm1(λh), within an ulp of exp
         if nr < self.ne:
-            half_h = 0.5 * h
+            # a pair λ = a ± ib: e^{λh} = e^{ah}(cos bh ± i sin bh), expm1(λh) = expm1(ah) cos bh − 2 sin²(bh/2)
+            # ± i e^{ah} sin bh, in scalar arithmetic (numpy calls on 2 elements cost more than the rest)
             mc, pc = [], []
-            for lam in self._complex_pairs:     # one λ of each conjugate pair (λ, conj λ)
-                e = cmath.exp(lam * half_h)
-                m, p = e * e, 2.0 * e * cmath.sinh(lam * half_h)
-                mc += (m, m.conjugate())
-                pc += (p, p.conjugate())
+            for a1, b in zip(em1[nr:].tolist(), self._pair_frequencies):
+                cb, sb, sh = math.cos(b * h), math.sin(b * h), math.sin(0.5 * b * h)
+                ea = a1 + 1.0
+                re, im = ea * cb, ea * sb
+                re1 = a1 * cb - 2.0 * sh * sh
+                mc += (complex(re, im), complex(re, -im))
+                pc += (complex(re1, im), complex(re1, -im))
             P[:, nr:] = mc, pc
-        self._cache[h] = P
+        self._cache[h] = P = (P[0], P[1])
         if len(self._cache) > self.CACHE_SIZE:
             self._cache.popitem(last=False)   # the oldest entry
         return P

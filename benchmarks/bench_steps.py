@@ -1,0 +1,83 @@
+#!/usr/bin/env python3
+"""Cost of a step of the library's linear memory solver: at a fixed step size, at a new step size
+every step (a variable-step master), and inside `simulate`.
+
+    python benchmarks/bench_steps.py [--quick | --smoke] [--out DIR]
+
+Table 1 train, balanced load τ = (100, 0, −100·i) N·m, h = 1e-5 s. Two steppers in one process are
+stepped in alternating blocks of B steps, R rounds: one with h fixed, one with a new h every step
+(h·(1 + 0.37·u_k), u_k a fixed pseudo-random sequence in [0, 1), never repeating a value); the
+cost per step is the median over the rounds and the ratio that of the medians (target: a new step
+size ≤ 3× a fixed one). `simulate` of N steps gives the cost per step of the library driver
+(median of three runs). Results: benchmarks/results/steps.json (steps_quick.json, steps_smoke.json).
+"""
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+from _common import finish, fmu_bench_arguments, log, machine_info
+
+import numpy as np
+
+from fracgear import GearTrain, make_stepper, simulate
+
+MODES = {"full": (300, 30, 100_000), "quick": (300, 10, 20_000), "smoke": (100, 3, 2_000)}   # B, R, N
+H = 1e-5
+
+
+def step_costs(block: int, rounds: int) -> dict:
+    train = GearTrain()
+    ratio = float(train.base_radii[1] * train.base_radii[3] / (train.base_radii[0] * train.base_radii[2]))
+    tau = np.array([100.0, 0.0, -100.0 * ratio])
+    fixed, varying = make_stepper(train), make_stepper(train)
+    for _ in range(100):
+        fixed.step(H, tau)
+        varying.step(H, tau)
+    k = 0
+    t_fixed, t_new = [], []
+    for _ in range(rounds):
+        t0 = time.process_time()
+        for _ in range(block):
+            fixed.step(H, tau)
+        t1 = time.process_time()
+        for _ in range(block):
+            varying.step(H * (1.0 + 0.37 * ((k * 7919) % 1000) / 1000 + 1e-12 * k), tau)
+            k += 1
+        t2 = time.process_time()
+        t_fixed.append((t1 - t0) / block)
+        t_new.append((t2 - t1) / block)
+    return {"fixed_step_us": 1e6 * statistics.median(t_fixed), "new_h_step_us": 1e6 * statistics.median(t_new),
+            "new_h_ratio": statistics.median(t_new) / statistics.median(t_fixed),
+            "new_h_ratio_per_round": [n / f for n, f in zip(t_new, t_fixed)], "modal": bool(fixed.modal),
+            "modal_condition": fixed.modal_condition, "block": block, "rounds": rounds}
+
+
+def simulate_cost(n: int) -> dict:
+    train = GearTrain()
+    simulate(train, 100 * H, H, 100.0, 0.0, -258.4)
+    times = []
+    for _ in range(3):
+        t0 = time.process_time()
+        simulate(train, n * H, H, 100.0, 0.0, -258.4)
+        times.append(time.process_time() - t0)
+    return {"steps": n, "cpu_s": statistics.median(times), "per_step_us": 1e6 * statistics.median(times) / n}
+
+
+def main(argv=None) -> int:
+    t_start = time.perf_counter()
+    args, mode = fmu_bench_arguments(__doc__, argv)
+    block, rounds, n = MODES[mode]
+    results = {"machine": machine_info(), "mode": mode, "h": H}
+    results["stepper"] = step_costs(block, rounds)
+    s = results["stepper"]
+    log(f"stepper: fixed h {s['fixed_step_us']:.1f} us, new h every step {s['new_h_step_us']:.1f} us "
+        f"({s['new_h_ratio']:.2f}x)")
+    results["simulate"] = simulate_cost(n)
+    log(f"simulate: {n} steps {results['simulate']['cpu_s']:.3f} s CPU ({results['simulate']['per_step_us']:.2f} us/step)")
+    return finish("bench_steps", "steps", mode, results, args.out, t_start)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
