@@ -234,3 +234,42 @@ def test_jittered_replay_from_saved_state_is_bit_identical():
     again.set_state(saved)
     second = [again.step(h, tau) or again.outputs.copy() for h, tau in zip(steps[1000:], torques[1000:])]
     assert np.array_equal(np.array(first), np.array(second))
+
+
+# --- the modal form and its fallback ---------------------------------------------------------------------
+CRITICAL_C_ALPHA_1 = 109105.4580252621   # N.s/m at α_1 = α_2 = 1, c_alpha_2 = 0: a mode at critical damping
+
+
+@pytest.mark.parametrize("c_alpha_1,modal", [(CRITICAL_C_ALPHA_1, False), (2.0e5, True)],
+                         ids=["critical-damping", "over-damped"])
+def test_modal_form_and_its_matrix_exponential_fallback_against_the_exact_solution(c_alpha_1, modal):
+    """Near critical damping the balanced eigenvectors are nearly parallel (condition ~1e8): the stepper
+    says so and steps with the matrix exponential; away from it, the modal form. Both within 1e-12 of
+    the exact solution (tests/exact: α = 1 is an ODE, its matrix exponential) over 2000 steps of 10 µs
+    (relative to each quantity's peak)."""
+    train = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=c_alpha_1, c_alpha_2=0.0)
+    st = make_stepper(train)
+    assert st.modal is modal and (st.modal_condition > st.MODAL_CONDITION_LIMIT) is not modal
+    tau = np.array([100.0, 0.0, -258.4])
+    out = np.array([st.step(1e-5, tau) or st.outputs.copy() for _ in range(2000)])
+    errors = output_errors(out, exact_outputs(train, 1e-5 * np.arange(1, 2001), [(0.0, tau)]))
+    assert max(errors.values()) <= 1e-12, errors
+
+
+def test_a_new_step_size_every_step_equals_the_exact_solution():
+    """A variable-step master's steps (a new h each time, 0.6 … 1.4 × 10 µs): the modal form steps each
+    exactly: at the step ends the outputs match the exact solution at those times (tests/exact) to the
+    default tolerance's 1e-6, as the fixed-step runs do."""
+    train = GearTrain()
+    rng = np.random.default_rng(7)
+    steps = 1e-5 * (0.6 + 0.8 * rng.random(400))
+    times = np.cumsum(steps)
+    st = make_stepper(train)
+    out = []
+    for h in steps:
+        st.step(h, TORQUE)
+        out.append(st.outputs.copy())
+    ref = exact_outputs(train, times, [(0.0, TORQUE)])
+    errors = output_errors(np.array(out), ref)
+    assert max(errors.values()) <= 1e-6, errors
+    assert st.modal
