@@ -5,9 +5,10 @@ step and exposes the outputs (θ, ω, δ, F) at the current time. Three methods:
 
 - `MemoryStepper` ("memory"): the Caputo kernel as a positive sum of exponentials
   (`solvers.kernels.soe_kernel`) turns the elastic part of the train (mesh deflections, their rates and
-  the kernel states) into a linear time-invariant system, advanced exactly with the matrix
-  exponential (cached per step size); the rigid-body mode is advanced apart in closed form. Cost
-  and memory per step are independent of the history length; any α_1, α_2 in [0, 1].
+  the kernel states) into a linear time-invariant system, diagonalised once and advanced exactly
+  in its modal coordinates for any step size (the matrix exponential where the eigenvectors are
+  ill-conditioned); the rigid-body mode is advanced apart in closed form. Cost and memory per step
+  are independent of the history length and of changes of the step size; any α_1, α_2 in [0, 1].
 - `ModalStepper` ("modal"): the paper's method. Proportional coupling decouples the linear modes;
   each fractional modal oscillator is solved exactly with the modal responses of `series`,
   superposed over the load changes. Cost per step grows with the number of load changes.
