@@ -169,6 +169,9 @@ class MemoryStepper(MemoryCore):
         """The modal form of the elastic generator, if its balanced eigenvectors are well conditioned."""
         ne = self.ne
         A = self.aug[:ne, :ne]
+        if not np.all(np.isfinite(A)):   # a parameter set beyond the float range: the checks of the start refuse it
+            self.modal, self.modal_condition = False, math.inf
+            return
         Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         lam, Vb = np.linalg.eig(Ab)
         Vb = Vb / np.linalg.norm(Vb, axis=0)
