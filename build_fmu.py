@@ -13,12 +13,17 @@ GearTransmission_fmi3.fmu (FMI 3.0), ``drive`` DriveMotor.fmu and ``load`` LoadM
 2.0), ``system`` DriveGearLoad.ssp (SSP 1.0: the three FMI 2.0 FMUs and SystemStructure.ssd) and
 OspSystemStructure.xml (libcosim; it references the FMUs next to it). ``system`` builds the FMUs
 it needs when they are not in the destination yet. ``native`` GearTransmissionNative.fmu and
-GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.tooling.native_build``: linux64 with
-cc, Windows/macOS/aarch64 with zig unless ``--no-cross``).
+GearTransmissionNative_fmi3.fmu (C, no Python at run time; ``fracgear.tooling.native_build``: Linux
+x86-64 with zig, linked for glibc 2.17; ``--cross`` adds Windows x86-64, macOS x86-64/arm64 and Linux
+aarch64, compiled in parallel, ``-j N`` compilers at a time).
 
 Each Python FMU bundles its slave script, the runtime part of the ``fracgear`` package (``RUNTIME``)
-and ``requirements.txt`` (the
-package's runtime dependencies, for ``pythonfmu deploy``) in its ``resources/`` folder. The steps:
+under a private name of its own (``bundled_package``: it never replaces or shadows an installed
+fracgear) and ``requirements.txt`` (the package's runtime dependencies, for ``pip install -r`` or
+``pythonfmu deploy``) in its ``resources/`` folder. The FMI 2.0 FMUs carry, for Linux x86-64,
+pythonfmu 0.7.0's export library built from its sources with the patch of fmu_src/pythonfmu_export
+(Error where the FMI standard asks for it; cmake and a C++ compiler, cached in build/); for Windows
+they keep pythonfmu's own binary. The steps:
 
 1. build every target;
 2. validate: ``fmpy validate`` (no problems), ``fmutool -input X.fmu -check`` from
@@ -32,15 +37,21 @@ Every check prints one line, ``ok`` or ``FAIL`` with the reason; any failure exi
 from __future__ import annotations
 
 import argparse
+import ast
+import hashlib
 import importlib
 import os
+import platform
 import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
+import zipfile
 from pathlib import Path
 
+from fracgear import __version__
 from fracgear.tooling import system
 
 HERE = Path(__file__).resolve().parent
@@ -51,6 +62,11 @@ SMOKE = HERE / "tools" / "smoke_run.py"
 # native build, fmpy driver) and the library driver `simulation` run around FMUs, never inside one
 RUNTIME = ("__init__.py", "parameters.py", "model", "solvers", "fmi")
 CACHES = ("__pycache__", "*.pyc")
+# pythonfmu 0.7.0's FMI 2.0 export library: its sources (upstream/) and our patch, built by fmi2_binary()
+EXPORT = SRC / "pythonfmu_export"
+EXPORT_PATCH = EXPORT / "fmi2-status.patch"
+EXPORT_CACHE = HERE / "build" / "pythonfmu-export"
+EXPORT_PLATFORM = "linux64"             # the FMI 2.0 platform folder the built binary replaces
 SLAVES = {       # target -> (slave script, FMU file, pythonfmu package)
     "fmi2": (SRC / "GearTransmission.py", "GearTransmission.fmu", "pythonfmu"),
     "fmi3": (SRC / "GearTransmission_fmi3.py", "GearTransmission_fmi3.fmu", "pythonfmu3"),
@@ -81,9 +97,35 @@ def runtime_requirements() -> list[str]:
         return re.findall(r'"([^"]+)"', m.group(1)) if m else []
 
 
-def stage_resources(staging: Path) -> list[Path]:
-    """Copy the runtime part of the fracgear package (without caches) and write requirements.txt into `staging`."""
-    pkg = staging / "fracgear"
+def bundled_package(model: str) -> str:
+    """The name of the package inside the FMU `model`: private, and the FMU's own.
+
+    Not ``fracgear``, so that an FMU running in a process with fracgear installed neither replaces
+    nor shadows it (the package's imports are relative); one per FMU, because a process may run
+    several FMUs one after the other, each from a folder the importer deletes when it is done with
+    it, and a package shared by name would look for its modules in the first, deleted one."""
+    return f"_fracgear_fmu_{__version__.replace('.', '_')}_{model}"
+
+
+FRACGEAR_IMPORT = re.compile(r"^(\s*from\s+)fracgear(?=[.\s])", re.M)
+
+
+def bundled_script(script: Path, package: str) -> str:
+    """The slave script as the FMU carries it: its imports of fracgear name the bundled `package`."""
+    text, count = FRACGEAR_IMPORT.subn(rf"\g<1>{package}", script.read_text(encoding="utf-8"))
+    left = [node.lineno for node in ast.walk(ast.parse(text))
+            if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "fracgear" for a in node.names)
+            or isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "fracgear"]
+    if not count or left:
+        raise BuildError(f"{script.name}: the slave script must import fracgear as `from fracgear.… import …` "
+                         f"(lines {left} are not rewritten to the bundled package)")
+    return text
+
+
+def stage_resources(staging: Path, package: str) -> list[Path]:
+    """Copy the runtime part of the fracgear package (without caches) as `package` and write
+    requirements.txt into `staging`."""
+    pkg = staging / package
     pkg.mkdir()
     for name in RUNTIME:
         if (PACKAGE / name).is_dir():
@@ -97,21 +139,115 @@ def stage_resources(staging: Path) -> list[Path]:
 
 
 def build_fmus(dest: Path, kinds) -> list[Path]:
-    """Build the FMUs named in `kinds` (keys of SLAVES) into dest with pythonfmu / pythonfmu3."""
+    """Build the FMUs named in `kinds` (keys of SLAVES) into dest with pythonfmu / pythonfmu3; the
+    FMI 2.0 ones with the binary of fmi2_binary() where it can be built."""
     out = []
     dest.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="gear_resources_") as tmp:
-        files = stage_resources(Path(tmp))
-        for kind in kinds:
-            script, fmu_name, package = SLAVES[kind]
-            builder = importlib.import_module(f"{package}.builder").FmuBuilder
-            with tempfile.TemporaryDirectory(prefix=f"gear_{kind}_") as out_dir:
-                built = builder.build_FMU(script, dest=out_dir, project_files=files)
-                target = dest / fmu_name
-                shutil.move(str(built), str(target))
-            print(f"built {target}")
-            out.append(target)
+    binary = fmi2_binary() if any(SLAVES[k][2] == "pythonfmu" for k in kinds) else None
+    for kind in kinds:
+        script, fmu_name, package = SLAVES[kind]
+        builder = importlib.import_module(f"{package}.builder").FmuBuilder
+        with tempfile.TemporaryDirectory(prefix=f"gear_{kind}_") as tmp:
+            staging = Path(tmp) / "resources"       # the script next to its package, as in the FMU
+            staging.mkdir()
+            private = bundled_package(script.stem)
+            files = stage_resources(staging, private)
+            (staging / script.name).write_text(bundled_script(script, private), encoding="utf-8")
+            built = Path(builder.build_FMU(staging / script.name, dest=Path(tmp) / "out", project_files=files))
+            if package == "pythonfmu" and binary is not None:
+                replace_member(built, f"binaries/{EXPORT_PLATFORM}/{script.stem}.so", binary.read_bytes())
+            target = dest / fmu_name
+            shutil.move(str(built), str(target))
+        print(f"built {target}")
+        out.append(target)
     return out
+
+
+def replace_member(archive: Path, name: str, data: bytes) -> None:
+    """Replace the member `name` of the zip `archive` by `data` (BuildError if it has none)."""
+    new = archive.with_name(archive.name + ".new")
+    with zipfile.ZipFile(archive) as zin, zipfile.ZipFile(new, "w") as zout:
+        if name not in zin.namelist():
+            raise BuildError(f"{archive.name} has no {name}")
+        for item in zin.infolist():
+            zout.writestr(item, data if item.filename == name else zin.read(item.filename))
+    os.replace(new, archive)
+
+
+# --- the FMI 2.0 binary ---------------------------------------------------------------------------
+def _first_line(cmd: list[str]) -> str:
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return (out.stdout or out.stderr).strip().splitlines()[0] if out.returncode == 0 else ""
+
+
+def _export_tools() -> tuple[str, str] | str:
+    """(cmake, C++ compiler) for the export library, or why there are none."""
+    cmake = shutil.which("cmake", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    cxx = os.environ.get("CXX") or next(filter(None, map(shutil.which, ("c++", "g++", "clang++"))), None)
+    if not cmake:
+        return "no cmake (it comes with the fmu extra: pip install -e '.[fmu]')"
+    if not cxx:
+        return "no C++ compiler (c++, g++ or clang++ on PATH, or CXX)"
+    return cmake, cxx
+
+
+def fmi2_binary() -> Path | None:
+    """pythonfmu 0.7.0's FMI 2.0 export library for Linux x86-64, built from fmu_src/pythonfmu_export:
+    the upstream sources with fmi2-status.patch applied (the FMU reports Error where the FMI
+    standard asks for it; fmu_src/pythonfmu_export/README.md), compiled with cmake against this
+    Python's headers (stable ABI).
+
+    Built once per sources, patch, tools and Python and cached in build/pythonfmu-export/ (about
+    15 s). None, after a WARNING, where it cannot be built (another platform, no cmake, no C++
+    compiler): the FMUs then keep pythonfmu's own binary; a failing build is a BuildError."""
+    if not (sys.platform.startswith("linux") and platform.machine().lower() in ("x86_64", "amd64")):
+        print(f"WARNING: the FMI 2.0 FMUs keep pythonfmu's own binary: the patched one is built on Linux x86-64 "
+              f"only (this is {sys.platform} {platform.machine()})", flush=True)
+        return None
+    tools = _export_tools()
+    if isinstance(tools, str):
+        print(f"WARNING: the FMI 2.0 FMUs keep pythonfmu's own binary (whose errors are Fatal or Discard, "
+              f"docs/fmu.md): {tools}", flush=True)
+        return None
+    cmake, cxx = tools
+    include = sysconfig.get_paths()["include"]
+    key = hashlib.sha256()
+    for f in [*sorted(p for p in (EXPORT / "upstream").rglob("*") if p.is_file()), EXPORT_PATCH]:
+        key.update(str(f.relative_to(EXPORT)).encode() + b"\0" + f.read_bytes())
+    for part in (_first_line([cmake, "--version"]), cxx, _first_line([cxx, "--version"]), include,
+                 sysconfig.get_config_var("VERSION") or ""):
+        key.update(part.encode() + b"\0")
+    cached = EXPORT_CACHE / key.hexdigest()[:16] / "libpythonfmu-export.so"
+    if cached.exists():
+        print(f"FMI 2.0 binary: {cached.relative_to(HERE)} (cached)", flush=True)
+        return cached
+    print(f"FMI 2.0 binary: building pythonfmu 0.7.0's export library with {EXPORT_PATCH.name} "
+          f"({Path(cmake).name}, {Path(cxx).name}; about 15 s) ...", flush=True)
+    with tempfile.TemporaryDirectory(prefix="pythonfmu_export_") as tmp:
+        src = Path(tmp) / "pythonfmu-export"   # upstream writes the library to ../resources/binaries/linux64
+        shutil.copytree(EXPORT / "upstream", src)
+        patch = (["patch", "-p1", "--forward", "--batch", "-i", str(EXPORT_PATCH)] if shutil.which("patch")
+                 else ["git", "apply", str(EXPORT_PATCH)])
+        steps = [patch,
+                 [cmake, "-S", str(src), "-B", str(src / "build"), "-DCMAKE_BUILD_TYPE=Release",
+                  f"-DCMAKE_CXX_COMPILER={cxx}", f"-DPython3_EXECUTABLE={sys.executable}",
+                  f"-DPython3_INCLUDE_DIR={include}"],
+                 [cmake, "--build", str(src / "build"), "--config", "Release", "--parallel", "2"]]
+        for cmd in steps:
+            try:
+                proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=900)
+            except OSError as e:
+                raise BuildError(f"FMI 2.0 binary: {cmd[0]}: {e}") from None
+            if proc.returncode != 0:
+                raise BuildError(f"FMI 2.0 binary: `{' '.join(cmd)}` failed ({proc.returncode}):\n"
+                                 f"{(proc.stdout + proc.stderr)[-4000:]}")
+        built = Path(tmp) / "resources" / "binaries" / EXPORT_PLATFORM / "libpythonfmu-export.so"
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        partial = cached.with_name(f".{os.getpid()}.so")     # concurrent builds: each renames a whole file
+        shutil.copy2(built, partial)
+        os.replace(partial, cached)
+    print(f"FMI 2.0 binary: built {cached.relative_to(HERE)}", flush=True)
+    return cached
 
 
 def build_system(dest: Path) -> list[Path]:
@@ -237,7 +373,10 @@ def main(argv=None) -> int:
                     help=f"build these targets only ({', '.join(TARGETS)}; default: all)")
     ap.add_argument("--no-validate", action="store_true", help="build only (no validation, no smoke runs)")
     ap.add_argument("--no-smoke", action="store_true", help="validate the files, no smoke runs")
-    ap.add_argument("--no-cross", action="store_true", help="native FMUs: the host binary only (no zig)")
+    ap.add_argument("--cross", action=argparse.BooleanOptionalAction, default=False,
+                    help="native FMUs: also the Windows, macOS and Linux aarch64 binaries (zig; default: --no-cross, "
+                         "Linux x86-64 only)")
+    ap.add_argument("-j", "--jobs", type=int, default=None, help="native FMUs: compilers at a time (default: CPUs)")
     args = ap.parse_args(argv)
     targets = list(dict.fromkeys(args.only)) if args.only else list(TARGETS)
     dest = args.dest.resolve()
@@ -249,7 +388,7 @@ def main(argv=None) -> int:
         if NATIVE in targets:
             from fracgear.tooling.native_build import NativeBuildError, build_native
             try:
-                fmus += build_native(dest, cross=not args.no_cross)
+                fmus += build_native(dest, cross=args.cross, jobs=args.jobs)
             except NativeBuildError as e:
                 raise BuildError(str(e)) from None
         system_files = build_system(dest) if SYSTEM in targets else []

@@ -16,9 +16,9 @@
    interleaved with the same loop over the trivial FMU (the floor of the bridge under the same
    machine load), (b) fmpy.simulate_fmu with the same step and output interval.
 
-This script must not import fracgear before the FMU is loaded: the FMU runs its bundled copy of
-the library (pythonfmu puts its resources/ first on sys.path and all FMUs share sys.modules). So
-the fmpy driver, fracgear/tooling/fmpy_driver.py, is loaded by its path (it imports nothing of fracgear).
+The FMU runs its bundled copy of the library, under the FMU's private package name; the library
+step measured beside it is that copy's. The script imports nothing of fracgear itself: the fmpy
+driver, fracgear/tooling/fmpy_driver.py, is loaded by its path (it imports nothing of fracgear).
 """
 from __future__ import annotations
 
@@ -64,8 +64,7 @@ def build_trivial(dest: Path) -> Path:
 
 
 def fmpy_driver():
-    """fracgear/tooling/fmpy_driver.py as a module of its own (importing it from the package would
-    import fracgear, and the FMU would then run the working tree's copy instead of its bundled one)."""
+    """fracgear/tooling/fmpy_driver.py as a module of its own (without importing fracgear)."""
     import importlib.util
     if "fmpy_driver" not in sys.modules:
         path = ROOT / "fmu_src" / "fracgear" / "tooling" / "fmpy_driver.py"
@@ -223,9 +222,8 @@ def main(argv=None) -> int:
         trivial_path = build_trivial(Path(tmp))
         gear = Slave(args.fmu.resolve(), "gear")
         trivial = Slave(trivial_path, "trivial")
-        import fracgear  # the FMU's bundled copy (already in sys.modules)
-        from fracgear import GearTrain, make_stepper
-        stepper = make_stepper(GearTrain(), "memory")
+        fracgear = next(m for n, m in sys.modules.items() if n.startswith("_fracgear_fmu_") and "." not in n)
+        stepper = fracgear.make_stepper(fracgear.GearTrain(), "memory")   # the FMU's bundled copy
         log(f"bench_fmu ({mode_name}): {args.fmu.name} runs fracgear from {Path(fracgear.__file__).parent}")
         costs = step_costs(gear, trivial, stepper, mode)
         gear.close()

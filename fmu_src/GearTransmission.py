@@ -3,12 +3,16 @@
 The shared slave ``fracgear.fmi.slave.Slave`` driven by the model spec ``GEAR`` and the FMI 2.0
 binding (fmu_src/README.md). Built by ``python build_fmu.py``.
 """
-from pythonfmu import Fmi2Slave
+from fracgear.fmi.pythonfmu_compat import missing_runtime, release_interpreter_guard_at_exit
 
-from fracgear.fmi.bindings import FMI2
-from fracgear.fmi.gear import GEAR
-from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
-from fracgear.fmi.slave import Slave
+try:
+    from pythonfmu import Fmi2Slave
+
+    from fracgear.fmi.bindings import FMI2
+    from fracgear.fmi.gear import GEAR
+    from fracgear.fmi.slave import Slave
+except ImportError as error:   # a package missing in the importer's Python: instantiate says which and how to install
+    Slave, Fmi2Slave, GEAR, FMI2 = missing_runtime(error, "Fmi2Slave")
 
 
 class GearTransmission(Slave, Fmi2Slave):

@@ -4,12 +4,16 @@ The variables and behaviour of ``GearTransmission`` with the FMI 3.0 binding: Fl
 types and the independent variable ``time`` at value reference 0. Its own module name keeps it
 apart from the FMI 2.0 slave when both FMUs run in one Python process.
 """
-from pythonfmu3 import Fmi3Slave
+from fracgear.fmi.pythonfmu_compat import missing_runtime, release_interpreter_guard_at_exit
 
-from fracgear.fmi.bindings import FMI3
-from fracgear.fmi.gear import GEAR
-from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
-from fracgear.fmi.slave import Slave
+try:
+    from pythonfmu3 import Fmi3Slave
+
+    from fracgear.fmi.bindings import FMI3
+    from fracgear.fmi.gear import GEAR
+    from fracgear.fmi.slave import Slave
+except ImportError as error:   # a package missing in the importer's Python: instantiate says which and how to install
+    Slave, Fmi3Slave, GEAR, FMI3 = missing_runtime(error, "Fmi3Slave")
 
 
 class GearTransmission_fmi3(Slave, Fmi3Slave):

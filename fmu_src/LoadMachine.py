@@ -3,12 +3,16 @@
 The shared slave over the model spec ``LOAD``: input the shaft speed ``omega`` (rad/s), output
 the load torque ``tau`` (N.m, negative when it resists).
 """
-from pythonfmu import Fmi2Slave
+from fracgear.fmi.pythonfmu_compat import missing_runtime, release_interpreter_guard_at_exit
 
-from fracgear.fmi.bindings import FMI2
-from fracgear.fmi.machines import LOAD
-from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
-from fracgear.fmi.slave import Slave
+try:
+    from pythonfmu import Fmi2Slave
+
+    from fracgear.fmi.bindings import FMI2
+    from fracgear.fmi.machines import LOAD
+    from fracgear.fmi.slave import Slave
+except ImportError as error:   # a package missing in the importer's Python: instantiate says which and how to install
+    Slave, Fmi2Slave, LOAD, FMI2 = missing_runtime(error, "Fmi2Slave")
 
 
 class LoadMachine(Slave, Fmi2Slave):

@@ -88,7 +88,8 @@ def bundled(path: str, t_end: float) -> dict:
     from fmpy import simulate_fmu
     r = simulate_fmu(path, stop_time=t_end, output_interval=t_end / 8,
                      start_values={"tau_in": 100.0, "tau_out": -542.4})
-    return {"fracgear": sys.modules["fracgear"].__file__, "F_mesh_1": float(r["F_mesh_1"][-1])}
+    copies = [m.__file__ for n, m in sys.modules.items() if n.startswith("_fracgear_fmu_") and "." not in n]
+    return {"fracgear": copies[0], "imported_fracgear": "fracgear" in sys.modules, "F_mesh_1": float(r["F_mesh_1"][-1])}
 
 
 if __name__ == "__main__":

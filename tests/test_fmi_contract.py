@@ -73,19 +73,12 @@ EXPECTED = {"gear2": PYTHON, "gear3": PYTHON, "native2": NATIVE, "native3": NATI
 # Where a Python FMU does not meet the contract with the pythonfmu binary it ships today: (FMU, case) pairs,
 # each run as a strict xfail (cases of the plain command line are "cli:<case>"). Remove a pair, or a whole
 # set, once the binary reports what the contract says.
-PYTHONFMU_070 = ("pythonfmu 0.7.0 (the binary of the Python FMI 2.0 FMUs) reports an exception in "
-                 "exitInitializationMode as Fatal and a failed doStep only as Discard with fmi2Terminated = true "
-                 "(fmpy then exits 0 with a truncated result)")
-PYTHONFMU_070_GAPS = {(fmu, case) for fmu in ("gear2", "drive", "load") for case in (
-    "invalid_parameter", "nan_input", "inf_input", "-inf_input", "step_size", "set_output", "unknown_vr",
-    "fixed_parameter", "cli:invalid_parameter", "cli:inf_input", "cli:nan_row", "cli:zero_step",
-    "cli:negative_step")} | {("gear2", "too_large_step"), ("gear2", "cli:too_large_step")}
 PYTHONFMU3 = ("pythonfmu3 0.3.4 (the binary of the Python FMI 3.0 FMU) answers every exception of the slave, "
               "also the invalid parameter set it raises in exitInitializationMode, with Fatal")
 PYTHONFMU3_GAPS = {("gear3", "invalid_parameter"), ("gear3", "cli:invalid_parameter")}
-GAPS = {**dict.fromkeys(PYTHONFMU_070_GAPS, PYTHONFMU_070), **dict.fromkeys(PYTHONFMU3_GAPS, PYTHONFMU3)}
+GAPS = dict.fromkeys(PYTHONFMU3_GAPS, PYTHONFMU3)
 # what such an FMU answers instead, by call (for tests/test_fmu_errors.py)
-GAP_STATUS = {PYTHONFMU_070: {"exit": FATAL, "step": DISCARD}, PYTHONFMU3: {"exit": FATAL, "step": ERROR}}
+GAP_STATUS = {PYTHONFMU3: {"exit": FATAL, "step": ERROR}}
 
 
 def gap_marks(key: str, case: str) -> list:

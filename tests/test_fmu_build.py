@@ -1,5 +1,7 @@
 """GearTransmission FMUs: build script, validators and the modelDescription contract."""
 import math
+import platform
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -156,12 +158,13 @@ def test_resources_bundle_the_package_and_requirements(fmu_path):
         req = z.read("resources/requirements.txt").decode()
     expected_module = "GearTransmission_fmi3" if "fmi3" in fmu_path.name else "GearTransmission"
     assert module == expected_module and f"resources/{module}.py" in names
+    package = f"resources/{load_build_module().bundled_package(module)}"   # private (test_fmu_packaging.py)
     for f in ("__init__.py", "parameters.py", "fmi/slave.py", "fmi/gear.py", "model/train.py", "model/mesh.py",
               "solvers/__init__.py", "solvers/memory.py", "solvers/contact.py", "solvers/kernels.py"):
-        assert f"resources/fracgear/{f}" in names
+        assert f"{package}/{f}" in names
     assert not any("__pycache__" in n for n in names)
     # the runtime part only: the tooling and the library driver run around FMUs (test_layout.py checks every FMU)
-    assert not any(n.startswith(("resources/fracgear/tooling/", "resources/fracgear/simulation.py")) for n in names)
+    assert not any(n.startswith((f"{package}/tooling/", f"{package}/simulation.py")) for n in names)
     pkgs = {line.split(">")[0].split("=")[0].strip() for line in req.splitlines() if line and not line.startswith("#")}
     assert {"numpy", "scipy"} <= pkgs
 
@@ -234,7 +237,7 @@ CORE_VARIABLES = (
     "alpha_1", "alpha_2", "c_alpha_1", "c_alpha_2", "solver", "tolerance", "theta_in_0", "theta_mid_0",
     "theta_out_0", "omega_in_0", "omega_mid_0", "omega_out_0", "start_quasi_static", "tau_in", "tau_mid", "tau_out",
     *OUTPUTS)
-MESH_SETTING_RANGES = {"event_tolerance": ("s", 1e-9, 1e-15, 1e-3), "steps_per_mesh_cycle": (None, 32, 1, 4096)}
+MESH_SETTING_RANGES = {"event_tolerance": ("s", 1e-15, 1e-15, 1e-3), "steps_per_mesh_cycle": (None, 32, 1, 4096)}
 
 
 def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_after_them(fmu_path):
@@ -272,3 +275,165 @@ def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_aft
                         "ste_amplitude_1": 0.0, "ste_second_1": 0.0, "ste_third_1": 0.0,
                         "contact_ratio_2": 1.7, "stiffness_ratio_2": 1.0, "mesh_phase_2": 0.257, "backlash_2": 0.0,
                         "ste_amplitude_2": 0.0, "ste_second_2": 0.0, "ste_third_2": 0.0}
+
+
+# --- the FMI 2.0 binary: pythonfmu 0.7.0's export library with fmu_src/pythonfmu_export/fmi2-status.patch ----
+FMI2_FMUS = ("GearTransmission.fmu", "DriveMotor.fmu", "LoadMachine.fmu")
+LINUX_X86_64 = pytest.mark.skipif(not (sys.platform.startswith("linux") and platform.machine() == "x86_64"),
+                                  reason="build_fmu.py builds the patched binary on Linux x86-64")
+
+
+def pythonfmus_own(name: str) -> Path:
+    import pythonfmu
+    return Path(pythonfmu.__file__).parent / "resources" / "binaries" / name
+
+
+@LINUX_X86_64
+@pytest.mark.parametrize("fmu", FMI2_FMUS)
+def test_the_fmi2_fmus_carry_the_patched_binary_for_linux_and_pythonfmus_for_windows(fmu_dir, fmu):
+    binary = load_build_module().fmi2_binary()          # cached by the session's build
+    model = Path(fmu).stem
+    with zipfile.ZipFile(fmu_dir / fmu) as z:
+        linux, win = z.read(f"binaries/linux64/{model}.so"), z.read(f"binaries/win64/{model}.dll")
+    assert linux == binary.read_bytes() and b"reports_status" in linux
+    assert linux != pythonfmus_own("linux64/libpythonfmu-export.so").read_bytes()
+    assert win == pythonfmus_own("win64/pythonfmu-export.dll").read_bytes()
+
+
+@LINUX_X86_64
+def test_the_binary_is_built_once_and_then_taken_from_the_cache(capsys):
+    build = load_build_module()
+    first, second = build.fmi2_binary(), build.fmi2_binary()
+    assert first == second and first.is_relative_to(build.EXPORT_CACHE)
+    assert "(cached)" in capsys.readouterr().out
+
+
+PROBE = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer
+from pythonfmu.enums import Fmi2Status
+
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
+
+
+class Answer:
+    def __init__(self, status):
+        self.status = status
+
+    def __bool__(self):
+        return self.status == 0
+
+
+class StatusProbe(Fmi2Slave):
+    """exit_initialization_mode and do_step answer as `answer` says: 0 None / True, 1 False, 2 an object
+    with status Error, 3 Fmi2Status.error, 4 raise; each call logs "debug N" (OK) and "answer N" (Error)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.answer, self.steps, self.reports = 0, 0, int(bool(kwargs.get("reports_status")))
+        self.register_variable(Integer("answer", causality=Fmi2Causality.parameter,
+                                       variability=Fmi2Variability.tunable))
+        for name in ("steps", "reports"):
+            self.register_variable(Integer(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete))
+        release_interpreter_guard_at_exit(self.resources)
+
+    def _answer(self, ok):
+        self.log(f"debug {self.answer}", Fmi2Status.ok)
+        self.log(f"answer {self.answer}", Fmi2Status.error)
+        if self.answer == 4:
+            raise ValueError("the probe raised")
+        return [ok, False, Answer(3), Fmi2Status.error][self.answer]
+
+    def exit_initialization_mode(self):
+        return self._answer(None)
+
+    def do_step(self, current_time, step_size):
+        self.steps += 1
+        return self._answer(True)
+'''
+
+
+@pytest.fixture(scope="module")
+def probe_fmu(tmp_path_factory) -> Path:
+    """A minimal pythonfmu slave whose answers are set by a parameter, with the patched binary."""
+    from pythonfmu import FmuBuilder
+    build = load_build_module()
+    binary = build.fmi2_binary()
+    if binary is None:
+        pytest.skip("no patched binary on this platform")
+    folder = tmp_path_factory.mktemp("probe")
+    script = folder / "StatusProbe.py"
+    script.write_text(PROBE)
+    fmu = Path(FmuBuilder.build_FMU(script, dest=folder / "out"))
+    build.replace_member(fmu, f"binaries/{build.EXPORT_PLATFORM}/StatusProbe.so", binary.read_bytes())
+    return fmu
+
+
+@LINUX_X86_64
+def test_the_patched_binary_reports_what_do_step_returns_and_an_exception_as_error(probe_fmu, open_fmu):
+    """do_step: True OK; False Discard and fmi2Terminated (pythonfmu's convention); a status, as an
+    Fmi2Status or an object's `status`, as it is; an exception Error, the instance answering on.
+    Messages of status Warning and above reach the logger with debug logging off, OK ones do not."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import fmi2Terminated
+    g = open_fmu(probe_fmu, logging=False, name="probe")
+    f = g.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    assert g.get("reports") == 1
+
+    def step() -> int:
+        try:
+            f.doStep(g.time, 1e-3)
+            return 0
+        except FMICallException as e:
+            return e.status
+
+    expected = {0: (0, False), 1: (2, True), 2: (3, False), 3: (3, False), 4: (3, False), 5: (0, False)}
+    for answer, (status, terminated) in expected.items():
+        g.messages.clear()
+        g.set(answer=answer % 5)
+        assert (step(), f.getBooleanStatus(fmi2Terminated)) == (status, terminated), answer
+        texts = [text for level, text in g.messages]
+        assert f"answer {answer % 5}" in texts and f"debug {answer % 5}" not in texts, g.messages
+        if answer == 4:
+            assert any(level == 3 and "ValueError('the probe raised')" in text for level, text in g.messages)
+    assert g.get("steps") == len(expected)            # every call reached the slave, also after the exception
+
+
+@LINUX_X86_64
+@pytest.mark.parametrize("answer", [3, 4])
+def test_the_patched_binary_reports_exit_initialization_mode_errors(probe_fmu, open_fmu, answer):
+    from fmpy.fmi1 import FMICallException
+    g = open_fmu(probe_fmu, logging=False, name="probe-init")
+    f = g.fmu
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    g.set(answer=answer)
+    with pytest.raises(FMICallException) as failed:
+        f.exitInitializationMode()
+    assert failed.value.status == 3                   # Error, not Fatal
+    assert g.get("reports") == 1 and g.get("steps") == 0     # the instance still answers
+
+
+@LINUX_X86_64
+def test_with_pythonfmus_own_binary_the_slave_keeps_its_fatal_and_discard_answers(fmu2, tmp_path):
+    """What the FMI 2.0 FMUs do where they carry pythonfmu's own binary (Windows), measured with its
+    Linux build: an invalid parameter is Fatal; a non-finite input is Discard with fmi2Terminated, so
+    plain `fmpy simulate` exits 0 with the result up to that step; the messages go to stderr."""
+    stock = tmp_path / fmu2.name
+    shutil.copy(fmu2, stock)
+    load_build_module().replace_member(stock, "binaries/linux64/GearTransmission.so",
+                                       pythonfmus_own("linux64/libpythonfmu-export.so").read_bytes())
+    out = tmp_path / "result.csv"
+
+    def fmpy_simulate(*start_values):
+        return subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(stock), "--start-values", *start_values,
+                               "--output-file", str(out)], capture_output=True, text=True, timeout=120)
+
+    bad = fmpy_simulate("alpha_1", "1.5")
+    assert bad.returncode == 1 and "failed with status 4 (fatal)" in bad.stderr
+    assert "alpha_1 = 1.5 is out of range" in bad.stderr
+    cut = fmpy_simulate("tau_in", "inf")
+    assert cut.returncode == 0 and "must be finite numbers" in cut.stderr
+    assert len(out.read_text().splitlines()) < 5      # header and t = 0 only

@@ -125,17 +125,15 @@ def test_numerically_unusable_parameter_set_is_rejected_cleanly(fmu_path, open_f
 
 
 def test_logging_off(fmu_path, open_fmu):
-    """With logging off the failure is the same; FMI 2.0 (pythonfmu) then passes no messages,
-    FMI 3.0 (pythonfmu3) still passes warnings and errors to the logMessage callback."""
+    """With logging off the failure is the same, and the warnings and errors still reach the logger
+    (FMI 3.0: pythonfmu3; FMI 2.0: the binary build_fmu.py builds, fmu_src/pythonfmu_export)."""
     g = open_fmu(fmu_path, logging=False)
     initialize_invalid(g, J_1=-1.0)
     with pytest.raises(FMICallException) as e:
         g.step(1e-5)
     assert e.value.status == status(g, "invalid_parameter")
-    if g.fmi3:
-        assert all(s >= 1 for s, _ in g.messages)
-    else:
-        assert g.messages == []
+    assert g.messages and all(s >= 1 for s, _ in g.messages)
+    assert any(s == 3 and "J_1 = -1.0 is out of range" in m for s, m in g.messages)
 
 
 @pytest.mark.parametrize("name, values", [

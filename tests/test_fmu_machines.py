@@ -18,7 +18,7 @@ from fracgear.model.machines import DRIVE_PARAMETERS, LOAD_PARAMETERS, ElectricD
 from fracgear.parameters import Switch
 
 ROOT = Path(__file__).resolve().parents[1]
-DISCARD = 2
+ERROR = 3
 
 
 def _md(path):
@@ -70,8 +70,9 @@ def test_model_description_contract(machine_fmu):
     with zipfile.ZipFile(machine_fmu) as z:
         names = set(z.namelist())
         assert z.read("resources/slavemodule.txt").decode().strip() == name
-    assert {f"resources/{name}.py", "resources/fracgear/model/machines.py", "resources/fracgear/fmi/slave.py",
-            "resources/fracgear/fmi/machines.py"} <= names
+    package = f"resources/{load_module(ROOT / 'build_fmu.py', 'build_fmu').bundled_package(name)}"
+    assert {f"resources/{name}.py", f"{package}/model/machines.py", f"{package}/fmi/slave.py",
+            f"{package}/fmi/machines.py"} <= names
 
 
 def test_drive_fmu_equals_library(drive_fmu, open_fmu):
@@ -142,7 +143,7 @@ def test_non_finite_input_shows_in_the_feedthrough_output(load_fmu, open_fmu):
     g.step(1e-4)
     with pytest.raises(FMICallException) as e:
         g.step(1e-4, omega=math.inf)
-    assert e.value.status == DISCARD
+    assert e.value.status == ERROR              # the contract (docs/fmu.md, Error contract)
     assert not math.isfinite(g.get("tau"))     # the output of a non-finite input
     again = g.step(1e-4, omega=20.0)           # corrected input: the step succeeds from the old state
     assert again[0] == pytest.approx(LoadTorque(fluctuation=1).torque(2e-4, 20.0), rel=1e-13)

@@ -165,9 +165,10 @@ def test_fmpy_command_line_with_input_file_and_start_values(fmu2, tmp_path):
 
 
 def test_fresh_process_uses_the_bundled_package(fmu_path):
-    """In a process that has not imported fracgear, the FMU runs the copy in its resources/."""
+    """In a process that has not imported fracgear, the FMU runs the copy in its resources/ (under its
+    private name: fracgear itself stays unimported)."""
     r = fmu_runs.run("bundled", fmu_path, 8 * H)
-    assert Path(r["fracgear"]).parent.parent.name == "resources"
+    assert Path(r["fracgear"]).parent.parent.name == "resources" and not r["imported_fracgear"]
     assert not Path(r["fracgear"]).is_relative_to(ROOT)
     ref = simulate(GearTrain(), 8 * H, H, tau_in=100.0, tau_out=-542.4).force[-1, 0]
     assert r["F_mesh_1"] == pytest.approx(ref, rel=1e-12)

@@ -64,8 +64,9 @@ def imports_of(name: str) -> set[str]:
         elif (isinstance(node, ast.Attribute) and node.attr == "import_module") or \
                 (isinstance(node, ast.Name) and node.id == "import_module"):
             uses_import_module = True
-    if uses_import_module:   # the module names it holds as strings are what it imports lazily
-        found |= {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and n.value in MODULES}
+    if uses_import_module:   # the module names it holds as strings (absolute or relative) are what it imports lazily
+        strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
+        found |= {m for m in (package + v if v.startswith(".") else v for v in strings) if m in MODULES}
     found.discard(name)
     return found
 
@@ -145,8 +146,10 @@ def test_python_fmus_carry_no_tooling(fmu_dir, fmu):
     never inside one: no Python FMU carries it; each carries the runtime part of the package."""
     with zipfile.ZipFile(fmu_dir / fmu) as z:
         names = z.namelist()
-    package = [n for n in names if n.startswith("resources/fracgear/")]
-    assert "resources/fracgear/__init__.py" in package and "resources/fracgear/fmi/slave.py" in package
+    bundled = {n.split("/")[1] for n in names if n.endswith("/fmi/slave.py")}   # under its private name
+    assert len(bundled) == 1 and next(iter(bundled)).startswith("_fracgear_fmu_"), bundled
+    package = [n for n in names if n.startswith(f"resources/{next(iter(bundled))}/")]
+    assert any(n.endswith("/__init__.py") for n in package)
     tooling = [n for n in package if "/tooling/" in n or Path(n).stem in TOOLING]
     assert not tooling, f"{fmu} carries {tooling}"
 

@@ -200,12 +200,12 @@ LIBCOSIM_CASES = {
 def test_libcosim_bad_parameter_or_input(case, spawn):
     spec = dict(LIBCOSIM_CASES[case], case="libcosim")
     if "values" in spec:
-        # exitInitializationMode fails (fmi2Fatal, docs/fmu.md); libcosim does not catch the model
-        # error it raises for that and the process aborts (SIGABRT), with the reason printed
+        # exitInitializationMode fails (fmi2Error, docs/fmu.md) with the reason in the FMI log; libcosim
+        # does not catch the model error it raises for that and the process aborts (SIGABRT)
         result, log = spawn(spec, aborts=True)
-        line = next((x for x in log.splitlines() if x.startswith("GearTransmission (gear): invalid parameters:")), "")
+        line = next((x for x in log.splitlines() if "[FMI status=error" in x and "invalid parameters:" in x), "")
         assert spec["name"] in line, log[-2000:]
-        assert "Model error: Fatal py exception encountered: [exitInitializationMode]" in log
+        assert "Model error: " in log and "fatal" not in log.lower()
         return
     result, log = spawn(spec)
     r = result["fmi2"]

@@ -7,7 +7,7 @@
 The gear runs 0.2 ms with a driving and a load torque, a machine 2 ms at a shaft speed of 20 rad/s;
 the system 20 steps under fmpy.ssp and under libcosim (from the SSP and from the OSP file), which
 must agree. Prints one line "smoke run ok: ..." and exits 0, or names what is wrong and exits 1.
-The FMU runs its bundled fracgear: nothing of fracgear is imported before it is loaded.
+The FMU runs its bundled copy of fracgear, under its private name (build_fmu.bundled_package).
 """
 from __future__ import annotations
 

@@ -12,24 +12,24 @@ import importlib
 
 __version__ = "0.1.0"
 
-_PUBLIC = {   # name -> module that defines it
-    "GearTrain": "fracgear.model.train",
-    "PARAMETERS": "fracgear.model.train",
-    "simulate": "fracgear.simulation",
-    "Result": "fracgear.simulation",
-    "make_stepper": "fracgear.solvers",
-    "SOLVERS": "fracgear.solvers",
-    "sweep": "fracgear.tooling.sweep",
+_PUBLIC = {   # name -> module that defines it (relative: an FMU carries the package under another name)
+    "GearTrain": ".model.train",
+    "PARAMETERS": ".model.train",
+    "simulate": ".simulation",
+    "Result": ".simulation",
+    "make_stepper": ".solvers",
+    "SOLVERS": ".solvers",
+    "sweep": ".tooling.sweep",
 }
-_MODULES = {"series": "fracgear.solvers.series"}   # public modules reachable as attributes
+_MODULES = {"series": ".solvers.series"}   # public modules reachable as attributes
 __all__ = [*_PUBLIC, *_MODULES, "__version__"]
 
 
 def __getattr__(name: str):
     if name in _PUBLIC:
-        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        value = getattr(importlib.import_module(_PUBLIC[name], __name__), name)
     elif name in _MODULES:
-        value = importlib.import_module(_MODULES[name])
+        value = importlib.import_module(_MODULES[name], __name__)
     else:
         raise AttributeError(f"module 'fracgear' has no attribute {name!r}")
     globals()[name] = value

@@ -47,7 +47,7 @@ class Binding:
     def step_result(self, level: int) -> Any:
         """The value do_step returns for status `level` (OK, DISCARD or ERROR)."""
         if self.version == "2.0":
-            return level == OK          # pythonfmu 0.7.0: True -> fmi2OK, False -> fmi2Discard
+            return FMI2_STEP_RESULTS[level]
         from pythonfmu3.fmi3slave import Fmi3StepResult
         return Fmi3StepResult(status=self.status(level))
 
@@ -62,11 +62,29 @@ class Binding:
         return "exitInitializationMode" if self.fails_at_initialisation else "the first doStep"
 
 
-# FMI 2.0 through pythonfmu 0.7.0, whose doStep can only return OK or Discard and then answers
-# fmi2Terminated = true: an importer (fmpy) takes that for the normal end of the simulation. An
-# exception in exitInitializationMode is its only non-zero failure (fmi2Fatal; the instance stays
-# alive), so an invalid parameter set is reported there. The logger passes messages only with
-# debug logging on; the slave also writes Error messages to stderr (see Slave.log).
+@dataclass(frozen=True)
+class StepResult:
+    """What an FMI 2.0 do_step returns: the binary build_fmu.py builds (fmu_src/pythonfmu_export)
+    reports `status`; pythonfmu 0.7.0's own binary (kept for Windows) takes its truth value, true
+    for OK only (False: fmi2Discard, and fmi2Terminated answers true)."""
+
+    status: int
+
+    def __bool__(self) -> bool:
+        return self.status == OK
+
+
+FMI2_STEP_RESULTS = tuple(StepResult(level) for level in (OK, WARNING, DISCARD, ERROR, FATAL))
+
+
+# FMI 2.0 through pythonfmu 0.7.0. Its wrapper as build_fmu.py builds it for Linux
+# (fmu_src/pythonfmu_export) returns the status a callback gives (a StepResult from doStep, an
+# Fmi2Status from exitInitializationMode: an invalid parameter set is Error there) and logs Warning
+# and above also with debug logging off; it tells the slave so (Slave.reports_status). pythonfmu's
+# own binary (Windows) makes doStep OK or Discard (then fmi2Terminated = true, which fmpy takes for
+# the end of the simulation) and reports only an exception in exitInitializationMode (fmi2Fatal;
+# the instance stays alive); it passes messages only with debug logging on, so the slave also
+# writes Error messages to stderr (see Slave._log).
 FMI2 = Binding(
     version="2.0", vr_offset=0, time_vr=None, token="guid", printf_logger=True, fails_at_initialisation=True,
     types={"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"},

@@ -37,10 +37,14 @@ def _machine_spec(name: str, description: str, cls, tau_text: str) -> ModelSpec:
 DRIVE = _machine_spec(
     "DriveMotor",
     "Electric drive for the gear train: induction motor (Kloss characteristic) or DC shunt motor, optional PI "
-    "speed controller, torque limit and torque lag; input shaft speed, output shaft torque",
-    ElectricDrive, "torque of the drive on its shaft, positive in the running direction (driving)")
+    "speed controller, torque limit and torque lag; input shaft speed, output shaft torque. No inertia of its own: "
+    "the rotor's moment of inertia belongs in J_1 of the gear FMU (the pinion shaft it drives)",
+    ElectricDrive, "torque of the drive on its shaft, positive in the running direction (driving); the rotor's "
+    "inertia is not in it (add it to the gear's J_1)")
 LOAD = _machine_spec(
     "LoadMachine",
     "Driven machine for the gear train: constant, linear and quadratic speed-dependent resisting torque with a "
-    "sine or impact (crusher) fluctuation; input shaft speed, output shaft torque (negative when resisting)",
-    LoadTorque, "torque of the load on its shaft, positive in the running direction (a resisting load is negative)")
+    "sine or impact (crusher) fluctuation; input shaft speed, output shaft torque (negative when resisting). No "
+    "inertia of its own: the driven machine's moment of inertia belongs in J_4 of the gear FMU (the output shaft)",
+    LoadTorque, "torque of the load on its shaft, positive in the running direction (a resisting load is negative); "
+    "the load's inertia is not in it (add it to the gear's J_4)")

@@ -1,6 +1,15 @@
-"""Keep pythonfmu's binary from corrupting the heap at process exit (Linux).
+"""Workarounds for pythonfmu's binaries: the exit abort (Linux), and a slave whose packages are missing.
 
-pythonfmu 0.7.0 and pythonfmu3 0.3.x ship one binary (``binaries/<platform>/<model>.so``) that holds
+**A package missing in the importer's Python.** A slave script imports pythonfmu, numpy, scipy, ...
+in the Python of the importing process. When one is missing, pythonfmu3's binary crashes (it goes
+on with the failed import: a segfault) and pythonfmu's reports only a failed instantiation. A slave
+script therefore catches the ImportError and takes the stand-ins of :func:`missing_runtime`: the
+module imports, the binary finds the slave class, and instantiating it fails with a message that
+names the package and the command that installs the FMU's requirements, on stderr and through the
+binary to the importer's logger.
+
+**The exit abort.** pythonfmu 0.7.0 (also as build_fmu.py builds it, fmu_src/pythonfmu_export) and
+pythonfmu3 0.3.x ship one binary (``binaries/<platform>/<model>.so``) that holds
 its interpreter guard in a global ``std::shared_ptr<PyState>`` and also resets that pointer from an
 ELF destructor, ``finalizePythonInterpreter``. The library is marked NODELETE (it has STB_GNU_UNIQUE
 symbols), so both run at ``exit()``: first the shared_ptr's static destructor (an ``__cxa_atexit``
@@ -22,6 +31,38 @@ import sys
 from pathlib import Path
 
 _registered: set[str] = set()
+
+
+def missing_runtime(error: ImportError, base: str) -> tuple:
+    """Stand-ins for (Slave, `base`, spec, binding) of a slave script whose imports raised `error`.
+
+    The slave class built on them fails at instantiation with :func:`missing_runtime_message`,
+    written to stderr and raised (the binary passes it to the importer's logger, and instantiate
+    returns no instance); `base` names the stand-in of pythonfmu's base class ("Fmi2Slave",
+    "Fmi3Slave"), by which the binary finds the slave class.
+    """
+    class MissingRuntime:
+        def __init__(self, **kwargs):
+            message = missing_runtime_message(type(self).__name__, error, kwargs.get("resources"))
+            print(message, file=sys.stderr, flush=True)
+            raise ModuleNotFoundError(message, name=error.name) from error
+
+    return MissingRuntime, type(base, (), {"__module__": __name__}), None, None
+
+
+def missing_runtime_message(model: str, error: ImportError, resources: str | None) -> str:
+    """What `model` says when it cannot import a package: which one, in which Python, and the pip
+    command that installs the FMU's runtime requirements (resources/requirements.txt)."""
+    package = (error.name or "").split(".")[0]
+    what = f"the Python package {package!r}" if package else "a Python package it needs"
+    requirements = Path(resources or "<the FMU's resources folder>") / "requirements.txt"
+    try:        # the file's lines too: an importer may delete the folder when the FMU is done
+        listed = [r for r in requirements.read_text(encoding="utf-8").split() if not r.startswith("#")]
+    except OSError:
+        listed = []
+    return (f"{model} cannot run: {what} is missing in the Python that runs this FMU ({sys.executable}): "
+            f"{type(error).__name__}: {error}. Install the FMU's runtime requirements into that Python: "
+            f"pip install -r {requirements}" + (f" ({' '.join(listed)})" if listed else ""))
 
 
 def release_interpreter_guard_at_exit(resources: str | None) -> None:

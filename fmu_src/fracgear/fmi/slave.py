@@ -73,6 +73,9 @@ class Slave:
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # the binary passes on the status a callback returns and answers an exception with Error, keeping
+        # the instance (the FMI 2.0 binary build_fmu.py builds, fmu_src/pythonfmu_export); pythonfmu's own do not
+        self.reports_status = bool(kwargs.get("reports_status"))
         spec, b = self.spec, self.binding
         self.modelName = type(self).__name__
         self.description = spec.description
@@ -132,10 +135,11 @@ class Slave:
 
     # --- logging ----------------------------------------------------------------------------------
     def _log(self, msg: str, level: int) -> None:
-        """Log with FMI status `level`. Under FMI 2.0 an Error also goes to stderr: pythonfmu 0.7.0
-        passes messages to the importer only with debug logging on, and a user must see why it failed."""
+        """Log with FMI status `level`. Under FMI 2.0 with pythonfmu's own binary an Error also goes to
+        stderr: it passes messages to the importer only with debug logging on, and a user must see why
+        it failed (the binary that reports statuses passes Warning and above always)."""
         try:
-            if level >= ERROR and self.binding.version == "2.0":
+            if level >= ERROR and self.binding.version == "2.0" and not self.reports_status:
                 print(f"{self.spec.name} ({self.instance_name}): {msg}", file=sys.stderr, flush=True)
             self.log(msg.replace("%", "%%") if self.binding.printf_logger else msg, self.binding.status(level))
         except Exception:   # never let logging raise into pythonfmu
@@ -281,6 +285,8 @@ class Slave:
             self.lifecycle, self.reason = Lifecycle.STEPPING, None
             return
         self.lifecycle, self.reason = Lifecycle.INVALID, reason
+        if self.binding.fails_at_initialisation and self.reports_status:
+            return self.binding.status(ERROR)     # exitInitializationMode returns Error
         if self.binding.fails_at_initialisation:
             # pythonfmu 0.7.0 and pythonfmu3 0.3.4 answer the exception with Fatal and release
             # (Py_XDECREF) the instance, its class and its log queue (pythonfmu3 after passing the
