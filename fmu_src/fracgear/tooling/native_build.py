@@ -1,7 +1,7 @@
 """Build the native GearTransmissionNative FMUs (FMI 2.0 and FMI 3.0 co-simulation, C99).
 
-    python -m fracgear.tooling.native_build --dest dist            # linux64 + the zig cross builds
-    python -m fracgear.tooling.native_build --dest dist --no-cross # the host platform only
+    python -m fracgear.tooling.native_build --dest dist          # Linux x86-64 only (the host)
+    python -m fracgear.tooling.native_build --dest dist --cross  # + Windows, macOS, Linux aarch64
 
 The C sources are in ``fmu_src/native/src`` (fmu_src/native/README.md: the files, one per layer,
 and their one-way dependency direction; docs/fmu.md, "The native FMU"). This module
@@ -21,13 +21,15 @@ and their one-way dependency direction; docs/fmu.md, "The native FMU"). This mod
   (``fracgear.fmi.model_description``), so the native FMUs have the variables of
   GearTransmission.fmu (only ``solver`` is restricted to "memory": the modal and reference solvers
   stay in the Python FMU);
-- compiles the binary for the host with the system C compiler (``cc``) and cross-compiles with zig
-  (the ``ziglang`` package, ``python -m ziglang cc``) for Windows x86_64, macOS x86_64 and
-  aarch64 and Linux aarch64;
+- compiles every binary with zig (the ``ziglang`` package of the ``[fmu]`` extra, ``python -m
+  ziglang cc``): Linux x86_64 always, and with ``cross`` Windows x86_64, macOS x86_64 and aarch64
+  and Linux aarch64, the compiler runs in parallel (``jobs``); the Linux binaries are linked for
+  glibc 2.17 (``GLIBC``). Without ziglang the Linux x86_64 binary is built with the system C
+  compiler (``$CC``, ``cc``, ``gcc`` or ``clang``) and needs the build machine's glibc;
 - zips each FMU with its binaries, its sources (FMI 2.0: listed in ``<SourceFiles>``; FMI 3.0:
   ``sources/buildDescription.xml``) and the generated files.
 
-A missing or failing zig is reported and leaves those platforms out (``NativeBuildError`` only
+A missing or failing zig is reported and leaves the cross platforms out (``NativeBuildError`` only
 when ``require_cross`` is set); the host binary is always required.
 """
 from __future__ import annotations
@@ -35,14 +37,19 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import platform
 import re
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
 import textwrap
+import threading
+import time
 import uuid
 import zipfile
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -71,29 +78,40 @@ MODEL_SOURCES = SOURCES + GENERATED_SOURCES
 LAYER = {"2.0": "fmi2Functions.c", "3.0": "fmi3Functions.c"}
 FMU_NAMES = {"2.0": f"{MODEL_IDENTIFIER}.fmu", "3.0": f"{MODEL_IDENTIFIER}_fmi3.fmu"}
 # warning-free C99, portable code (no -march), no contraction into FMA (the same results on every
-# platform), only the FMI functions exported
+# platform: clang, and so zig, contracts a*b + c by default where the CPU has FMA, e.g. aarch64), only
+# the FMI functions exported
 CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fvisibility=hidden", "-Wall", "-Wextra", "-pedantic",
           "-Werror")
+# zig: no AVX2 clone of the propagator product (gear_linalg.c). zig's compiler_rt has no CPU detection
+# (its __cpu_indicator_init is a stub: the clone would never be chosen), and the clone's resolver
+# links compiler_rt, whose exp, log, log2, sin and cos (musl's algorithms) then take the place of the
+# C library's and round some results differently: the binary would not give the cc build's results
+# bit for bit. Without the clone it links nothing of compiler_rt and takes all of libm from the C library.
+ZIG_CFLAGS = ("-DGEAR_NO_CLONES",)
+# the oldest glibc the Linux binaries load with (zig links them against its stubs of that version):
+# RHEL/CentOS 7, Ubuntu 14.04, Debian 8 and every later one. A system cc links the build machine's
+# glibc instead, whose exp, log, log2 and pow carry the symbol version GLIBC_2.29 since glibc 2.29.
+GLIBC = "2.17"
 SOLVERS = ("memory",)
 
 
 @dataclass(frozen=True)
 class Platform:
-    """One binary: FMI 2.0 and FMI 3.0 folder names, zig target (None: the system cc), suffix."""
+    """One binary: FMI 2.0 and FMI 3.0 folder names, zig target, suffix."""
 
     fmi2: str
     fmi3: str
-    zig: str | None
+    zig: str
     suffix: str
 
 
-HOST = Platform("linux64", "x86_64-linux", None, ".so")
+HOST = Platform("linux64", "x86_64-linux", f"x86_64-linux-gnu.{GLIBC}", ".so")
 # FMI 2.0 defines win64, darwin64, linux64; aarch64 folders follow the FMI 3.0 names (as fmpy does)
 CROSS = (
     Platform("win64", "x86_64-windows", "x86_64-windows-gnu", ".dll"),
     Platform("darwin64", "x86_64-darwin", "x86_64-macos", ".dylib"),
     Platform("aarch64-darwin", "aarch64-darwin", "aarch64-macos", ".dylib"),
-    Platform("aarch64-linux", "aarch64-linux", "aarch64-linux-gnu", ".so"),
+    Platform("aarch64-linux", "aarch64-linux", f"aarch64-linux-gnu.{GLIBC}", ".so"),
 )
 
 
@@ -249,16 +267,28 @@ def constants() -> list[tuple[str, int | float, str]]:
          "rad/s: MemoryCore.FASTEST_FLOOR, the kernel is built for the highest natural frequency but at least "
          "this one"),
         ("GEAR_STEP_CACHE_SIZE", MemoryStepper.CACHE_SIZE,
-         "MemoryStepper.CACHE_SIZE: step propagators kept per exact step size (LRU)"),
+         "MemoryStepper.CACHE_SIZE: step propagators (modal factors or matrix exponentials) kept per exact step "
+         "size (LRU)"),
+        ("GEAR_MODAL_CONDITION_LIMIT", MemoryStepper.MODAL_CONDITION_LIMIT,
+         "MemoryStepper.MODAL_CONDITION_LIMIT: the 1-norm condition number of the balanced eigenvectors beyond "
+         "which the linear stepper takes the matrix-exponential path instead of the modal form"),
         ("GEAR_MAX_PIECES", ContactStepper.MAX_PIECES,
          "ContactStepper.MAX_PIECES: internal steps per communication step at most (beyond: refused)"),
         ("GEAR_MAX_LEVEL", contact.MAX_LEVEL,
-         "fracgear.solvers.contact.MAX_LEVEL: the deepest bisection level, h/2^level"),
+         "fracgear.solvers.contact.MAX_LEVEL: the deepest level of an internal piece, h/2^level"),
         ("GEAR_LADDERS", ContactStepper.LADDERS,
          "ContactStepper.LADDERS: (mode, 9-digit key) whose propagators per level are kept (LRU)"),
-        ("GEAR_CORRECTED", ContactStepper.CORRECTED_CACHE_SIZE,
-         "ContactStepper.CORRECTED_CACHE_SIZE: propagators corrected to steps off the 9-digit grid, "
-         "per (mode, level, h)"),
+        ("GEAR_PIECES_PER_PERIOD", contact.PIECES_PER_PERIOD,
+         "fracgear.solvers.contact.PIECES_PER_PERIOD: with backlash, internal pieces per natural period at least"),
+        ("GEAR_BRACKET_REACH", contact.BRACKET_REACH,
+         "fracgear.solvers.contact.BRACKET_REACH: a bracket piece has rho length at most this"),
+        ("GEAR_TAYLOR_REMAINDER", contact.TAYLOR_REMAINDER,
+         "fracgear.solvers.contact.TAYLOR_REMAINDER: the first omitted Taylor term at most this"),
+        ("GEAR_MAX_TERMS", contact.MAX_TERMS, "fracgear.solvers.contact.MAX_TERMS: Taylor terms at most"),
+        ("GEAR_SAMPLES", contact.SAMPLES,
+         "fracgear.solvers.contact.SAMPLES: sub-intervals of a bracket piece checked for an event"),
+        ("GEAR_MAX_BRACKET_EVENTS", contact.MAX_BRACKET_EVENTS,
+         "fracgear.solvers.contact.MAX_BRACKET_EVENTS: events located in one bracket piece at most"),
         ("GEAR_STEP_RELATIVE", slave.STEP_START_RELATIVE,
          "a step must start within GEAR_STEP_RELATIVE h + GEAR_STEP_ULPS ulp(t) of where the previous one ended "
          "(fracgear.fmi.slave.STEP_START_RELATIVE)"),
@@ -491,23 +521,42 @@ def fmi_headers() -> Path:
     return Path(fmpy.__file__).parent / "c-code"
 
 
+def system_cc() -> list[str] | None:
+    """The system C compiler: $CC, else the first of cc, gcc, clang on PATH; None when there is none."""
+    if os.environ.get("CC"):
+        return shlex.split(os.environ["CC"])
+    found = next(filter(None, map(shutil.which, ("cc", "gcc", "clang"))), None)
+    return [found] if found else None
+
+
+def compiler(platform: Platform) -> tuple[str, list[str]]:
+    """(name, command) of the compiler for `platform`: zig for its target when the ziglang package is
+    installed; without it the system cc for the host (``system_cc``), whose binary needs the build
+    machine's glibc or a later one."""
+    zig = zig_command()
+    if zig is not None:
+        return f"zig cc -target {platform.zig}", [*zig, "cc", "-target", platform.zig, *ZIG_CFLAGS, "-s"]
+    if platform is not HOST:
+        raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
+    cc = system_cc()
+    if cc is None:
+        raise NativeBuildError("no C compiler for the native FMU: zig comes with the [fmu] extra "
+                               "(pip install -e '.[fmu]', or pip install ziglang), or install cc")
+    return " ".join(Path(c).name if k == 0 else c for k, c in enumerate(cc)), cc
+
+
 def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Path,
                    cc: list[str] | None = None) -> Path:
-    """Compile the staged `sources` into the shared library `out` for `platform`."""
+    """Compile the staged `sources` into the shared library `out` for `platform`, with the compiler
+    command `cc` (default: ``compiler(platform)``)."""
     files = [str(sources / n) for n in (*MODEL_SOURCES, LAYER[fmi_version])]
+    prefix = cc or compiler(platform)[1]
     with tempfile.TemporaryDirectory(prefix="gear_native_cc_") as tmp:
         built = Path(tmp) / out.name      # zig also writes an import library and debug files: keep the binary
-        if platform.zig is None:
-            command = [*(cc or [os.environ.get("CC", "cc")]), *CFLAGS, "-fPIC", "-shared", "-I", str(sources),
-                       "-isystem", str(fmi_headers()), *files, "-o", str(built), "-lm"]
-        else:
-            zig = zig_command()
-            if zig is None:
-                raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
-            command = [*zig, "cc", "-target", platform.zig, *CFLAGS, "-s", "-shared", "-I", str(sources),
-                       "-isystem", str(fmi_headers()), *files, "-o", str(built)]
-            if platform.suffix == ".so":
-                command += ["-fPIC", "-lm"]
+        command = [*prefix, *CFLAGS, "-shared", "-I", str(sources), "-isystem", str(fmi_headers()), *files,
+                   "-o", str(built)]
+        if platform.suffix == ".so":
+            command += ["-fPIC", "-lm"]
         proc = subprocess.run(command, capture_output=True, text=True, cwd=tmp, timeout=900)
         if proc.returncode != 0 or not built.exists() or proc.stderr.strip():
             raise NativeBuildError(f"compiling {out.name} for {platform.fmi3} failed:\n  {' '.join(command)}\n"
@@ -518,61 +567,98 @@ def compile_binary(sources: Path, fmi_version: str, platform: Platform, out: Pat
 
 
 def check_host() -> None:
-    """The host binary is built with the system cc for Linux x86-64 (the cross builds cover the rest)."""
-    import platform
+    """The native FMUs build on Linux x86-64 (zig, or the system cc, for linux64; zig for the others)."""
     if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
-        raise NativeBuildError(f"the native FMU builds on Linux x86-64 (cc for linux64, zig for the other "
+        raise NativeBuildError(f"the native FMU builds on Linux x86-64 (zig or cc for linux64, zig for the other "
                                f"platforms); this is {platform.system()} {platform.machine()}")
 
 
-def build_fmu(dest: Path, fmi_version: str, *, cross: bool = True, require_cross: bool = False,
-              log=print) -> Path:
-    """Build one native FMU into `dest`; returns its path."""
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def build_native(dest: Path, *, cross: bool = False, require_cross: bool = False, jobs: int | None = None,
+                 log=_say) -> list[Path]:
+    """Both native FMUs (FMI 2.0 and FMI 3.0) into `dest`; returns their paths.
+
+    Binaries for Linux x86-64 (HOST) and, with `cross`, for the platforms of CROSS, compiled `jobs`
+    at a time (default: the number of CPUs); `log` gets a line when each compile starts and ends. A
+    failing host compile raises NativeBuildError at once; a failing cross compile leaves that
+    platform out after a WARNING, or raises with `require_cross`."""
     check_host()
-    with tempfile.TemporaryDirectory(prefix=f"gear_native_{fmi_version[0]}_") as tmp:
-        root = Path(tmp)
-        token = stage_sources(root / "sources", fmi_version)
-        (root / "modelDescription.xml").write_bytes(model_description_xml(fmi_version, token))
-        platforms = [HOST, *(CROSS if cross else ())]
-        for p in platforms:
-            folder = p.fmi2 if fmi_version == "2.0" else p.fmi3
-            out = root / "binaries" / folder / (MODEL_IDENTIFIER + p.suffix)
-            try:
-                compile_binary(root / "sources", fmi_version, p, out)
-            except (NativeBuildError, OSError, subprocess.TimeoutExpired) as e:
+    platforms = [HOST, *(CROSS if cross else ())]
+    dest = Path(dest)
+    with tempfile.TemporaryDirectory(prefix="gear_native_") as tmp:
+        roots = {}
+        for version in ("2.0", "3.0"):
+            root = Path(tmp) / f"fmi{version[0]}"
+            token = stage_sources(root / "sources", version)
+            (root / "modelDescription.xml").write_bytes(model_description_xml(version, token))
+            roots[version] = root
+        # every platform's FMI 2.0 binary before the FMI 3.0 ones: compilers running side by side work on
+        # different zig targets, whose C runtime zig builds once into its cache (the first build of a
+        # target takes seconds to minutes, later ones reuse it)
+        tasks = [(version, p) for version in roots for p in platforms]
+        lock = threading.Lock()
+
+        def say(text):
+            with lock:
+                log(text)
+
+        def run(version, p):
+            name = f"{FMU_NAMES[version]}: {p.fmi3 if version == '3.0' else p.fmi2}"
+            out = roots[version] / "binaries" / (p.fmi2 if version == "2.0" else p.fmi3) / (MODEL_IDENTIFIER
+                                                                                             + p.suffix)
+            what, command = compiler(p)
+            if not what.startswith("zig"):
+                say(f"WARNING: {name} binary built with {what} (no zig: pip install ziglang): it needs this "
+                    f"machine's glibc {platform.libc_ver()[1] or '?'} or later, not glibc {GLIBC}")
+            say(f"native: compiling {name} ({what}) ...")
+            start = time.monotonic()
+            compile_binary(roots[version] / "sources", version, p, out, cc=command)
+            say(f"native: {name} done in {time.monotonic() - start:.1f} s")
+
+        failures = []
+        with ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(tasks)))) as pool:
+            futures = {pool.submit(run, *task): task for task in tasks}
+            for future in as_completed(futures):
+                version, p = futures[future]
+                error = future.exception()
+                if error is None:
+                    continue
+                if not isinstance(error, NativeBuildError | OSError | subprocess.TimeoutExpired):
+                    raise error
                 if p is HOST or require_cross:
-                    raise NativeBuildError(str(e)) from None
-                log(f"WARNING: no {p.fmi3} binary in {FMU_NAMES[fmi_version]}: {e}")
-                continue
-        target = dest / FMU_NAMES[fmi_version]
+                    for f in futures:
+                        f.cancel()
+                    raise NativeBuildError(str(error)) from None
+                failures.append((version, p, error))
+        for version, p, error in sorted(failures, key=lambda f: tasks.index(f[:2])):
+            log(f"WARNING: no {p.fmi3} binary in {FMU_NAMES[version]}: {error}")
+        out = []
         dest.mkdir(parents=True, exist_ok=True)
-        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
-            for path in sorted(root.rglob("*")):
-                if path.is_file():
-                    z.write(path, path.relative_to(root).as_posix())
-    return target
-
-
-def build_native(dest: Path, *, cross: bool = True, require_cross: bool = False, log=print) -> list[Path]:
-    """Both native FMUs (FMI 2.0 and FMI 3.0) into `dest`."""
-    out = []
-    for version in ("2.0", "3.0"):
-        path = build_fmu(Path(dest), version, cross=cross, require_cross=require_cross, log=log)
-        with zipfile.ZipFile(path) as z:
-            binaries = sorted({n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")})
-        log(f"built {path} (binaries: {', '.join(binaries)})")
-        out.append(path)
+        for version, root in roots.items():
+            target = dest / FMU_NAMES[version]
+            with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as z:
+                for path in sorted(root.rglob("*")):
+                    if path.is_file():
+                        z.write(path, path.relative_to(root).as_posix())
+            binaries = sorted(p.name for p in (root / "binaries").iterdir())
+            log(f"built {target} (binaries: {', '.join(binaries)})")
+            out.append(target)
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-d", "--dest", type=Path, default=Path("dist"), help="destination folder (default: dist/)")
-    ap.add_argument("--no-cross", action="store_true", help="build the host binary only (no zig)")
+    ap.add_argument("--cross", action=argparse.BooleanOptionalAction, default=False,
+                    help="also the Windows, macOS and Linux aarch64 binaries (zig; default: Linux x86-64 only)")
     ap.add_argument("--require-cross", action="store_true", help="fail when a cross-compiled binary cannot be built")
+    ap.add_argument("-j", "--jobs", type=int, default=None, help="compilers at a time (default: the number of CPUs)")
     args = ap.parse_args(argv)
     try:
-        build_native(args.dest.resolve(), cross=not args.no_cross, require_cross=args.require_cross)
+        build_native(args.dest.resolve(), cross=args.cross, require_cross=args.require_cross, jobs=args.jobs)
     except NativeBuildError as e:
         print(f"native_build: {e}", file=sys.stderr)
         return 1
