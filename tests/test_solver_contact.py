@@ -1,9 +1,11 @@
 """The memory solver with a nonlinear mesh (`fracgear.solvers.contact.ContactStepper`) against independent
-solutions: the α = 0 backlash train in piecewise closed form, DOP853 with events for α ∈ {0, 1}
-(backlash with the force limit, stiffness wave, transmission error), the exact fractional train
-(residues + branch cut) for the first impact at fractional α, conservation of energy over 1e4
-(and, marked slow, 1e5) steps of elastic rattle, and the invariances of the physics. Tolerances
-are relative to the largest |value| of each quantity over the run.
+solutions (tests/exact/mesh.py): for α ∈ {0, 1} the piecewise-exact train (a matrix exponential per
+phase, events by Brent's method) with backlash, force limit and stiffness wave at the default settings,
+the α = 0 backlash train in modal closed form, DOP853 with events for the transmission error; the exact
+fractional train (residues + branch cut) for the first impact at fractional α; results independent of
+the communication step with backlash (Table 1, 1e-6 to 5e-4 s steps), also through the native FMU;
+conservation of energy over 1e4 (and, marked slow, 1e5) steps of elastic rattle, and the invariances
+of the physics. Tolerances are relative to the largest |value| of each quantity over the run.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import math
 import numpy as np
 import pytest
 from exact import train_response
-from mesh_reference import Train, elastic_backlash, ode_mesh
+from exact.mesh import Train, elastic_backlash, ode_mesh, piecewise_mesh
 
 from fracgear import GearTrain
 from fracgear.solvers import make_stepper
@@ -79,14 +81,16 @@ def test_invalid_mesh_parameters_are_named(name, value):
 
 
 def test_elastic_backlash_against_the_piecewise_closed_form():
-    """α = 0: 18 impacts in 3 ms; with event_tolerance 1e-12 the solver follows the closed form to
-    ~1e-10; the error of the first impact falls like event_tolerance² (no force jump at α = 0)."""
+    """α = 0: 18 impacts in 3 ms; at the default settings the solver follows the modal closed form to
+    ~1e-10 (measured 2.8e-10: rounding, grown over the run by the nearly grazing impacts near its end,
+    as in the closed form itself against a 40-digit solution); with a coarse event_tolerance the error of
+    the first impact falls like event_tolerance² (the late switch of a force continuous at α = 0)."""
     gt = GearTrain(alpha_1=0.0, alpha_2=0.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, backlash_1=20e-6)
     tau, h, n = np.array([20.0, 0.0, 0.0]), 1e-5, 300
     times = []
     ref = elastic_backlash(reference_train(gt), tau, np.arange(1, n + 1) * h, (0, 0, 0), (0, 0, 0), times)
     assert len(times) == 18
-    out, contact, st = run(gt, tau, n, h, event_tolerance=1e-12)
+    out, contact, st = run(gt, tau, n, h)
     assert st.events == 18
     assert max(errors(out, ref)) <= 1e-8
     assert set(contact[:, 0]) == {0, 1}
@@ -98,22 +102,157 @@ def test_elastic_backlash_against_the_piecewise_closed_form():
     assert 1.5 <= order <= 2.5, (first, order)
 
 
-def test_viscous_backlash_with_the_force_limit_against_dop853():
+def test_viscous_backlash_with_the_force_limit_and_the_meaning_of_event_tolerance():
     """α = 1: the dashpot makes the force jump at contact and the force limit engage before the
-    flanks part; the contact states agree step by step, the error falls like event_tolerance."""
+    flanks part; the contact states agree step by step with the piecewise-exact reference (checked
+    against DOP853 first). event_tolerance bounds the root finder's bracket on each event time: the
+    error falls like it (the switch of a jumping force late by up to event_tolerance), down to 1e-10
+    at the default 1e-15 s."""
     gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, backlash_1=20e-6)
     tau, h, n = np.array([20.0, 0.0, 0.0]), 1e-5, 300
-    ref = ode_mesh(reference_train(gt), (1.0, 1.0), tau, np.arange(1, n + 1) * h, np.zeros(3), np.zeros(3))
+    t = np.arange(1, n + 1) * h
+    ref = piecewise_mesh(reference_train(gt), (1.0, 1.0), [(0.0, tau)], t, np.zeros(3), np.zeros(3))
+    dop = ode_mesh(reference_train(gt), (1.0, 1.0), tau, t, np.zeros(3), np.zeros(3))
+    assert max(errors(dop[:, :10], ref[:, :10])) <= 1e-7 and np.array_equal(dop[:, 10], ref[:, 10])
     # the run has force-limited stretches: flanks overlapping (δ > b/2) while no force is transmitted
     assert np.any((ref[:, 6] > 10e-6) & (ref[:, 8] == 0.0))
     errs = []
-    for tol in (1e-9, 1e-11):
-        out, contact, st = run(gt, tau, n, h, event_tolerance=tol)
+    for tol in (1e-8, 1e-10, None):
+        out, contact, st = run(gt, tau, n, h, **({} if tol is None else {"event_tolerance": tol}))
         assert np.array_equal(contact[:, 0], ref[:, 10])
         assert np.all(out[contact[:, 0] == 0, 8] == 0.0)
-        errs.append(max(errors(out, ref)))
-    assert errs[1] <= 5e-6
-    assert errs[0] / errs[1] >= 20
+        errs.append(max(errors(out, ref[:, :10])))
+    assert 20 <= errs[0] / errs[1] <= 500, errs      # first order: ×100 per two decades (measured 64)
+    assert errs[1] <= 1e-10 / 1e-15 * 1e-9           # ~event_tolerance × the jump rate
+    assert errs[2] <= 1e-9, errs
+
+
+def reversing(t):
+    """Balanced torques (50 N·m on the pinion against the load of the ratio) that reverse at 1.5 ms."""
+    return np.array([50.0, 0.0, -50.0 * U0[0] / U0[2]]) * (1.0 if t < 1.5e-3 - 1e-12 else -1.0)
+
+
+DEFAULT_CASES = {   # name: (mesh parameters, torques, initial speed of the rigid spin)
+    "backlash": ({"backlash_1": 20e-6, "backlash_2": 10e-6}, reversing, 0.0),
+    "stiffness wave": ({"stiffness_ratio_1": 1.5, "stiffness_ratio_2": 1.3}, lambda t: BALANCED, 300.0),
+    "backlash + stiffness wave": ({"backlash_1": 20e-6, "stiffness_ratio_1": 1.5, "stiffness_ratio_2": 1.3},
+                                  reversing, 300.0),
+}
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+@pytest.mark.parametrize("case", DEFAULT_CASES)
+def test_default_settings_against_the_piecewise_exact_reference(case, alpha):
+    """At the default settings (make_stepper(train) and nothing else) every backlash and stiffness-wave
+    case stays within 1e-6 of the peak of θ, ω, δ and F of the piecewise-exact train over 300 steps of
+    10 µs with 18–73 events (measured at most 6.2e-10), with the contact states of each step."""
+    params, torque, speed = DEFAULT_CASES[case]
+    gt = GearTrain(alpha_1=alpha, alpha_2=alpha, c_alpha_1=1.5e4, c_alpha_2=1.5e4, **params)
+    h, n = 1e-5, 300
+    omega0 = speed * U0
+    ref = piecewise_mesh(reference_train(gt), (alpha, alpha), [(0.0, torque(0.0)), (1.5e-3, torque(1.5e-3))],
+                         np.arange(1, n + 1) * h, np.zeros(3), omega0)
+    st = make_stepper(gt, omega0=tuple(omega0))
+    out, contact = np.empty((n, 10)), np.empty((n, 2), int)
+    for k in range(n):
+        st.step(h, torque(k * h))
+        out[k], contact[k] = st.outputs, st.contact_state()
+    assert st.events >= 18
+    assert max(errors(out, ref[:, :10])) <= 1e-6, errors(out, ref[:, :10])
+    for i in (0, 1):
+        if params.get(f"backlash_{i + 1}"):
+            assert np.array_equal(contact[:, i], ref[:, 10 + i])
+            assert set(contact[:, i]) >= {0, 1}
+
+
+def step_independence_run(step, t_end, h):
+    """F (2 columns) every 1e-4 s (every step of longer ones) of Table 1 with backlash_1 = 20 µm (and a
+    stiffness wave), 50 N·m on the pinion against the balancing load, reversed at 5 ms, stepped by
+    `step(h, tau)` at communication steps h."""
+    n, every = round(t_end / h), max(1, round(1e-4 / h))
+    ratio = GearTrain().ratios[2]
+    out = []
+    for k in range(n):
+        tau_in = 50.0 if (k * h) < 5e-3 - 1e-12 else -50.0
+        F = step(h, np.array([tau_in, 0.0, -tau_in * ratio]))
+        if (k + 1) % every == 0:
+            out.append(np.array(F))
+    return np.array(out)
+
+
+STEP_CASES = {"backlash": {"backlash_1": 20e-6}, "backlash + stiffness wave": {"backlash_1": 20e-6,
+                                                                             "stiffness_ratio_1": 1.5}}
+
+
+@pytest.fixture(scope="module")
+def fine_runs():
+    """The 1e-6 s runs of STEP_CASES (the library: 1e4 steps each)."""
+    out = {}
+    for name, params in STEP_CASES.items():
+        st = make_stepper(GearTrain(**params))
+
+        def step(h, tau, st=st):
+            st.step(h, tau)
+            return st.force.copy()
+        out[name] = step_independence_run(step, 0.01, 1e-6)
+    return out
+
+
+@pytest.mark.parametrize("h", [1e-4, 5e-4])
+@pytest.mark.parametrize("case", STEP_CASES)
+def test_backlash_results_do_not_depend_on_the_communication_step(fine_runs, case, h):
+    """Table 1 (α = 0.5) with 20 µm of backlash (and a stiffness wave), the torque reversed at 5 ms:
+    the teeth separate and strike again within one 1e-4 s step; the forces at 1e-4 s and 5e-4 s steps
+    equal those of the 1e-6 s run to 1e-6 of the peak (measured 1e-11 to 1e-10): the pieces are at most
+    1/8 of the natural period of the mode and every event is located inside them."""
+    st = make_stepper(GearTrain(**STEP_CASES[case]))
+
+    def step(hh, tau):
+        st.step(hh, tau)
+        return st.force.copy()
+    coarse = step_independence_run(step, 0.01, h)
+    fine = fine_runs[case][round(h / 1e-4) - 1::round(h / 1e-4)]
+    assert np.abs(coarse - fine).max() <= 1e-6 * np.abs(fine).max()
+    assert st.events >= 30
+
+
+@pytest.mark.parametrize("h", [1e-4, 5e-4])
+def test_native_fmu_results_do_not_depend_on_the_communication_step(native_fmu2, open_fmu, fine_runs, h):
+    """The same through the native FMU (FMI 2.0, fmpy's API): backlash + stiffness wave at 1e-4 s and
+    5e-4 s steps against the library's 1e-6 s run, 1e-6 of the peak."""
+    case = "backlash + stiffness wave"
+    g = open_fmu(native_fmu2).initialize(**STEP_CASES[case])
+
+    def step(hh, tau):
+        g.step(hh, tau_in=float(tau[0]), tau_mid=float(tau[1]), tau_out=float(tau[2]))
+        return [g.get("F_mesh_1"), g.get("F_mesh_2")]
+    coarse = step_independence_run(step, 0.01, h)
+    fine = fine_runs[case][round(h / 1e-4) - 1::round(h / 1e-4)]
+    assert np.abs(coarse - fine).max() <= 1e-6 * np.abs(fine).max()
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_native_fmu_at_the_default_settings_against_the_piecewise_exact_reference(native_fmu2, open_fmu, alpha):
+    """The native FMU (FMI 2.0, fmpy's API) at its default settings, backlash + stiffness wave with the
+    reversing torque: within 1e-6 of the peak of the piecewise-exact train, the contact states too."""
+    params, torque, speed = DEFAULT_CASES["backlash + stiffness wave"]
+    params = {**params, "alpha_1": alpha, "alpha_2": alpha, "c_alpha_1": 1.5e4, "c_alpha_2": 1.5e4}
+    gt = GearTrain(**params)
+    h, n = 1e-5, 300
+    omega0 = speed * U0
+    ref = piecewise_mesh(reference_train(gt), (alpha, alpha), [(0.0, torque(0.0)), (1.5e-3, torque(1.5e-3))],
+                         np.arange(1, n + 1) * h, np.zeros(3), omega0)
+    g = open_fmu(native_fmu2).initialize(**params, omega_in_0=omega0[0], omega_mid_0=omega0[1],
+                                         omega_out_0=omega0[2])
+    names = ("theta_in", "theta_mid", "theta_out", "omega_in", "omega_mid", "omega_out", "delta_1", "delta_2",
+             "F_mesh_1", "F_mesh_2")
+    out, contact = np.empty((n, 10)), np.empty(n)
+    for k in range(n):
+        tau = torque(k * h)
+        g.step(h, tau_in=float(tau[0]), tau_mid=float(tau[1]), tau_out=float(tau[2]))
+        out[k], contact[k] = [g.get(x) for x in names], g.get("contact_1")
+    assert max(errors(out, ref[:, :10])) <= 1e-6, errors(out, ref[:, :10])
+    assert np.array_equal(contact, ref[:, 10])
 
 
 @pytest.mark.parametrize("alpha, c_alpha", [(0.1, 3e8), (0.5, 2.5e6), (0.9, 1e5)])
@@ -139,25 +278,6 @@ def test_first_impact_at_fractional_order_against_the_exact_train(alpha, c_alpha
     assert np.abs(out[4:sep, 8] - F[4:sep]).max() <= 1e-8 * F.max()
     assert np.abs(out[4:sep, 6] - 10e-6 - exact["delta"][4:sep, 0]).max() <= 1e-8 * np.abs(exact["delta"][:, 0]).max()
     assert np.all(out[contact == 0, 8] == 0.0)
-
-
-@pytest.mark.parametrize("alpha", [0.0, 1.0])
-def test_stiffness_wave_against_dop853(alpha):
-    """Rectangular stiffness waves on both meshes at 300 rad/s: the level changes are events in
-    roll angle; the error falls like event_tolerance (the force jumps at a level change)."""
-    gt = GearTrain(alpha_1=alpha, alpha_2=alpha, c_alpha_1=1.5e4, c_alpha_2=1.5e4, stiffness_ratio_1=1.5,
-                   stiffness_ratio_2=1.3)
-    h, n = 1e-5, 300
-    omega0 = tuple(300 * U0)
-    ref = ode_mesh(reference_train(gt), (alpha, alpha), BALANCED, np.arange(1, n + 1) * h, np.zeros(3),
-                   np.array(omega0))
-    errs = []
-    for tol in (1e-9, 1e-11):
-        out, _, st = run(gt, BALANCED, n, h, event_tolerance=tol, omega0=omega0)
-        errs.append(max(errors(out, ref)))
-    assert st.events == 18
-    assert errs[1] <= 1e-6
-    assert errs[0] / errs[1] >= 10
 
 
 def test_transmission_error_is_second_order_in_the_internal_step():

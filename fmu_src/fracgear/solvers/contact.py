@@ -11,28 +11,93 @@ while the teeth are apart: it relaxes with its own rates, and a new contact meet
 it (docs/model.md, "Mesh nonlinearity"). A mesh with backlash 0 is the linear two-sided mesh.
 
 Between events (a flank opens or closes, the force limit engages or releases, a stiffness level
-changes) the system is linear with constant coefficients and is advanced exactly with the matrix
-exponential of its mode. Events are located by bisection on cached propagators of h/2^k, down to
-the event tolerance, so the cost per step does not depend on the history. The transmission error
-enters as a known displacement, quadratic in time over each internal step (its value and rate at
-the start, aimed at e at the predicted roll position at the end), which is second order in the
-internal step for the motion and for the force (its viscous part sees the rate).
+changes) the system is linear with constant coefficients: a mode, advanced exactly with the matrix
+exponential of its generator over internal pieces of h/2^level (a ladder of propagators per mode and
+step size, the deeper levels squared up from the deepest). A piece is checked through the event
+quantities, which are linear in the state (the rows `Q`): a change of sign at its end, or a dip of
+their cubic Hermite interpolant (values and rates at both ends) towards zero inside, splits it in
+halves, down to a bracket piece short enough for the Taylor series of its generator; there each
+event is located by a bracketing root finder (Illinois) on the series to `event_tolerance`, the
+state is taken there from the series and the rest of the piece goes on in the new mode. With
+backlash the pieces are at most 1/`PIECES_PER_PERIOD` of the fastest natural period of the mode, so
+that a separation and a new strike within one communication step are seen. The transmission error
+enters as a known displacement, quadratic in time over each internal step (its value and rate at the
+start, aimed at e at the predicted roll position at the end), which is second order in the internal
+step for the motion and for the force (its viscous part sees the rate).
 """
 from __future__ import annotations
 
 import contextlib
 import math
 from collections import OrderedDict
+from typing import NamedTuple
 
 import numpy as np
 
-from ..model.mesh import excitations
+from ..model.mesh import TWO_PI, excitations
 from .base import HUGE, mesh_values
-from .linalg import expm
+from .linalg import expm, one_blas_thread
 from .memory import MemoryCore
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 
-MAX_LEVEL = 52   # the deepest bisection level: pieces of h/2^52
+MAX_LEVEL = 52              # the deepest level of an internal piece: h/2^52
+PIECES_PER_PERIOD = 8       # with backlash: internal pieces of at most 1/8 of the mode's fastest natural period
+BRACKET_REACH = 1.0         # a bracket piece: ρ·length ≤ 1 (ρ the spectral bound of the generators)
+TAYLOR_REMAINDER = 2.0 ** -60   # the first omitted Taylor term x^(m+1)/(m+1)! (x = ρ·length) at most this
+MAX_TERMS = 40              # Taylor terms at most
+SAMPLES = 4                 # sub-intervals of a bracket piece checked for a change of sign or a dip
+MAX_BRACKET_EVENTS = 16     # events located in one bracket piece at most (then it ends in its mode)
+_ULP = 2.0 ** -52
+
+
+class _Mode(NamedTuple):
+    """What a mode's pieces need, cached per mode."""
+
+    A: np.ndarray           # the generator, d/dt y = A·y
+    R: np.ndarray           # (16, na): the event quantities Q·y and their rates Q·A·y
+    omega: float            # rad/s: the fastest undamped natural frequency (0 without backlash)
+    rate: float             # pieces per second at least: PIECES_PER_PERIOD·ω/2π
+    quantities: tuple       # (row of Q, sign s, offset c, strict): in the mode while s·(q − c) > 0 (≥ 0)
+
+
+def _dip(u0: float, u1: float, e0: float, e1: float, margin: float) -> float | None:
+    """σ in (0, 1) where the cubic Hermite interpolant of the values u0, u1 ≥ 0 and the slopes e0, e1
+    (per unit σ) at σ = 0, 1 comes below `margin`, or None."""
+    if e0 >= 0.0 and e1 <= 0.0:        # rises first and falls last: no minimum inside
+        return None
+    d = u1 - u0
+    if min(u0, u1) > 0.25 * max(abs(e0 - d), abs(e1 - d)) + margin:   # |cubic − chord| ≤ σ(1−σ)·max|e − d|
+        return None
+    c2, c3 = 3.0 * d - 2.0 * e0 - e1, e0 + e1 - 2.0 * d
+    # H'(σ) = e0 + 2 c2 σ + 3 c3 σ² = 0
+    a, b = 3.0 * c3, 2.0 * c2
+    if a == 0.0:
+        roots = (-e0 / b,) if b != 0.0 else ()
+    else:
+        disc = b * b - 4.0 * a * e0
+        if disc < 0.0:
+            return None
+        q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+        roots = (q / a, e0 / q) if q != 0.0 else (0.0,)
+    best, where = margin, None
+    for s in roots:
+        if 0.0 < s < 1.0:
+            v = u0 + s * (e0 + s * (c2 + s * c3))
+            if v < best:
+                best, where = v, s
+    return where
+
+
+def taylor_terms(x: float) -> int:
+    """Terms m ≥ 1 of the Taylor series of exp(A·t) to keep for ρ·t = x: the first omitted one,
+    x^(m+1)/(m+1)!, is at most TAYLOR_REMAINDER (at most MAX_TERMS)."""
+    term, m = 1.0, 0
+    while m < MAX_TERMS:
+        term *= x / (m + 1)
+        if term <= TAYLOR_REMAINDER:
+            break
+        m += 1
+    return max(m, 1)
 
 
 class ContactStepper(MemoryCore):
@@ -47,7 +112,6 @@ class ContactStepper(MemoryCore):
     """
 
     MAX_PIECES = 65536  # internal steps per step at most (beyond: refused; the native FMU's GEAR_MAX_PIECES)
-    CORRECTED_CACHE_SIZE = 256  # corrected propagators per (mode, level, exact h), for steps off the 9-digit grid
     LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default,
@@ -62,6 +126,7 @@ class ContactStepper(MemoryCore):
         self.event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
         self.steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
         self._build_rows()
+        self._build_bounds()
         theta_in = self.theta_in_initial
         ne, y = self.ne, np.zeros(self.na)
         y[0:2] = self.delta_initial
@@ -77,9 +142,12 @@ class ContactStepper(MemoryCore):
         self.f = 0.0
         self.has_ste = any(m.has_ste for m in self.excitations)
         self._excited = [m for m in self.excitations if m.varies or m.has_ste]   # roll-indexed excitation
-        self._maps = OrderedDict()     # (mode, rounded h) -> expm rows per level (None: not yet needed)
-        self._props = OrderedDict()    # (mode, level, exact h) -> propagator rows
+        self._maps = OrderedDict()     # (mode, rounded h) -> propagator rows per level (None: not yet needed)
+        self._modes = {}               # mode -> _Mode
         self._rows = {}                # mode -> force rows
+        self._bottoms = {}             # rounded h -> the bracket level
+        self._bottom = 0               # the bracket level of the step under way
+        self._ra = None                # R·y of the current mode and state (None: to be computed)
         self._ynew = np.empty_like(y)  # the state at the end of a piece (swapped with y when accepted)
         # the element is relaxed at t = 0: its force is the spring part c·g0, so the flank with g0 ≠ 0 transmits
         g0 = y[self.G0:self.G0 + 2]
@@ -153,15 +221,71 @@ class ContactStepper(MemoryCore):
         A[self.RATE:self.RATE + 2, self.CURV:self.CURV + 2] = np.eye(2)
         return A
 
-    def _propagator(self, mode, level, h):
-        """Rows of y ↦ y(t + h/2^level) for e, off and off' in `mode` (cached, LRU)."""
-        key = float(f"{h:.9g}")
-        if h != key:
-            k = (mode, level, h)
-            P = self._props.get(k)
-            if P is not None:
-                self._props.move_to_end(k)
-                return P
+    def _build_bounds(self):
+        """What the pieces are cut by: ρ, an estimate of the spectral radius of every mode's generator (the
+        fastest kernel rate, and |λ| ≤ (b + √(b² + 4ω²))/2 of the elastic train with every flank transmitting
+        at the stiffer level, b the ∞-norm of its damping H·diag(s·cα·dashpot)), for the Taylor series of the
+        bracket pieces; with backlash the fewest pieces per second, PIECES_PER_PERIOD·ω/2π with ω the
+        fastest natural frequency of any mode."""
+        self._H = self.H.tolist()
+        self._u0 = self.rigid_mode.tolist()
+        self._gaps = self.half_gap.tolist()
+        self._sides = self.two_sided.tolist()
+        ca = self.train.c_alphas.tolist()
+        # the element's stiffness at high frequency, every kernel node a spring: c + cα·(spring + Σ w)
+        self._stiff_hf = [c + a * (k.spring + sum(k.weights.tolist()))
+                          for c, a, k in zip(self.train.stiffnesses.tolist(), ca, self.kernels)]
+        self.backlash = not all(self._sides)
+        self.events_possible = self.backlash or any(m.varies for m in self.excitations)
+        top = [max(m.factors) for m in self.excitations]
+        w = self._frequency([s * k for s, k in zip(top, self._stiff_hf)])
+        damping = [s * a * k.dashpot for s, a, k in zip(top, ca, self.kernels)]
+        (h00, h01), (h10, h11) = self._H
+        b = max(abs(h00 * damping[0]) + abs(h01 * damping[1]), abs(h10 * damping[0]) + abs(h11 * damping[1]))
+        self.rho = max([0.5 * (b + math.sqrt(b * b + 4.0 * w * w))] + [float(k.rates.max()) for k in self.kernels
+                                                                      if len(k.rates)])
+        self._worst_rate = PIECES_PER_PERIOD * w / TWO_PI if self.backlash else 0.0
+        self._exponents = np.arange(MAX_TERMS + 1, dtype=float)
+        nodes = np.arange(SAMPLES + 1) / SAMPLES
+        m = self._exponents[:, None]
+        # d/dτ τ^m at the sample points (the rates of the series there)
+        self._rates_at = np.where(m > 0, m * nodes[None, :] ** np.maximum(m - 1, 0), 0.0)
+
+    def _frequency(self, k) -> float:
+        """ω (rad/s): the fastest undamped natural frequency of the elastic train with mesh stiffnesses k
+        (the largest eigenvalue of H·diag(k), in closed form)."""
+        (h00, h01), (h10, h11) = self._H
+        a, d = h00 * k[0], h11 * k[1]
+        half = 0.5 * (a - d)
+        lam = 0.5 * (a + d) + math.sqrt(half * half + (h01 * k[1]) * (h10 * k[0]))
+        return math.sqrt(lam) if lam > 0.0 else 0.0
+
+    def _mode_data(self, mode) -> _Mode:
+        """The generator, event rows, natural frequency and event quantities of `mode` (cached)."""
+        data = self._modes.get(mode)
+        if data is None:
+            A = self._generator(mode)
+            omega = self._frequency([self.excitations[i].factors[level] * self._stiff_hf[i] if transmits else 0.0
+                                     for i, (_, transmits, level) in enumerate(mode)]) if self.backlash else 0.0
+            quantities = []
+            for i, (side, transmits, _) in enumerate(mode):
+                if self._sides[i]:
+                    continue
+                b = self._gaps[i]
+                if side == 1:       # d > b/2; F_el ≥ 0 transmitting, < 0 limited
+                    quantities += [(i, 1.0, b, True), (2 + 2 * i, 1.0 if transmits else -1.0, 0.0, not transmits)]
+                elif side == -1:    # d < −b/2; F_el ≤ 0 transmitting, > 0 limited
+                    quantities += [(i, -1.0, -b, True), (3 + 2 * i, -1.0 if transmits else 1.0, 0.0, not transmits)]
+                else:               # −b/2 ≤ d ≤ b/2
+                    quantities += [(i, -1.0, b, False), (i, 1.0, -b, False)]
+            data = self._modes[mode] = _Mode(A, np.vstack((self.Q, self.Q @ A)), omega,
+                                             PIECES_PER_PERIOD * omega / TWO_PI, tuple(quantities))
+        return data
+
+    def _ladder(self, mode, key, level):
+        """Rows of y ↦ y(t + key/2^level) for e, off and off' in `mode`, kept per (mode, key) for the levels in
+        use (LRU). A level above the bracket level is squared up from the one below it, down to the bracket
+        level's matrix exponential (one per ladder); deeper levels have their own."""
         mk = (mode, key)
         levels = self._maps.get(mk)
         if levels is None:
@@ -172,35 +296,189 @@ class ContactStepper(MemoryCore):
             self._maps.move_to_end(mk)
         E = levels[level]
         if E is None:
-            E = levels[level] = expm(self._generator(mode) * math.ldexp(key, -level))[:self.nprop]
-        if h == key:
-            return E
-        P = self._props[k] = E + math.ldexp(h - key, -level) * (E @ self._generator(mode))
-        if len(self._props) > self.CORRECTED_CACHE_SIZE:
-            self._props.popitem(last=False)
-        return P
+            A, bottom, n = self._mode_data(mode).A, self._bottom, self.nprop
+            if level >= bottom:
+                E = levels[level] = expm(A * math.ldexp(key, -level))[:n]
+            else:
+                k = next((j for j in range(level + 1, bottom + 1) if levels[j] is not None), bottom)
+                if levels[k] is None:
+                    levels[k] = expm(A * math.ldexp(key, -k))[:n]
+                with one_blas_thread():
+                    for j in range(k - 1, level - 1, -1):
+                        F = levels[j + 1]          # the rows of [[F], [0, I]]²
+                        S = F[:, :n] @ F
+                        S[:, n:] += F[:, n:]
+                        levels[j] = S
+                E = levels[level]
+        return E
 
     # --- events ----------------------------------------------------------------------------
     def _positions(self, y, theta_r):
         """Roll positions x of both meshes (cycles)."""
         return [m.position(self.rigid_mode[m.shaft] * theta_r + self.W[m.shaft] @ y[0:2]) for m in self.excitations]
 
-    def _classify(self, y, theta_r):
-        """The mode the state y is in: per mesh (side, transmits, stiffness level)."""
-        q = self.Q @ y
+    def _mode_from(self, q, theta_r):
+        """The mode of event quantities q (Q·y; a sequence of floats) and rigid angle θ_r: per mesh (side,
+        transmits, stiffness level)."""
         out = []
         for i, m in enumerate(self.excitations):
-            if self.two_sided[i]:
+            if self._sides[i]:
                 side, transmits = 1, True
-            elif q[i] > self.half_gap[i]:
+            elif q[i] > self._gaps[i]:
                 side, transmits = 1, q[2 + 2 * i] >= 0.0
-            elif q[i] < -self.half_gap[i]:
+            elif q[i] < -self._gaps[i]:
                 side, transmits = -1, q[3 + 2 * i] <= 0.0
             else:
                 side, transmits = 0, False
-            level = m.level(m.position(self.rigid_mode[m.shaft] * theta_r + q[6 + i])) if m.varies else 0
+            level = m.level(m.position(self._u0[m.shaft] * theta_r + q[6 + i])) if m.varies else 0
             out.append((side, bool(transmits), level))
         return tuple(out)
+
+    @staticmethod
+    def _zone(m, x, level):
+        """(lo, hi): the roll positions between which the stiffness level stays `level` around x."""
+        n = math.floor(x)
+        return (n, n + m.double) if level else (n + m.double, n + 1.0)
+
+    def _suspect(self, data, ra, rb, theta_r, omega_r, dt) -> bool:
+        """Whether an event quantity, in the mode at both ends of a piece of dt, may leave it inside: its
+        cubic Hermite interpolant comes within a margin of leaving, (ω·dt)²/32 of its variation over the
+        piece (about the interpolant's error for oscillations of the mode's frequency ω)."""
+        wl = data.omega * dt
+        scale = wl * wl / 32.0
+        for k, s, c, _ in data.quantities:
+            u0, u1 = max(s * (ra[k] - c), 0.0), s * (rb[k] - c)
+            e0, e1 = s * dt * ra[8 + k], s * dt * rb[8 + k]
+            if _dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
+                return True
+        for i, m in enumerate(self.excitations):
+            if m.varies:
+                u, g = self._u0[m.shaft], m.teeth / TWO_PI
+                xa = m.position(u * self.theta_r + ra[6 + i])
+                xb = m.position(u * theta_r + rb[6 + i])
+                ea, eb = dt * g * (u * self.omega_r + ra[14 + i]), dt * g * (u * omega_r + rb[14 + i])
+                lo, hi = self._zone(m, xa, self.mode[i][2])
+                for u0, u1, e0, e1 in ((xa - lo, xb - lo, ea, eb), (hi - xa, hi - xb, -ea, -eb)):
+                    u0, u1 = max(u0, 0.0), max(u1, 0.0)
+                    if _dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
+                        return True
+        return False
+
+    def _series(self, A, y, length):
+        """K (terms + 1, na): y(t + τ·length) = Σ_m K[m] τ^m, K[m] = (length^m/m!) A^m y (Taylor series, terms
+        from ρ·length)."""
+        terms = taylor_terms(self.rho * length)
+        K = np.empty((terms + 1, self.na))
+        K[0] = y
+        for m in range(1, terms + 1):
+            np.dot(A, K[m - 1], out=K[m])
+            K[m] *= length / m
+        return K
+
+    def _first_exit(self, data, C, length):
+        """The first τ in (0, 1] at which the mode no longer holds on the series (C = Q·Kᵀ, the event
+        quantities' coefficients; θ_r in closed form), located to `event_tolerance`: the end of the root
+        finder's bracket at which the mode has changed (the latest of the exits within the tolerance of the
+        first: events that coincide, such as the force and the flank at α = 0, change the mode together);
+        None: the mode holds over the whole length."""
+        M1 = C.shape[1]
+        exponents = self._exponents[:M1]
+        window = self.event_tolerance / length + 4.0 * _ULP
+
+        def values(tau):
+            return (C @ np.power(tau, exponents)).tolist()
+
+        samples = [values(j / SAMPLES) for j in range(SAMPLES + 1)]
+        rates = (C @ self._rates_at[:M1]).tolist()       # dq/dτ at the samples
+        th, om, f = self.theta_r, self.omega_r, self.f
+        exits = []
+        for k, s, c, strict in data.quantities:
+            def state(tau, k=k, s=s, c=c, strict=strict):
+                u = s * (values(tau)[k] - c)
+                return (u > 0.0 if strict else u >= 0.0), u
+
+            u = [s * (v[k] - c) for v in samples]
+            ok = [(x > 0.0 if strict else x >= 0.0) for x in u]
+            e = [s * r / SAMPLES for r in rates[k]]
+            exits.append(self._scan(u, ok, e, state, min(exits, default=2.0) + window, length))
+            exits = [t for t in exits if t is not None]
+        for i, m in enumerate(self.excitations):
+            if not m.varies:
+                continue
+            level, uu, g = self.mode[i][2], self._u0[m.shaft], m.teeth / TWO_PI
+            lo, hi = self._zone(m, m.position(uu * th + samples[0][6 + i]), level)
+
+            def state(tau, i=i, m=m, level=level, uu=uu, lo=lo, hi=hi):
+                sg = tau * length
+                x = m.position(uu * (th + sg * om + 0.5 * sg * sg * f) + values(tau)[6 + i])
+                return m.level(x) == level, min(x - lo, hi - x)
+
+            u, ok, e = [], [], []
+            for j, v in enumerate(samples):
+                sg = j / SAMPLES * length
+                x = m.position(uu * (th + sg * om + 0.5 * sg * sg * f) + v[6 + i])
+                ok.append(m.level(x) == level)
+                u.append(max(min(x - lo, hi - x), 0.0) if ok[-1] else min(x - lo, hi - x))
+                rate = g * (uu * length * (om + sg * f) + rates[6 + i][j]) / SAMPLES
+                e.append(rate if x - lo < hi - x else -rate)
+            exits.append(self._scan(u, ok, e, state, min(exits, default=2.0) + window, length))
+            exits = [t for t in exits if t is not None]
+        if not exits:
+            return None
+        first = min(exits)
+        return max(t for t in exits if t <= first + window)
+
+    def _scan(self, u, ok, e, state, limit, length):
+        """The first exit of one quantity before `limit` (None: none): u, ok, e its distance to the edge of
+        the mode, whether it is in the mode and its rate at the samples; state(τ) gives (in the mode,
+        distance)."""
+        for j in range(1, SAMPLES + 1):
+            a, b = (j - 1) / SAMPLES, j / SAMPLES
+            if a >= limit:
+                break
+            ua = max(u[j - 1], 0.0)
+            if not ok[j]:
+                return self._locate(state, a, b, ua, u[j], length)
+            sigma = _dip(ua, u[j], e[j - 1], e[j], 0.0)
+            if sigma is not None:
+                tc = a + sigma / SAMPLES
+                inside, uc = state(tc)
+                if not inside:
+                    return self._locate(state, a, tc, ua, uc, length)
+        return None
+
+    def _locate(self, state, a, b, ga, gb, length):
+        """Illinois on [a, b] (in the mode at a, not at b; ga ≥ 0 ≥ gb the distances to the edge) down to
+        event_tolerance/length (or adjacent floats), with a bisection when two steps did not halve the
+        bracket: its end b."""
+        tol = self.event_tolerance / length
+        ga, gb = max(ga, 0.0), min(gb, 0.0)
+        last, slow, width = 0, 0, b - a
+        for _ in range(200):
+            mid = 0.5 * (a + b)
+            if b - a <= tol or not a < mid < b:
+                break
+            x = mid
+            if slow < 2 and ga > 0.0 > gb:
+                x = a + (b - a) * (ga / (ga - gb))
+                if not a < x < b:
+                    x = mid
+            inside, g = state(x)
+            if inside:
+                a, ga = x, max(g, 0.0)
+                if last > 0:
+                    gb *= 0.5
+                last = 1
+            else:
+                b, gb = x, min(g, 0.0)
+                if last < 0:
+                    ga *= 0.5
+                last = -1
+            if b - a <= 0.5 * width:
+                width, slow = b - a, 0
+            else:
+                slow += 1
+        return b
 
     def _start_level(self, h):
         """Internal steps 2^level per step: a stiffness zone or 1/steps_per_mesh_cycle of a cycle at most."""
@@ -232,6 +510,13 @@ class ContactStepper(MemoryCore):
                 y[self.CURV + i] = 2.0 * (target - y[ne + i] - rate * dt) / (dt * dt)
 
     # --- stepping --------------------------------------------------------------------------
+    def _levels(self, h, rate) -> int:
+        """The least level at which pieces of h/2^level are at most 1/rate long."""
+        level = 0
+        while level < 63 and math.ldexp(h, -level) * rate > 1.0:
+            level += 1
+        return level
+
     def _advance(self, h, tau):
         t = tau.tolist()
         if t != self._tau:
@@ -239,42 +524,124 @@ class ContactStepper(MemoryCore):
             self.f = self._rigid_acceleration(*t)
             self.y[self.TAU:self.TAU + 3] = t
             self._huge_load = not sum(map(abs, t)) < HUGE
+            self._ra = None
         huge = self._huge_load or self._huge_state
         # expected overflow near the float range (see MemoryStepper._advance): one piece, no events
         level = 0 if huge else self._start_level(h)
+        pieces = level if huge else max(level, self._levels(h, self._worst_rate))
+        if pieces > level and (1 << pieces) > self.MAX_PIECES:
+            raise ValueError(f"step size h = {h!r} s: with backlash an internal step is at most 1/{PIECES_PER_PERIOD} "
+                             f"of the fastest natural period ({PIECES_PER_PERIOD / self._worst_rate:.3g} s), which "
+                             f"would need {1 << pieces} internal steps; valid: at most {self.MAX_PIECES}, i.e. steps "
+                             f"of about {h * self.MAX_PIECES / (1 << pieces):.3g} s or less")
         if (1 << level) > self.MAX_PIECES:
             raise ValueError(f"step size h = {h!r} s: at this speed the stiffness wave or transmission error would "
                              f"need {1 << level} internal steps (steps_per_mesh_cycle = {self.steps_per_mesh_cycle} "
                              f"per mesh cycle); valid: at most {self.MAX_PIECES}, i.e. steps of about "
                              f"{h * self.MAX_PIECES / (1 << level):.3g} s or less")
-        deepest = (0 if huge or h <= self.event_tolerance
-                   else min(MAX_LEVEL, math.ceil(math.log2(h / self.event_tolerance))))
+        key = float(f"{h:.9g}")
+        bottom = self._bottoms.get(key)
+        if bottom is None:
+            if len(self._bottoms) > 4 * self.LADDERS:
+                self._bottoms.clear()
+            bottom = self._bottoms[key] = self._levels(key, self.rho / BRACKET_REACH) if self.events_possible else 0
+        self._bottom = min(bottom, MAX_LEVEL)
         with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
-            for _ in range(1 << level):
-                self._piece(h, level, max(level, deepest))
+            if huge:
+                self._plain_piece(h, key)
+            else:
+                for _ in range(1 << level):
+                    self._piece(h, key, level)
             self._write_outputs(self._force_rows(self.mode) @ self.y)
             self._huge_state = not np.abs(self.outputs).max() < HUGE
 
-    def _piece(self, h, level, deepest):
-        """Advance by h/2^level; on a mode change inside, bisect down to `deepest`."""
-        dt = math.ldexp(h, -level)
-        y = self.y
-        if self.has_ste:
-            self._aim_error(y, self.theta_r, dt)
-        P = self._propagator(self.mode, level, h)
-        ynew, n = self._ynew, self.nprop
-        np.dot(P, y, out=ynew[:n])
+    def _propagate(self, data, key, level, h, dt):
+        """The end of a piece of dt = h/2^level in the current mode into self._ynew (the rows of the ladder,
+        corrected to first order when h is off the 9-digit grid: E·(y + (h − key)/2^level·A·y)); the rigid
+        angle and speed there."""
+        y, ynew, n = self.y, self._ynew, self.nprop
+        E = self._ladder(self.mode, key, level)
+        if h == key:
+            np.dot(E, y, out=ynew[:n])
+        else:
+            np.dot(E, y + math.ldexp(h - key, -level) * (data.A @ y), out=ynew[:n])
         ynew[n:] = y[n:]
-        theta_r = self.theta_r + dt * self.omega_r + 0.5 * dt * dt * self.f
-        mode = self._classify(ynew, theta_r)
-        if mode == self.mode or level >= deepest or not math.isfinite(ynew[0]):
+        return self.theta_r + dt * self.omega_r + 0.5 * dt * dt * self.f, self.omega_r + dt * self.f
+
+    def _accept(self, theta_r, omega_r, mode):
+        self._ynew, self.y = self.y, self._ynew
+        self.theta_r, self.omega_r, self.mode = theta_r, omega_r, mode
+
+    def _plain_piece(self, h, key):
+        """The whole step as one piece, the mode classified at its end (states near the float range)."""
+        data = self._mode_data(self.mode)
+        if self.has_ste:
+            self._aim_error(self.y, self.theta_r, h)
+        theta_r, omega_r = self._propagate(data, key, 0, h, h)
+        mode = self._mode_from((self.Q @ self._ynew).tolist(), theta_r)
+        if mode != self.mode:
+            self.events += 1
+        self._accept(theta_r, omega_r, mode)
+        self._ra = None
+
+    def _piece(self, h, key, level):
+        """Advance by h/2^level: in halves where the mode's natural period asks for shorter pieces, or where
+        an event quantity leaves the mode at the end or may dip out of it inside (down to the bracket level,
+        where the events are located)."""
+        data = self._mode_data(self.mode)
+        dt = math.ldexp(h, -level)
+        if dt * data.rate > 1.0 and level < MAX_LEVEL:
+            self._piece(h, key, level + 1)
+            self._piece(h, key, level + 1)
+            return
+        if self.has_ste:
+            self._aim_error(self.y, self.theta_r, dt)
+            self._ra = None
+        ra = self._ra
+        if ra is None:
+            ra = self._ra = (data.R @ self.y).tolist()
+        theta_r, omega_r = self._propagate(data, key, level, h, dt)
+        rb = (data.R @ self._ynew).tolist()
+        mode = self._mode_from(rb, theta_r)
+        if not math.isfinite(rb[0]) or (mode == self.mode and not self._suspect(data, ra, rb, theta_r, omega_r, dt)):
+            same = mode == self.mode
+            self._accept(theta_r, omega_r, mode)
+            self._ra = rb if same else None
+        elif level < self._bottom:
+            self._piece(h, key, level + 1)
+            self._piece(h, key, level + 1)
+        else:
+            self._bracket(dt)
+
+    def _bracket(self, length):
+        """A bracket piece of `length` from the current state: each event located on the Taylor series of its
+        mode, the state taken there from the series, the rest of the piece in the new mode."""
+        done = 0.0
+        for count in range(MAX_BRACKET_EVENTS + 1):
+            rest = length - done
+            if rest <= 0.0:             # the last event at the end of the piece
+                return
+            data = self._mode_data(self.mode)
+            K = self._series(data.A, self.y, rest)
+            C = self.Q @ K.T
+            tau = self._first_exit(data, C, rest) if count < MAX_BRACKET_EVENTS else None
+            s = rest if tau is None else tau * rest
+            theta_r = self.theta_r + s * self.omega_r + 0.5 * s * s * self.f
+            omega_r = self.omega_r + s * self.f
+            if tau is None:
+                np.dot(np.ones(K.shape[0]), K, out=self.y)
+                mode = self._mode_from((self.Q @ self.y).tolist(), theta_r)
+            else:
+                pw = np.power(tau, self._exponents[:K.shape[0]])
+                mode = self._mode_from((C @ pw).tolist(), theta_r)
+                np.dot(pw, K, out=self.y)
             if mode != self.mode:
                 self.events += 1
-            self._ynew, self.y = y, ynew
-            self.theta_r, self.omega_r, self.mode = theta_r, self.omega_r + dt * self.f, mode
-        else:
-            self._piece(h, level + 1, deepest)
-            self._piece(h, level + 1, deepest)
+            self.theta_r, self.omega_r, self.mode = theta_r, omega_r, mode
+            self._ra = None
+            if tau is None:
+                return
+            done += s
 
     def _write_outputs(self, force):
         y = self.y
@@ -316,5 +683,6 @@ class ContactStepper(MemoryCore):
         v = [int(x) for x in m["mode"]]
         self.mode = tuple((v[3 * i], bool(v[3 * i + 1]), v[3 * i + 2]) for i in range(2))
         self.events = int(m["events"])
+        self._ra = None
         self._huge_state = not np.abs(self.y).max() < HUGE
 

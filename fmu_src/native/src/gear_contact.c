@@ -1,21 +1,24 @@
 /* The nonlinear mesh: backlash with contact loss and a force limit, a rectangular mesh-stiffness
  * wave and a static transmission error, stepped by the memory solver with mesh events. A port of
  * fracgear.solvers.contact.ContactStepper (docs/model.md, "Mesh nonlinearity"), step for step the
- * same algorithm, so that the events fall in the same pieces. Uses gear_linalg.c, gear_mesh.c (the
- * excitation) and gear_core.c (geometry, kernels, initial state), beside gear_linear.c:
+ * same algorithm, so that the pieces and the events are the same. Uses gear_linalg.c, gear_mesh.c
+ * (the excitation) and gear_core.c (geometry, kernels, initial state), beside gear_linear.c:
  *
  * Augmented state y = (e (ne), off (2), off' (2), off'' (2), tau (3), g0 (2), 1): e = (delta, v,
  * phi_1, phi_2) as in gear_linear.c, off the transmission error, off' its rate, off'' (held) its
  * second derivative over the internal step (aimed at the predicted end value), g0 the contact
- * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode
- * the system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
- * expm(A key/2^level) (key = h rounded to 9 digits, first-order corrected to h), cached as in
- * ContactStepper: per (mode, key) a ladder of the levels in use (GEAR_LADDERS), and the corrected
- * propagators per (mode, level, h) (GEAR_CORRECTED), least recently used replaced. A step makes
- * 2^L0 pieces (L0: the start level from the roll advance); a piece whose end is in another mode is
- * split in two halves, down to the level of the event tolerance, where it is accepted with the new
- * mode. The rigid mode advances in
- * closed form as in gear_linear.c.
+ * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode the
+ * system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
+ * expm(A key/2^level) (key = h rounded to 9 digits; off the grid the piece is corrected to first
+ * order, E (y + (h - key)/2^level A y)), kept per (mode, key) for the levels in use (GEAR_LADDERS,
+ * least recently used replaced), the levels above the bracket level squared up from it. A step makes
+ * 2^L0 pieces (L0: the start level from the roll advance); a piece is split in halves where the
+ * mode's natural period asks for shorter pieces (GEAR_PIECES_PER_PERIOD per period, with backlash)
+ * or where an event quantity (the rows Q) changes sign at its end or its cubic Hermite interpolant
+ * dips out of the mode inside, down to the bracket level (rho length <= GEAR_BRACKET_REACH); there
+ * the events are located by the Illinois method on the Taylor series of the mode's generator, the
+ * state taken from the series and the rest of the piece goes on in the new mode. The rigid mode
+ * advances in closed form as in gear_linear.c.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -24,6 +27,10 @@
 #include "gear_constants.h"
 #include "gear_contact.h"
 #include "gear_linalg.h"
+
+#define N_MODES 144        /* mode codes 0 .. 143 (mode_code) */
+#define N_TERMS (GEAR_MAX_TERMS + 1)
+#define ULP 2.220446049250313e-16
 
 /* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0/1), stiffness level (0/1) */
 typedef struct {
@@ -40,31 +47,45 @@ typedef struct {       /* exp(A(mode) key/2^level) for the levels in use */
     double *E[GEAR_MAX_LEVEL + 1];   /* kept allocated when the ladder is reused */
 } Ladder;
 
-typedef struct {       /* E + (h - key)/2^level E A for one exact step h */
-    int mode, level;
-    double h;
-    unsigned long used;
-    double *P;         /* NULL: empty */
-} Corrected;
+/* an event quantity of a mode: in the mode while s (q[row] - c) > 0 (strict) or >= 0 */
+typedef struct {
+    int row;
+    double s, c;
+    int strict;
+} Quantity;
+
+typedef struct {       /* what a mode's pieces need (ContactStepper._mode_data) */
+    double *R;         /* 16 x na: Q and Q A (the event quantities and their rates); NULL: not yet made */
+    double omega;      /* rad/s: the fastest undamped natural frequency (0 without backlash) */
+    double rate;       /* pieces per second at least */
+    int nq;
+    Quantity q[4];
+} ModeData;
 
 typedef struct {
     GearStepper base;  /* first: the interface (gear_core.h) */
     GearExcitation ex[2];
     double half_gap[2];
     int two_sided[2];  /* backlash 0: the linear two-sided mesh */
-    int any_ste;
+    int any_ste, backlash, events_possible;
     int ne, na;        /* na = ne + 12 */
     double event_tolerance;
     int steps_per_mesh_cycle;
     double H[2][2];    /* G' M^-1 G */
     double MinvGT[2][3];
+    double stiff_hf[2];   /* c + ca (spring + sum w): the element's stiffness at high frequency */
+    double rho;        /* spectral bound of the generators (the Taylor series of the bracket pieces) */
+    double worst_rate; /* pieces per second at least with every flank transmitting at the stiffer level */
     int phi0[2], nphi[2];   /* the kernel states of mesh i: y[phi0[i] .. phi0[i] + nphi[i] - 1] */
     double *rates;     /* the kernel rates, in the order of y[4 .. ne - 1] */
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
     double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
-    double *A, *B, *E; /* na x na scratch: a generator, a scaled copy / product, its exponential */
+    double *A, *B, *E; /* na x na scratch: a generator, a scaled copy, its exponential */
+    double *K;         /* N_TERMS x na: the Taylor series of a bracket piece */
+    double *Cq;        /* 8 x N_TERMS: its event quantities' coefficients */
+    double *z;         /* na: scratch */
     Ladder ladders[GEAR_LADDERS];
-    Corrected corrected[GEAR_CORRECTED];
+    ModeData modes[N_MODES];
     unsigned long clock;
     /* the dynamic state; ynew: scratch of a piece; backup: y at the start of a step */
     double *y, *ynew, *backup;
@@ -81,20 +102,20 @@ typedef struct {
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
 /* ---- memory ---------------------------------------------------------------------------------- */
-#define N_ARRAYS 9   /* rates, fel, Q, A, B, E, y, ynew, backup */
+#define N_ARRAYS 12   /* rates, fel, Q, A, B, E, K, Cq, z, y, ynew, backup */
 
 /* the stepper with its caches and arrays (destroy of the interface) */
 static void contact_free(GearStepper *s)
 {
     GearContact *c = (GearContact *)s;
-    double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->y, &c->ynew,
-                                       &c->backup};
+    double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq, &c->z,
+                                       &c->y, &c->ynew, &c->backup};
     int i, k;
     for (i = 0; i < GEAR_LADDERS; i++)
         for (k = 0; k <= GEAR_MAX_LEVEL; k++)
             free(c->ladders[i].E[k]);
-    for (i = 0; i < GEAR_CORRECTED; i++)
-        free(c->corrected[i].P);
+    for (i = 0; i < N_MODES; i++)
+        free(c->modes[i].R);
     gear_free_arrays(N_ARRAYS, arrays);
     free(c);
 }
@@ -184,84 +205,163 @@ static Ladder *ladder(GearContact *c, int code, double key)
     return victim;
 }
 
-/* rows of y -> y(t + h/2^level) for e, off and off' in `mode` (ContactStepper._propagator: per
- * (mode, key) a ladder of levels, corrected to first order in h - key when h is off the 9-digit grid);
- * NULL when out of memory */
-static const double *propagator(GearContact *c, const Mode *mode, int level, double h)
+/* out = A(mode) x (the generator's structure, O(na)) */
+static void apply_generator(const GearContact *c, const Mode *mode, const double *x, double *out)
+{
+    double F[2];
+    int i, j, k;
+    memset(out, 0, sizeof(double) * (size_t)c->na);
+    out[0] = x[2];
+    out[1] = x[3];
+    forces(c, mode, x, F);
+    for (j = 0; j < 2; j++)
+        out[2 + j] = -(c->H[j][0] * F[0] + c->H[j][1] * F[1])
+                     + (c->MinvGT[j][0] * x[TAU(c)] + c->MinvGT[j][1] * x[TAU(c) + 1] + c->MinvGT[j][2] * x[TAU(c) + 2]);
+    for (i = 0; i < 2; i++)
+        for (k = c->phi0[i]; k < c->phi0[i] + c->nphi[i]; k++)
+            out[k] = -c->rates[k - 4] * x[k] + (mode->v[i][0] != 0 ? x[2 + i] - x[RATE(c) + i] : 0.0);
+    for (i = 0; i < 2; i++) {
+        out[OFF(c) + i] = x[RATE(c) + i];
+        out[RATE(c) + i] = x[CURV(c) + i];
+    }
+}
+
+/* the fastest undamped natural frequency (rad/s) of the elastic train with mesh stiffnesses k: the
+ * largest eigenvalue of H diag(k) in closed form (ContactStepper._frequency) */
+static double frequency(const GearContact *c, const double k[2])
+{
+    const double a = c->H[0][0] * k[0], d = c->H[1][1] * k[1], half = 0.5 * (a - d);
+    const double lam = 0.5 * (a + d) + sqrt(half * half + (c->H[0][1] * k[1]) * (c->H[1][0] * k[0]));
+    return lam > 0.0 ? sqrt(lam) : 0.0;
+}
+
+/* the event rows, natural frequency and event quantities of `mode` (ContactStepper._mode_data); NULL
+ * when out of memory */
+static ModeData *mode_data(GearContact *c, const Mode *mode)
+{
+    ModeData *md = &c->modes[mode_code(mode)];
+    const int na = c->na;
+    int i, j, k;
+    if (md->R)
+        return md;
+    if (!(md->R = (double *)malloc(sizeof(double) * (size_t)16 * na)))
+        return NULL;
+    generator(c, mode, c->A);
+    memcpy(md->R, c->Q, sizeof(double) * (size_t)8 * na);
+    for (i = 0; i < 8; i++)     /* Q A, each sum over the rows of A in ascending order */
+        for (j = 0; j < na; j++) {
+            double s = 0.0;
+            for (k = 0; k < na; k++)
+                s += c->Q[(size_t)i * na + k] * c->A[(size_t)k * na + j];
+            md->R[(size_t)(8 + i) * na + j] = s;
+        }
+    md->omega = 0.0;
+    if (c->backlash) {
+        double kk[2];
+        for (i = 0; i < 2; i++)
+            kk[i] = mode->v[i][1] ? c->ex[i].factors[mode->v[i][2]] * c->stiff_hf[i] : 0.0;
+        md->omega = frequency(c, kk);
+    }
+    md->rate = GEAR_PIECES_PER_PERIOD * md->omega / GEAR_TWO_PI;
+    md->nq = 0;
+    for (i = 0; i < 2; i++) {
+        const int side = mode->v[i][0], transmits = mode->v[i][1];
+        const double b = c->half_gap[i];
+        Quantity *q = md->q + md->nq;
+        if (c->two_sided[i])
+            continue;
+        if (side == 1) {          /* d > b/2; F_el >= 0 transmitting, < 0 limited */
+            q[0] = (Quantity){i, 1.0, b, 1};
+            q[1] = (Quantity){2 + 2 * i, transmits ? 1.0 : -1.0, 0.0, !transmits};
+        } else if (side == -1) {  /* d < -b/2; F_el <= 0 transmitting, > 0 limited */
+            q[0] = (Quantity){i, -1.0, -b, 1};
+            q[1] = (Quantity){3 + 2 * i, transmits ? -1.0 : 1.0, 0.0, !transmits};
+        } else {                  /* -b/2 <= d <= b/2 */
+            q[0] = (Quantity){i, -1.0, b, 0};
+            q[1] = (Quantity){i, 1.0, -b, 0};
+        }
+        md->nq += 2;
+    }
+    return md;
+}
+
+/* level `level` of ladder l by the matrix exponential; 0, or -1 when out of memory */
+static int fill_expm(GearContact *c, Ladder *l, const Mode *mode, double key, int level)
 {
     const int na = c->na, rows = PROP(c);
-    const size_t nn = (size_t)na * na, nr = (size_t)rows * na;
-    const int code = mode_code(mode);
-    const double key = gear_step_key(h);
-    Corrected *victim = NULL;
-    Ladder *l;
-    double *E;
-    int i, j, q;
-    if (h != key)
-        for (i = 0; i < GEAR_CORRECTED; i++) {
-            Corrected *p = &c->corrected[i];
-            if (p->P && p->mode == code && p->level == level && p->h == h) {
-                p->used = ++c->clock;
-                return p->P;
-            }
-            if (!victim || (victim->P && (!p->P || p->used < victim->used)))
-                victim = p;
-        }
-    l = ladder(c, code, key);
+    const size_t nn = (size_t)na * na;
+    const double dt = ldexp(key, -level);
+    size_t k;
+    int i, j;
+    if (!l->E[level] && !(l->E[level] = (double *)malloc(sizeof(double) * (size_t)rows * na)))
+        return -1;
+    generator(c, mode, c->A);
+    for (k = 0; k < nn; k++)
+        c->B[k] = c->A[k] * dt;
+    if (gear_expm(na, c->B, c->E) != 0)
+        return -1;
+    for (i = 0; i < rows; i++)          /* kept transposed: column j of the rows contiguous */
+        for (j = 0; j < na; j++)
+            l->E[level][(size_t)j * rows + i] = c->E[(size_t)i * na + j];
+    l->valid[level] = 1;
+    return 0;
+}
+
+/* level j of ladder l as the square of level j + 1: the rows of [[F], [0, I]]^2 = F[:, :rows] F plus
+ * F's columns of the constant slots; 0, or -1 when out of memory */
+static int square_up(GearContact *c, Ladder *l, int j)
+{
+    const int na = c->na, rows = PROP(c);
+    const double *F = l->E[j + 1];
+    double *S;
+    int col, i;
+    if (!l->E[j] && !(l->E[j] = (double *)malloc(sizeof(double) * (size_t)rows * na)))
+        return -1;
+    S = l->E[j];
+    for (col = 0; col < na; col++) {
+        double *s = S + (size_t)col * rows;
+        memset(s, 0, sizeof(double) * (size_t)rows);
+        gear_axpy_matvec(rows, rows, F, F + (size_t)col * rows, s);
+        if (col >= rows)
+            for (i = 0; i < rows; i++)
+                s[i] += F[(size_t)col * rows + i];
+    }
+    l->valid[j] = 1;
+    return 0;
+}
+
+/* rows of y -> y(t + key/2^level) for e, off and off' in `mode` (ContactStepper._ladder): per (mode,
+ * key) the levels in use; a level above the bracket level `bottom` squared up from the next computed
+ * one below it (down to bottom's matrix exponential), a deeper level its own; NULL when out of memory */
+static const double *ladder_rows(GearContact *c, const Mode *mode, double key, int level, int bottom)
+{
+    Ladder *l = ladder(c, mode_code(mode), key);
     if (!l->valid[level]) {
-        const double dt = ldexp(key, -level);
-        size_t k;
-        if (!l->E[level] && !(l->E[level] = (double *)malloc(sizeof(double) * nr)))
-            return NULL;
-        generator(c, mode, c->A);
-        for (k = 0; k < nn; k++)
-            c->B[k] = c->A[k] * dt;
-        if (gear_expm(na, c->B, c->E) != 0)
-            return NULL;
-        for (i = 0; i < rows; i++)          /* kept transposed: column j of the rows contiguous */
-            for (j = 0; j < na; j++)
-                l->E[level][(size_t)j * rows + i] = c->E[(size_t)i * na + j];
-        l->valid[level] = 1;
-    }
-    E = l->E[level];
-    if (h == key)
-        return E;
-    if (!victim->P && !(victim->P = (double *)malloc(sizeof(double) * nr)))
-        return NULL;
-    {   /* E + (h - key)/2^level E A; each sum over q in ascending order */
-        const double dh = ldexp(h - key, -level);
-        double *row = c->B;
-        generator(c, mode, c->A);
-        for (i = 0; i < rows; i++) {
-            for (j = 0; j < na; j++)
-                row[j] = 0.0;
-            for (q = 0; q < na; q++) {
-                const double *a = c->A + (size_t)q * na;
-                const double eq = E[(size_t)q * rows + i];
-                if (eq != 0.0)
-                    for (j = 0; j < na; j++)
-                        row[j] += eq * a[j];
-            }
-            for (j = 0; j < na; j++)
-                victim->P[(size_t)j * rows + i] = E[(size_t)j * rows + i] + dh * row[j];
+        if (level >= bottom) {
+            if (fill_expm(c, l, mode, key, level) != 0)
+                return NULL;
+        } else {
+            int k = bottom, j;
+            for (j = level + 1; j <= bottom; j++)
+                if (l->valid[j]) {
+                    k = j;
+                    break;
+                }
+            if (!l->valid[k] && fill_expm(c, l, mode, key, k) != 0)
+                return NULL;
+            for (j = k - 1; j >= level; j--)
+                if (square_up(c, l, j) != 0)
+                    return NULL;
         }
     }
-    victim->mode = code;
-    victim->level = level;
-    victim->h = h;
-    victim->used = ++c->clock;
-    return victim->P;
+    return l->E[level];
 }
 
 /* ---- events ---------------------------------------------------------------------------------- */
-/* the mode y is in (ContactStepper._classify) */
-static void classify(const GearCore *g, const GearContact *c, const double *y, double theta_r,
-                     Mode *mode)
+/* the mode of event quantities q (Q y) and rigid angle theta_r (ContactStepper._mode_from) */
+static void mode_from(const GearCore *g, const GearContact *c, const double *q, double theta_r, Mode *mode)
 {
-    double q[8];
     int i;
-    for (i = 0; i < 8; i++)
-        q[i] = gear_dot(c->na, c->Q + (size_t)i * c->na, y);
     for (i = 0; i < 2; i++) {
         const GearExcitation *m = &c->ex[i];
         int side, transmits;
@@ -282,6 +382,382 @@ static void classify(const GearCore *g, const GearContact *c, const double *y, d
         mode->v[i][1] = transmits;
         mode->v[i][2] = m->dbl > 0.0 ? gear_level(m, gear_position(m, g->u0[m->shaft] * theta_r + q[6 + i])) : 0;
     }
+}
+
+static int same_mode(const Mode *a, const Mode *b)
+{
+    return memcmp(a, b, sizeof *a) == 0;
+}
+
+/* the roll positions [lo, hi) between which the stiffness level stays `level` around x */
+static void zone(const GearExcitation *m, double x, int level, double *lo, double *hi)
+{
+    const double n = floor(x);
+    *lo = level ? n : n + m->dbl;
+    *hi = level ? n + m->dbl : n + 1.0;
+}
+
+/* sigma in (0, 1) where the cubic Hermite interpolant of the values u0, u1 >= 0 and the slopes e0, e1
+ * at 0, 1 comes below `margin`, or -1 (contact._dip) */
+static double dip(double u0, double u1, double e0, double e1, double margin)
+{
+    const double d = u1 - u0;
+    double c2, c3, a, b, roots[2], best = margin, where = -1.0;
+    int n = 0, k;
+    if (e0 >= 0.0 && e1 <= 0.0)
+        return -1.0;
+    if ((u0 < u1 ? u0 : u1) > 0.25 * (fabs(e0 - d) > fabs(e1 - d) ? fabs(e0 - d) : fabs(e1 - d)) + margin)
+        return -1.0;
+    c2 = 3.0 * d - 2.0 * e0 - e1;
+    c3 = e0 + e1 - 2.0 * d;
+    a = 3.0 * c3;
+    b = 2.0 * c2;
+    if (a == 0.0) {
+        if (b != 0.0)
+            roots[n++] = -e0 / b;
+    } else {
+        const double disc = b * b - 4.0 * a * e0;
+        double q;
+        if (disc < 0.0)
+            return -1.0;
+        q = -0.5 * (b + copysign(sqrt(disc), b));
+        if (q != 0.0) {
+            roots[n++] = q / a;
+            roots[n++] = e0 / q;
+        } else {
+            roots[n++] = 0.0;
+        }
+    }
+    for (k = 0; k < n; k++) {
+        const double s = roots[k];
+        if (0.0 < s && s < 1.0) {
+            const double v = u0 + s * (e0 + s * (c2 + s * c3));
+            if (v < best) {
+                best = v;
+                where = s;
+            }
+        }
+    }
+    return where;
+}
+
+/* whether an event quantity, in the mode at both ends of a piece of dt (ra, rb: R y there), may leave
+ * it inside (ContactStepper._suspect) */
+static int suspect(const GearCore *g, const GearContact *c, const ModeData *md, const double *ra, const double *rb,
+                   double theta_r, double omega_r, double dt)
+{
+    const double wl = md->omega * dt, scale = wl * wl / 32.0;
+    int k, i;
+    for (k = 0; k < md->nq; k++) {
+        const Quantity *q = &md->q[k];
+        const double u0 = fmax(q->s * (ra[q->row] - q->c), 0.0), u1 = q->s * (rb[q->row] - q->c);
+        const double e0 = q->s * dt * ra[8 + q->row], e1 = q->s * dt * rb[8 + q->row];
+        if (dip(u0, u1, e0, e1, scale * (fabs(u1 - u0) + fabs(e0) + fabs(e1))) >= 0.0)
+            return 1;
+    }
+    for (i = 0; i < 2; i++) {
+        const GearExcitation *m = &c->ex[i];
+        if (m->dbl > 0.0) {
+            const double u = g->u0[m->shaft], gg = m->teeth / GEAR_TWO_PI;
+            const double xa = gear_position(m, u * c->theta_r + ra[6 + i]);
+            const double xb = gear_position(m, u * theta_r + rb[6 + i]);
+            const double ea = dt * gg * (u * c->omega_r + ra[14 + i]), eb = dt * gg * (u * omega_r + rb[14 + i]);
+            double lo, hi, v[2][4];
+            int s;
+            zone(m, xa, c->mode.v[i][2], &lo, &hi);
+            v[0][0] = xa - lo, v[0][1] = xb - lo, v[0][2] = ea, v[0][3] = eb;
+            v[1][0] = hi - xa, v[1][1] = hi - xb, v[1][2] = -ea, v[1][3] = -eb;
+            for (s = 0; s < 2; s++) {
+                const double u0 = fmax(v[s][0], 0.0), u1 = fmax(v[s][1], 0.0);
+                if (dip(u0, u1, v[s][2], v[s][3], scale * (fabs(u1 - u0) + fabs(v[s][2]) + fabs(v[s][3]))) >= 0.0)
+                    return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+/* the smallest of n > 0 values */
+static double first_of(const double *x, int n)
+{
+    double m = x[0];
+    int k;
+    for (k = 1; k < n; k++)
+        if (x[k] < m)
+            m = x[k];
+    return m;
+}
+
+/* the Taylor terms to keep for rho t = x (contact.taylor_terms) */
+static int taylor_terms(double x)
+{
+    double term = 1.0;
+    int m = 0;
+    while (m < GEAR_MAX_TERMS) {
+        term *= x / (m + 1);
+        if (term <= GEAR_TAYLOR_REMAINDER)
+            break;
+        m++;
+    }
+    return m > 1 ? m : 1;
+}
+
+/* K[m] = (length^m / m!) A^m y, m = 0 .. terms: y(t + tau length) = sum_m K[m] tau^m
+ * (ContactStepper._series); the number of terms */
+static int series(GearContact *c, const Mode *mode, double length)
+{
+    const int na = c->na, terms = taylor_terms(c->rho * length);
+    int m, i;
+    memcpy(c->K, c->y, sizeof(double) * (size_t)na);
+    for (m = 1; m <= terms; m++) {
+        double *k = c->K + (size_t)m * na;
+        const double s = length / m;
+        apply_generator(c, mode, k - na, k);
+        for (i = 0; i < na; i++)
+            k[i] *= s;
+    }
+    for (i = 0; i < 8; i++)     /* Cq = Q K' */
+        for (m = 0; m <= terms; m++)
+            c->Cq[(size_t)i * N_TERMS + m] = gear_dot(na, c->Q + (size_t)i * na, c->K + (size_t)m * na);
+    return terms;
+}
+
+/* the 8 event quantities at tau on the series (terms + 1 coefficients each) */
+static void values_at(const GearContact *c, int terms, double tau, double q[8])
+{
+    double pw[N_TERMS];
+    int i, m;
+    pw[0] = 1.0;
+    for (m = 1; m <= terms; m++)
+        pw[m] = pw[m - 1] * tau;
+    for (i = 0; i < 8; i++)
+        q[i] = gear_dot(terms + 1, c->Cq + (size_t)i * N_TERMS, pw);
+}
+
+/* one event quantity on the series: a row of Q (kind 0) or the roll position of mesh `mesh` (kind 1) */
+typedef struct {
+    const GearCore *g;
+    const GearContact *c;
+    int terms;
+    double length, th, om, f;
+    int kind;
+    Quantity q;             /* kind 0 */
+    int mesh, level;        /* kind 1 */
+    double lo, hi;
+} Probe;
+
+/* whether the mode holds at tau for the quantity, and its distance to the edge there (*u) */
+static int probe_at(const Probe *p, double tau, double *u)
+{
+    double q[8];
+    values_at(p->c, p->terms, tau, q);
+    if (p->kind == 0) {
+        *u = p->q.s * (q[p->q.row] - p->q.c);
+        return p->q.strict ? *u > 0.0 : *u >= 0.0;
+    } else {
+        const GearExcitation *m = &p->c->ex[p->mesh];
+        const double sg = tau * p->length;
+        const double x = gear_position(m, p->g->u0[m->shaft] * (p->th + sg * p->om + 0.5 * sg * sg * p->f)
+                                          + q[6 + p->mesh]);
+        *u = fmin(x - p->lo, p->hi - x);
+        return gear_level(m, x) == p->level;
+    }
+}
+
+/* Illinois on [a, b] (in the mode at a, not at b) down to event_tolerance/length (ContactStepper._locate):
+ * its end b */
+static double locate(const Probe *p, double a, double b, double ga, double gb)
+{
+    const double tol = p->c->event_tolerance / p->length;
+    double width = b - a;
+    int last = 0, slow = 0, it;
+    ga = fmax(ga, 0.0);
+    gb = fmin(gb, 0.0);
+    for (it = 0; it < 200; it++) {
+        const double mid = 0.5 * (a + b);
+        double x = mid, gx;
+        int inside;
+        if (b - a <= tol || !(a < mid && mid < b))
+            break;
+        if (slow < 2 && ga > 0.0 && gb < 0.0) {
+            x = a + (b - a) * (ga / (ga - gb));
+            if (!(a < x && x < b))
+                x = mid;
+        }
+        inside = probe_at(p, x, &gx);
+        if (inside) {
+            a = x;
+            ga = fmax(gx, 0.0);
+            if (last > 0)
+                gb *= 0.5;
+            last = 1;
+        } else {
+            b = x;
+            gb = fmin(gx, 0.0);
+            if (last < 0)
+                ga *= 0.5;
+            last = -1;
+        }
+        if (b - a <= 0.5 * width) {
+            width = b - a;
+            slow = 0;
+        } else {
+            slow++;
+        }
+    }
+    return b;
+}
+
+/* the first exit of one quantity before `limit` (-1: none) from its distances u, flags ok and rates e
+ * at the samples (ContactStepper._scan) */
+static double scan(const Probe *p, const double *u, const int *ok, const double *e, double limit)
+{
+    int j;
+    for (j = 1; j <= GEAR_SAMPLES; j++) {
+        const double a = (double)(j - 1) / GEAR_SAMPLES, b = (double)j / GEAR_SAMPLES;
+        const double ua = fmax(u[j - 1], 0.0);
+        double sigma;
+        if (a >= limit)
+            break;
+        if (!ok[j])
+            return locate(p, a, b, ua, u[j]);
+        sigma = dip(ua, u[j], e[j - 1], e[j], 0.0);
+        if (sigma >= 0.0) {
+            const double tc = a + sigma / GEAR_SAMPLES;
+            double uc;
+            if (!probe_at(p, tc, &uc))
+                return locate(p, a, tc, ua, uc);
+        }
+    }
+    return -1.0;
+}
+
+/* the first tau in (0, 1] at which the mode no longer holds on the series of `terms` terms over
+ * `length` (the latest of the exits within the tolerance of the first), or -1 (ContactStepper._first_exit) */
+static double first_exit(const GearCore *g, const GearContact *c, const ModeData *md, int terms, double length,
+                         double f)
+{
+    const double window = c->event_tolerance / length + 4.0 * ULP;
+    double samples[GEAR_SAMPLES + 1][8], rates[GEAR_SAMPLES + 1][8], exits[6];
+    double u[GEAR_SAMPLES + 1], e[GEAR_SAMPLES + 1];
+    int ok[GEAR_SAMPLES + 1], n = 0, j, k, i, t;
+    Probe p;
+    p.g = g;
+    p.c = c;
+    p.terms = terms;
+    p.length = length;
+    p.th = c->theta_r;
+    p.om = c->omega_r;
+    p.f = f;
+    for (j = 0; j <= GEAR_SAMPLES; j++) {
+        const double tau = (double)j / GEAR_SAMPLES;
+        values_at(c, terms, tau, samples[j]);
+        for (i = 0; i < 8; i++) {   /* d q / d tau = sum_m m tau^(m-1) coefficient m */
+            double s = 0.0, pw = 1.0;
+            for (t = 1; t <= terms; t++) {
+                s += t * pw * c->Cq[(size_t)i * N_TERMS + t];
+                pw *= tau;
+            }
+            rates[j][i] = s;
+        }
+    }
+#define LIMIT() (n ? first_of(exits, n) + window : 2.0 + window)
+    for (k = 0; k < md->nq; k++) {
+        const Quantity *q = &md->q[k];
+        double exit_at;
+        p.kind = 0;
+        p.q = *q;
+        for (j = 0; j <= GEAR_SAMPLES; j++) {
+            u[j] = q->s * (samples[j][q->row] - q->c);
+            ok[j] = q->strict ? u[j] > 0.0 : u[j] >= 0.0;
+            e[j] = q->s * rates[j][q->row] / GEAR_SAMPLES;
+        }
+        exit_at = scan(&p, u, ok, e, LIMIT());
+        if (exit_at >= 0.0)
+            exits[n++] = exit_at;
+    }
+    for (i = 0; i < 2; i++) {
+        const GearExcitation *m = &c->ex[i];
+        const double uu = g->u0[m->shaft], gg = m->teeth / GEAR_TWO_PI;
+        double exit_at;
+        if (!(m->dbl > 0.0))
+            continue;
+        p.kind = 1;
+        p.mesh = i;
+        p.level = c->mode.v[i][2];
+        zone(m, gear_position(m, uu * p.th + samples[0][6 + i]), p.level, &p.lo, &p.hi);
+        for (j = 0; j <= GEAR_SAMPLES; j++) {
+            const double sg = (double)j / GEAR_SAMPLES * length;
+            const double x = gear_position(m, uu * (p.th + sg * p.om + 0.5 * sg * sg * f) + samples[j][6 + i]);
+            const double dist = fmin(x - p.lo, p.hi - x);
+            const double rate = gg * (uu * length * (p.om + sg * f) + rates[j][6 + i]) / GEAR_SAMPLES;
+            ok[j] = gear_level(m, x) == p.level;
+            u[j] = ok[j] ? fmax(dist, 0.0) : dist;
+            e[j] = x - p.lo < p.hi - x ? rate : -rate;
+        }
+        exit_at = scan(&p, u, ok, e, LIMIT());
+        if (exit_at >= 0.0)
+            exits[n++] = exit_at;
+    }
+#undef LIMIT
+    if (!n)
+        return -1.0;
+    {
+        const double first = first_of(exits, n);
+        double last = first;
+        for (k = 0; k < n; k++)
+            if (exits[k] <= first + window && exits[k] > last)
+                last = exits[k];
+        return last;
+    }
+}
+
+/* a bracket piece of `length` from the current state: each event located on the Taylor series of its
+ * mode, the state taken there, the rest of the piece in the new mode (ContactStepper._bracket); 0, or
+ * -1 when out of memory */
+static int bracket(const GearCore *g, GearContact *c, double length, double f)
+{
+    const int na = c->na;
+    double done = 0.0;
+    int count;
+    for (count = 0; count <= GEAR_MAX_BRACKET_EVENTS; count++) {
+        const double rest = length - done;
+        const ModeData *md = mode_data(c, &c->mode);
+        double tau, s, theta_r, omega_r, q[8], pw[N_TERMS];
+        int terms, m, i;
+        Mode mode;
+        if (!(rest > 0.0))   /* the last event at the end of the piece */
+            return 0;
+        if (!md)
+            return -1;
+        terms = series(c, &c->mode, rest);
+        tau = count < GEAR_MAX_BRACKET_EVENTS ? first_exit(g, c, md, terms, rest, f) : -1.0;
+        s = tau < 0.0 ? rest : tau * rest;
+        theta_r = c->theta_r + s * c->omega_r + 0.5 * s * s * f;
+        omega_r = c->omega_r + s * f;
+        pw[0] = 1.0;
+        for (m = 1; m <= terms; m++)
+            pw[m] = tau < 0.0 ? 1.0 : pw[m - 1] * tau;
+        for (i = 0; i < na; i++) {   /* y = sum_m pw[m] K[m], summed over m in ascending order */
+            double v = 0.0;
+            for (m = 0; m <= terms; m++)
+                v += pw[m] * c->K[(size_t)m * na + i];
+            c->y[i] = v;
+        }
+        if (tau < 0.0)
+            for (i = 0; i < 8; i++)
+                q[i] = gear_dot(na, c->Q + (size_t)i * na, c->y);
+        else
+            values_at(c, terms, tau, q);
+        mode_from(g, c, q, theta_r, &mode);
+        c->theta_r = theta_r;
+        c->omega_r = omega_r;
+        c->mode = mode;
+        if (tau < 0.0)
+            return 0;
+        done += s;
+    }
+    return 0;
 }
 
 /* internal steps 2^level per step: a roll advance of half a stiffness zone or 1/steps_per_mesh_cycle
@@ -338,39 +814,108 @@ static void aim_error(const GearCore *g, GearContact *c, double f, double dt)
 }
 
 /* ---- stepping -------------------------------------------------------------------------------- */
-/* advance by h/2^level; on a mode change inside, bisect down to `deepest` (ContactStepper._piece);
- * 0, or -1 when out of memory */
-static int piece(const GearCore *g, GearContact *c, double h, int level, int deepest, double f)
+/* the least level at which pieces of h/2^level are at most 1/rate long (ContactStepper._levels) */
+static int levels(double h, double rate)
 {
-    const double dt = ldexp(h, -level);
+    int level = 0;
+    while (level < 63 && ldexp(h, -level) * rate > 1.0)
+        level++;
+    return level;
+}
+
+/* the end of a piece of dt = h/2^level in the current mode into ynew, from the ladder's rows E
+ * (ContactStepper._propagate) */
+static void propagate(GearContact *c, const double *E, double key, int level, double h)
+{
     const int na = c->na, rows = PROP(c);
-    const double *P;
-    double theta_r, *swap;
+    const double *x = c->y;
+    int i;
+    if (h != key) {   /* E (y + (h - key)/2^level A y): first order in h - key */
+        const double dh = ldexp(h - key, -level);
+        apply_generator(c, &c->mode, c->y, c->z);
+        for (i = 0; i < na; i++)
+            c->z[i] = c->y[i] + dh * c->z[i];
+        x = c->z;
+    }
+    for (i = 0; i < rows; i++)
+        c->ynew[i] = 0.0;
+    gear_axpy_matvec(rows, na, E, x, c->ynew);
+    memcpy(c->ynew + rows, c->y + rows, sizeof(double) * (size_t)(na - rows));
+}
+
+static void accept(GearContact *c, double theta_r, double omega_r, const Mode *mode)
+{
+    double *swap = c->y;
+    c->y = c->ynew;
+    c->ynew = swap;
+    c->theta_r = theta_r;
+    c->omega_r = omega_r;
+    c->mode = *mode;
+}
+
+/* the whole step as one piece, the mode classified at its end (states near the float range;
+ * ContactStepper._plain_piece); 0, or -1 when out of memory */
+static int plain_piece(const GearCore *g, GearContact *c, double h, double key, int bottom, double f)
+{
+    const double *E;
+    double q[8];
     Mode mode;
     int i;
     if (c->any_ste)
-        aim_error(g, c, f, dt);
-    P = propagator(c, &c->mode, level, h);
-    if (!P)
+        aim_error(g, c, f, h);
+    if (!(E = ladder_rows(c, &c->mode, key, 0, bottom)))
         return -1;
-    for (i = 0; i < rows; i++)
-        c->ynew[i] = 0.0;
-    gear_axpy_matvec(rows, na, P, c->y, c->ynew);
-    memcpy(c->ynew + rows, c->y + rows, sizeof(double) * (size_t)(na - rows));
+    propagate(c, E, key, 0, h);
+    for (i = 0; i < 8; i++)
+        q[i] = gear_dot(c->na, c->Q + (size_t)i * c->na, c->ynew);
+    {
+        const double theta_r = c->theta_r + h * c->omega_r + 0.5 * h * h * f;
+        mode_from(g, c, q, theta_r, &mode);
+        accept(c, theta_r, c->omega_r + h * f, &mode);
+    }
+    return 0;
+}
+
+/* advance by h/2^level: in halves where the mode's natural period asks for shorter pieces, or where an
+ * event quantity leaves the mode at the end or may dip out of it inside (down to the bracket level
+ * `bottom`, where the events are located) (ContactStepper._piece); 0, or -1 when out of memory */
+static int piece(const GearCore *g, GearContact *c, double h, double key, int level, int bottom, double f)
+{
+    const ModeData *md = mode_data(c, &c->mode);
+    const double dt = ldexp(h, -level);
+    const double *E;
+    double ra[16], rb[16], theta_r, omega_r;
+    Mode mode;
+    int k;
+    if (!md)
+        return -1;
+    if (dt * md->rate > 1.0 && level < GEAR_MAX_LEVEL) {
+        if (piece(g, c, h, key, level + 1, bottom, f) != 0)
+            return -1;
+        return piece(g, c, h, key, level + 1, bottom, f);
+    }
+    if (c->any_ste)
+        aim_error(g, c, f, dt);
+    for (k = 0; k < 16; k++)
+        ra[k] = gear_dot(c->na, md->R + (size_t)k * c->na, c->y);
+    if (!(E = ladder_rows(c, &c->mode, key, level, bottom)))
+        return -1;
+    propagate(c, E, key, level, h);
     theta_r = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f;
-    classify(g, c, c->ynew, theta_r, &mode);
-    if (memcmp(&mode, &c->mode, sizeof mode) == 0 || level >= deepest || !isfinite(c->ynew[0])) {
-        swap = c->y;
-        c->y = c->ynew;
-        c->ynew = swap;
-        c->theta_r = theta_r;
-        c->omega_r = c->omega_r + dt * f;
-        c->mode = mode;
+    omega_r = c->omega_r + dt * f;
+    for (k = 0; k < 16; k++)
+        rb[k] = gear_dot(c->na, md->R + (size_t)k * c->na, c->ynew);
+    mode_from(g, c, rb, theta_r, &mode);
+    if (!isfinite(rb[0]) || (same_mode(&mode, &c->mode) && !suspect(g, c, md, ra, rb, theta_r, omega_r, dt))) {
+        accept(c, theta_r, omega_r, &mode);
         return 0;
     }
-    if (piece(g, c, h, level + 1, deepest, f) != 0)
-        return -1;
-    return piece(g, c, h, level + 1, deepest, f);
+    if (level < bottom) {
+        if (piece(g, c, h, key, level + 1, bottom, f) != 0)
+            return -1;
+        return piece(g, c, h, key, level + 1, bottom, f);
+    }
+    return bracket(g, c, dt, f);
 }
 
 /* the ten outputs with the transmitted forces F (ContactStepper._write_outputs, Stepper._angles) */
@@ -395,25 +940,34 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
     GearContact *c = (GearContact *)s;
     const double theta_r = c->theta_r, omega_r = c->omega_r;
     const Mode mode = c->mode;
-    double out[GEAR_N_OUTPUTS], F[2], *swap;
-    int huge, level, deepest, i, rc = 0;
-    unsigned long long k, pieces;
+    double out[GEAR_N_OUTPUTS], F[2], key, *swap;
+    int huge, level, pieces, bottom, i, rc = 0;
+    unsigned long long k, n;
     memcpy(c->backup, c->y, sizeof(double) * (size_t)c->na);
     for (i = 0; i < 3; i++)
         c->y[TAU(c) + i] = tau[i];
     /* expected overflow near the float range (torques or a state left by them): one piece, no events */
     huge = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < GEAR_HUGE) || c->huge_state;
     level = huge ? 0 : start_level(g, c, h, f);
-    if (ldexp(1.0, level) > GEAR_MAX_PIECES)
-        return 2;   /* nothing changed but the torque slots, which every step rewrites */
-    deepest = 0;
-    if (!huge && h > c->event_tolerance) {
-        const double d = ceil(log2(h / c->event_tolerance));
-        deepest = d < GEAR_MAX_LEVEL ? (int)d : GEAR_MAX_LEVEL;
+    pieces = level;
+    if (!huge) {
+        const int cap = levels(h, c->worst_rate);
+        if (cap > pieces)
+            pieces = cap;
     }
-    pieces = 1ULL << level;
-    for (k = 0; k < pieces && rc == 0; k++)
-        rc = piece(g, c, h, level, level > deepest ? level : deepest, f);
+    if (ldexp(1.0, pieces) > GEAR_MAX_PIECES)
+        return 2;   /* nothing changed but the torque slots, which every step rewrites */
+    key = gear_step_key(h);
+    bottom = c->events_possible ? levels(key, c->rho / GEAR_BRACKET_REACH) : 0;
+    if (bottom > GEAR_MAX_LEVEL)
+        bottom = GEAR_MAX_LEVEL;
+    if (huge) {
+        rc = plain_piece(g, c, h, key, bottom, f);
+    } else {
+        n = 1ULL << level;
+        for (k = 0; k < n && rc == 0; k++)
+            rc = piece(g, c, h, key, level, bottom, f);
+    }
     if (rc == 0) {
         forces(c, &c->mode, c->y, F);
         outputs_of(g, c, F, out);
@@ -522,10 +1076,11 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
     {
-        double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->y, &c->ynew,
-                                           &c->backup};
+        double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq, &c->z,
+                                           &c->y, &c->ynew, &c->backup};
         const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)4 * na, (size_t)8 * na, nn, nn, nn,
-                                    (size_t)na, (size_t)na, (size_t)na};
+                                    (size_t)N_TERMS * na, (size_t)8 * N_TERMS, (size_t)na, (size_t)na, (size_t)na,
+                                    (size_t)na};
         if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
             contact_free(&c->base);
             return NULL;
@@ -562,6 +1117,28 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         for (k = 0; k < kern[i].n; k++)
             c->rates[start - 4 + k] = kern[i].rates[k];
         start += kern[i].n;
+    }
+    {   /* the bounds the pieces are cut by (ContactStepper._build_bounds) */
+        double top[2], kk[2], damping[2], w, b, mech;
+        c->backlash = !(c->two_sided[0] && c->two_sided[1]);
+        c->events_possible = c->backlash || c->ex[0].dbl > 0.0 || c->ex[1].dbl > 0.0;
+        for (i = 0; i < 2; i++) {
+            double sum = 0.0;
+            for (k = 0; k < kern[i].n; k++)
+                sum += kern[i].weights[k];
+            c->stiff_hf[i] = p->c[i] + p->c_alpha[i] * (kern[i].spring + sum);
+            top[i] = fmax(c->ex[i].factors[0], c->ex[i].factors[1]);
+            kk[i] = top[i] * c->stiff_hf[i];
+            damping[i] = top[i] * p->c_alpha[i] * kern[i].dashpot;
+        }
+        w = frequency(c, kk);
+        b = fmax(fabs(c->H[0][0] * damping[0]) + fabs(c->H[0][1] * damping[1]),
+                 fabs(c->H[1][0] * damping[0]) + fabs(c->H[1][1] * damping[1]));
+        mech = 0.5 * (b + sqrt(b * b + 4.0 * w * w));
+        c->rho = mech;
+        for (k = 0; k < ne - 4; k++)
+            c->rho = fmax(c->rho, c->rates[k]);
+        c->worst_rate = c->backlash ? GEAR_PIECES_PER_PERIOD * w / GEAR_TWO_PI : 0.0;
     }
     for (i = 0; i < 2; i++) {   /* Q: d_i, F_el of both flanks, W delta of the driver */
         c->Q[(size_t)i * na + i] = 1.0;

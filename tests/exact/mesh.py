@@ -1,13 +1,24 @@
 """Independent references for the nonlinear mesh (backlash, stiffness wave, transmission error).
 
-Written apart from fracgear's contact solver: plain numbers in SI units, no fracgear import.
+Written apart from fracgear's contact solver: plain numbers in SI units, no fracgear import; the
+train in its own coordinates θ, ω (3 shafts), the rigid rotation included.
 - `elastic_backlash`: α = 0 (elastic meshes) with backlash, piecewise closed form. In each phase
   (which meshes touch which flank) the train is M θ'' + K θ = f, solved in its modes (cos/sin, and
   t² for the rigid ones); the phase ends where a mesh deflection reaches a flank, found on the
   closed form by bracketing and Brent's method.
+- `piecewise_mesh`: α ∈ {0, 1} per mesh with backlash, force limit and rectangular stiffness wave
+  (no transmission error) under piecewise-constant torques. In each phase (per mesh: flank, force
+  transmitted or limited, stiffness level) the train is linear with constant coefficients and is
+  solved exactly by the matrix exponential of the phase; each phase ends at the first event
+  (flank reached or left, force limit, stiffness level change, torque switch), located by Brent's
+  method on that exact solution after a search on a grid of 1/64 of the phase's fastest time scale
+  with a cubic Hermite check for dips between the grid points. Accurate to rounding (about 1e-15 of
+  the peak per event; nearly grazing impacts amplify it over a run).
 - `ode_mesh`: α ∈ {0, 1} (elastic or viscous element, no memory) with backlash, force limit,
   rectangular stiffness wave and transmission error, by scipy's DOP853 at tight tolerances with
-  every discontinuity (flank reached, force limit, stiffness level change) located as an event.
+  every discontinuity (flank reached, force limit, stiffness level change) located as an event
+  (about 1e-8 of the peak; each event is stepped over by an Euler step of 1e-13 s, whose error
+  grows over a run with many events: the reference for the transmission error).
 """
 from __future__ import annotations
 
@@ -218,3 +229,166 @@ def ode_mesh(train: Train, alpha, tau, t_out, theta0, omega0, rtol=1e-12):
         y = y + 1e-13 * rhs(t, y)
         t = t_next
     return rows
+
+
+def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max_events=100_000):
+    """θ, ω, δ, F and the contact state (rows at t_out, as `ode_mesh`) for α ∈ {0, 1} per mesh, no
+    transmission error, elements relaxed with g(0) = 0; torque_steps: [(t_k, τ_k)], τ jumps to τ_k at
+    t_k (zero before the first), held."""
+    M, G = train.M, train.G
+    b2 = train.b / 2
+    if any(np.any(a) for a in train.ste):
+        raise ValueError("piecewise_mesh: no transmission error (use ode_mesh)")
+    steps = sorted((float(tk), np.asarray(v, float)) for tk, v in torque_steps)
+
+    def torque(t):
+        out = np.zeros(3)
+        for tk, v in steps:
+            if tk <= t:
+                out = v
+        return out
+
+    def phase_of(z):
+        """Per mesh (side, transmits, stiffness factor) of the state z = (θ, ω, 1)."""
+        out = []
+        for i in range(2):
+            d, v = G[:, i] @ z[:3], G[:, i] @ z[3:6]
+            x = train.roll(i, z[:3], z[3:6])[0]
+            s = train.factor(i, x)
+            if b2[i] == 0 or d > b2[i]:
+                side = 1
+            elif d < -b2[i]:
+                side = -1
+            else:
+                out.append((0, False, s))
+                continue
+            g = d - side * b2[i]
+            fel = train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else v)
+            out.append((side, bool(b2[i] == 0 or side * fel >= 0), s))
+        return tuple(out)
+
+    def generator(phase, tau):
+        """d/dt z = A z, z = (θ, ω, 1)."""
+        A = np.zeros((7, 7))
+        A[0:3, 3:6] = np.eye(3)
+        A[3:6, 6] = tau / M
+        for i, (side, transmits, s) in enumerate(phase):
+            if not transmits:
+                continue
+            gi = G[:, i]
+            k = s * (train.c[i] + (train.ca[i] if alpha[i] == 0 else 0.0))
+            dash = s * train.ca[i] if alpha[i] == 1 else 0.0
+            # F = k (gᵀθ − side b/2) + dash gᵀω
+            A[3:6, 0:3] -= np.outer(gi, gi) * k / M[:, None]
+            A[3:6, 3:6] -= np.outer(gi, gi) * dash / M[:, None]
+            A[3:6, 6] += gi * k * side * b2[i] / M
+        return A
+
+    def quantities(phase, z0):
+        """Rows r (linear in z) and edges: the phase holds while r·z stays on the side of the edge it has at
+        the start; the stiffness level through the roll position, the force limit through F_el."""
+        rows = []
+        for i, (side, _, _) in enumerate(phase):
+            gi = np.concatenate((G[:, i], np.zeros(4)))
+            if b2[i] > 0:
+                rows += [(gi, b2[i]), (gi, -b2[i])]
+                if side != 0:
+                    fel = train.c[i] * gi + (train.ca[i] * gi if alpha[i] == 0 else
+                                             train.ca[i] * np.concatenate((np.zeros(3), G[:, i], [0.0])))
+                    fel = fel.copy()
+                    fel[6] = -(train.c[i] + (train.ca[i] if alpha[i] == 0 else 0.0)) * side * b2[i]
+                    rows.append((fel, 0.0))
+            frac, s1, s2 = train.levels[i]
+            if s1 != s2:
+                sh, z = (0, 1)[i], train.teeth[i]
+                roll = np.zeros(7)
+                roll[sh], roll[6] = z / (2 * math.pi), train.phase[i]
+                x = roll @ z0
+                n = math.floor(x)
+                for edge in ((n, n + frac) if x - n < frac else (n + frac, n + 1)):
+                    rows.append((roll, edge))
+        return rows
+
+    def dip(qa, qb, da, db):
+        """Whether the cubic Hermite interpolant of values qa, qb > 0 and slopes da, db on [0, 1] comes
+        within 5 % of its variation of 0."""
+        u = np.linspace(0.0, 1.0, 33)
+        cubic = (qa * (1 + 2 * u) * (1 - u) ** 2 + da * u * (1 - u) ** 2 + qb * u * u * (3 - 2 * u)
+                 - db * u * u * (1 - u))
+        return cubic.min() < 0.05 * (abs(qb - qa) + abs(da) + abs(db))
+
+    def rate_scale(A):
+        lam = np.abs(np.linalg.eigvals(A))
+        fast = lam.max()
+        return 1.0 / fast if fast > 0 else math.inf
+
+    t_out = np.asarray(t_out, float)
+    rows_out = np.zeros((len(t_out), 12))
+    z = np.concatenate((np.asarray(theta0, float), np.asarray(omega0, float), [1.0]))
+    probe = z                   # where the phase and the sides of its quantities are read
+    t0, j, events = 0.0, 0, 0
+    switches = [tk for tk, _ in steps]
+    while j < len(t_out):
+        phase = phase_of(probe)
+        A = generator(phase, torque(t0))
+        nxt = min([tk for tk in switches if tk > t0] + [t_out[-1] + 1e-3])
+        horizon = nxt - t0
+        dt = min(horizon, 2 * math.pi / 64 * rate_scale(A))
+        step = scipy.linalg.expm(A * dt)
+        quant = quantities(phase, probe)
+        sides = [np.sign(r @ probe - e) for r, e in quant]
+
+        def value(t, r, e, zs=z, A=A):
+            return r @ (scipy.linalg.expm(A * t) @ zs) - e
+
+        t_event, s, za = None, 0.0, z
+        while t_event is None and s < horizon:
+            h = min(dt, horizon - s)
+            zb = step @ za if h == dt else scipy.linalg.expm(A * h) @ za
+            for (r, e), sg in zip(quant, sides):
+                if sg == 0:
+                    continue
+                lo = hi = None
+                if sg * (r @ zb - e) <= 0:
+                    lo, hi = s, s + h
+                elif dip(sg * (r @ za - e), sg * (r @ zb - e), sg * (r @ (A @ za)) * h, sg * (r @ (A @ zb)) * h):
+                    sub = np.linspace(0.0, h, 9)      # a dip between the grid points suspected: a finer look
+                    vals = [sg * value(s + u, r, e) for u in sub[1:-1]]
+                    k = next((m for m, v in enumerate(vals) if v <= 0), None)
+                    if k is not None:
+                        lo, hi = s + sub[k], s + sub[k + 1]
+                if lo is not None and lo == 0.0:   # on the edge at the start: from just past it
+                    lo = 1e-6 * dt
+                if lo is not None and sg * value(lo, r, e) > 0:
+                    te = scipy.optimize.brentq(lambda t, r=r, e=e: value(t, r, e), lo, hi, xtol=1e-24,
+                                               rtol=8.9e-16)
+                    t_event = te if t_event is None else min(t_event, te)
+            s += h
+            za = zb
+        stop = t0 + (horizon if t_event is None else t_event)
+        while j < len(t_out) and t_out[j] <= stop:
+            zz = scipy.linalg.expm(A * (t_out[j] - t0)) @ z
+            th, om = zz[:3], zz[3:6]
+            F, contact = [], []
+            for i, (side, transmits, sfac) in enumerate(phase):
+                if transmits:
+                    g = G[:, i] @ th - side * b2[i]
+                    F.append(sfac * (train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else G[:, i] @ om)))
+                else:
+                    F.append(0.0)
+                contact.append(side if transmits else 0)
+            rows_out[j] = [*th, *om, *(G.T @ th), *F, *contact]
+            j += 1
+        if t_event is None:
+            z = probe = scipy.linalg.expm(A * horizon) @ z
+            t0 = nxt
+            continue
+        events += 1
+        if events > max_events:
+            raise RuntimeError("piecewise_mesh: too many events")
+        # the phase entered is read just past the event on the old phase's solution (the quantity that
+        # crosses on its new side, the others continuous)
+        probe = scipy.linalg.expm(A * (t_event + 1e-6 * dt)) @ z
+        z = scipy.linalg.expm(A * t_event) @ z
+        t0 += t_event
+    return rows_out
