@@ -1,16 +1,25 @@
-# fracgear: `make demo` builds the FMUs and runs the default experiment; `make test` runs ruff and the
-# suite without the slow tests, `make test-all` all of it.
+# fracgear: `make demo` sets up .venv, builds the FMUs for this machine and runs the default experiment;
+# `make fmus-all` adds the native FMUs' binaries for Windows, macOS and Linux aarch64; `make test` runs
+# ruff and the suite without the slow tests, `make test-all` all of it. No system C compiler is needed:
+# the native FMUs are compiled with zig from the [fmu] extra (the ziglang package).
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# one line per stage, so that no step runs for minutes without saying what it does
+stage   = @printf '\n==> %s\n' "$(1)"
 
-.PHONY: install test test-all demo fmus clean
+.PHONY: install test test-all demo fmus fmus-all clean
 
+# One environment for everything: fracgear (editable) with the [test] extra, which holds [plot]
+# (matplotlib, for the demo's figure), [fmu] (pythonfmu, pythonfmu3, fmpy, ziglang: the FMUs' build
+# and `fmpy simulate`), [sweep] and the checkers build_fmu.py runs (fmu-manipulation-toolbox,
+# libcosimpy), pytest and ruff; pip prints each package as it collects it.
 $(STAMP): pyproject.toml
+	$(call stage,$(VENV): a Python environment with fracgear[test] (about 1 min))
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install -e ".[test]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -31,17 +40,32 @@ test-all: test
 
 # FMUs (FMI 2.0 + FMI 3.0), rebuilt when the slaves, the library or the build script change;
 # build_fmu.py validates them (fmpy validate, fmutool -check, smoke run) and fails loudly.
-FMU_STAMP := dist/.fmus-built
-FMU_DEPS  := build_fmu.py pyproject.toml tools/smoke_run.py $(shell find fmu_src -name "*.py" -o -name "*.c" -o -name "*.h")
+# `make fmus`: every FMU, the native ones with their Linux x86-64 binary (zig, glibc 2.17);
+# `make fmus-all`: then the native FMUs again with the binaries for Windows x86-64, macOS x86-64 and
+# arm64 and Linux aarch64 too (zig, two compilers at a time on 2 cores, a line per binary; measured
+# 3 min when zig first builds the Windows C runtime into its cache, 42 s once it is there).
+FMU_STAMP     := dist/.fmus-built
+FMU_ALL_STAMP := dist/.fmus-all-built
+FMU_DEPS  := build_fmu.py pyproject.toml tools/smoke_run.py $(shell find fmu_src -name "*.py" -o -name "*.c" -o -name "*.h" -o -name "*.cpp" -o -name "*.hpp" -o -name "*.patch" -o -name CMakeLists.txt)
+BUILD_FMU := PYTHONUNBUFFERED=1 OPENBLAS_NUM_THREADS=1 $(PY) build_fmu.py --dest dist
 
 $(FMU_STAMP): $(STAMP) $(FMU_DEPS)
-	$(PY) build_fmu.py --dest dist
+	$(call stage,dist/: building and validating the FMUs for this machine (about 1 min))
+	$(BUILD_FMU)
 	touch $(FMU_STAMP)
 
 fmus: $(FMU_STAMP)
 
+$(FMU_ALL_STAMP): $(FMU_STAMP)
+	$(call stage,dist/: the native FMUs with the binaries of all five platforms (zig))
+	$(BUILD_FMU) --only native --cross
+	touch $(FMU_ALL_STAMP)
+
+fmus-all: $(FMU_ALL_STAMP)
+
 # The default experiment through `fmpy simulate` with examples/demo_input.csv: summary + out/demo.png
 demo: $(STAMP) $(FMU_STAMP)
+	$(call stage,the default experiment through fmpy simulate (out/))
 	$(PY) examples/demo.py --fmu dist/GearTransmission.fmu --input examples/demo_input.csv --out out
 
 clean:
