@@ -284,8 +284,10 @@ LINUX_X86_64 = pytest.mark.skipif(not (sys.platform.startswith("linux") and plat
 
 
 def pythonfmus_own(name: str) -> Path:
-    import pythonfmu
-    return Path(pythonfmu.__file__).parent / "resources" / "binaries" / name
+    """pythonfmu's installed binary `name` (found by its distribution: once a Python FMI 2.0 FMU ran in
+    this process, `import pythonfmu` gives the copy the FMU bundles, without binaries)."""
+    import importlib.metadata
+    return Path(importlib.metadata.distribution("pythonfmu").locate_file(f"pythonfmu/resources/binaries/{name}"))
 
 
 @LINUX_X86_64
@@ -355,7 +357,6 @@ class StatusProbe(Fmi2Slave):
 @pytest.fixture(scope="module")
 def probe_fmu(tmp_path_factory) -> Path:
     """A minimal pythonfmu slave whose answers are set by a parameter, with the patched binary."""
-    from pythonfmu import FmuBuilder
     build = load_build_module()
     binary = build.fmi2_binary()
     if binary is None:
@@ -363,16 +364,20 @@ def probe_fmu(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("probe")
     script = folder / "StatusProbe.py"
     script.write_text(PROBE)
-    fmu = Path(FmuBuilder.build_FMU(script, dest=folder / "out"))
+    # pythonfmu's builder in a process of its own (in this one `pythonfmu` may be an FMU's copy)
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(folder)], check=True,
+                   capture_output=True, timeout=120, cwd=folder)
+    fmu = folder / "StatusProbe.fmu"
     build.replace_member(fmu, f"binaries/{build.EXPORT_PLATFORM}/StatusProbe.so", binary.read_bytes())
     return fmu
 
 
 @LINUX_X86_64
 def test_the_patched_binary_reports_what_do_step_returns_and_an_exception_as_error(probe_fmu, open_fmu):
-    """do_step: True OK; False Discard and fmi2Terminated (pythonfmu's convention); a status, as an
-    Fmi2Status or an object's `status`, as it is; an exception Error, the instance answering on.
-    Messages of status Warning and above reach the logger with debug logging off, OK ones do not."""
+    """do_step: an object's `status` as it is; otherwise pythonfmu's convention, the truth value (True
+    OK; False Discard and fmi2Terminated; Fmi2Status.error, a true integer, OK); an exception Error,
+    the instance answering on. Messages of status Warning and above reach the logger with debug
+    logging off, OK ones do not."""
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import fmi2Terminated
     g = open_fmu(probe_fmu, logging=False, name="probe")
@@ -389,7 +394,7 @@ def test_the_patched_binary_reports_what_do_step_returns_and_an_exception_as_err
         except FMICallException as e:
             return e.status
 
-    expected = {0: (0, False), 1: (2, True), 2: (3, False), 3: (3, False), 4: (3, False), 5: (0, False)}
+    expected = {0: (0, False), 1: (2, True), 2: (3, False), 3: (0, False), 4: (3, False), 5: (0, False)}
     for answer, (status, terminated) in expected.items():
         g.messages.clear()
         g.set(answer=answer % 5)
@@ -402,8 +407,10 @@ def test_the_patched_binary_reports_what_do_step_returns_and_an_exception_as_err
 
 
 @LINUX_X86_64
-@pytest.mark.parametrize("answer", [3, 4])
+@pytest.mark.parametrize("answer", [2, 3, 4])
 def test_the_patched_binary_reports_exit_initialization_mode_errors(probe_fmu, open_fmu, answer):
+    """exit_initialization_mode: a status (an Fmi2Status, an object's `status`) as it is, an exception
+    Error, the instance answering on."""
     from fmpy.fmi1 import FMICallException
     g = open_fmu(probe_fmu, logging=False, name="probe-init")
     f = g.fmu
