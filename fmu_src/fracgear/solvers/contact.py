@@ -36,6 +36,7 @@ import numpy as np
 
 from ..model.mesh import TWO_PI, excitations
 from .base import HUGE, mesh_values
+from .events import MAX_TERMS, SAMPLES, cubic_root, dip, scan, taylor_terms
 from .linalg import expm, one_blas_thread
 from .memory import MemoryCore
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
@@ -43,9 +44,6 @@ from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
 MAX_LEVEL = 52              # the deepest level of an internal piece: h/2^52
 PIECES_PER_PERIOD = 8       # with backlash: internal pieces of at most 1/8 of the mode's fastest natural period
 BRACKET_REACH = 1.0         # a bracket piece: ρ·length ≤ 1 (ρ the spectral bound of the generators)
-TAYLOR_REMAINDER = 2.0 ** -60   # the first omitted Taylor term x^(m+1)/(m+1)! (x = ρ·length) at most this
-MAX_TERMS = 40              # Taylor terms at most
-SAMPLES = 4                 # sub-intervals of a bracket piece checked for a change of sign or a dip
 MAX_BRACKET_EVENTS = 16     # events located in one bracket piece at most (then it ends in its mode)
 _ULP = 2.0 ** -52
 
@@ -60,44 +58,6 @@ class _Mode(NamedTuple):
     quantities: tuple       # (row of Q, sign s, offset c, strict): in the mode while s·(q − c) > 0 (≥ 0)
 
 
-def _dip(u0: float, u1: float, e0: float, e1: float, margin: float) -> float | None:
-    """σ in (0, 1) where the cubic Hermite interpolant of the values u0, u1 ≥ 0 and the slopes e0, e1
-    (per unit σ) at σ = 0, 1 comes below `margin`, or None."""
-    if e0 >= 0.0 and e1 <= 0.0:        # rises first and falls last: no minimum inside
-        return None
-    d = u1 - u0
-    if min(u0, u1) > 0.25 * max(abs(e0 - d), abs(e1 - d)) + margin:   # |cubic − chord| ≤ σ(1−σ)·max|e − d|
-        return None
-    c2, c3 = 3.0 * d - 2.0 * e0 - e1, e0 + e1 - 2.0 * d
-    # H'(σ) = e0 + 2 c2 σ + 3 c3 σ² = 0
-    a, b = 3.0 * c3, 2.0 * c2
-    if a == 0.0:
-        roots = (-e0 / b,) if b != 0.0 else ()
-    else:
-        disc = b * b - 4.0 * a * e0
-        if disc < 0.0:
-            return None
-        q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
-        roots = (q / a, e0 / q) if q != 0.0 else (0.0,)
-    best, where = margin, None
-    for s in roots:
-        if 0.0 < s < 1.0:
-            v = u0 + s * (e0 + s * (c2 + s * c3))
-            if v < best:
-                best, where = v, s
-    return where
-
-
-def taylor_terms(x: float) -> int:
-    """Terms m ≥ 1 of the Taylor series of exp(A·t) to keep for ρ·t = x: the first omitted one,
-    x^(m+1)/(m+1)!, is at most TAYLOR_REMAINDER (at most MAX_TERMS)."""
-    term, m = 1.0, 0
-    while m < MAX_TERMS:
-        term *= x / (m + 1)
-        if term <= TAYLOR_REMAINDER:
-            break
-        m += 1
-    return max(m, 1)
 
 
 class ContactStepper(MemoryCore):
@@ -145,7 +105,7 @@ class ContactStepper(MemoryCore):
         self._maps = OrderedDict()     # (mode, rounded h) -> propagator rows per level (None: not yet needed)
         self._modes = {}               # mode -> _Mode
         self._rows = {}                # mode -> force rows
-        self._bottoms = {}             # rounded h -> the bracket level
+        self._bottoms = {}             # h -> its key, bracket level and level of the natural period
         self._bottom = 0               # the bracket level of the step under way
         self._ra = None                # R·y of the current mode and state (None: to be computed)
         self._ynew = np.empty_like(y)  # the state at the end of a piece (swapped with y when accepted)
@@ -248,8 +208,10 @@ class ContactStepper(MemoryCore):
         self._exponents = np.arange(MAX_TERMS + 1, dtype=float)
         nodes = np.arange(SAMPLES + 1) / SAMPLES
         m = self._exponents[:, None]
-        # d/dτ τ^m at the sample points (the rates of the series there)
+        # τ^m and d/dτ τ^m at the sample points (the values and rates of the series there)
+        self._values_at = nodes[None, :] ** m
         self._rates_at = np.where(m > 0, m * nodes[None, :] ** np.maximum(m - 1, 0), 0.0)
+        self._inverse_factorials = np.array([1.0 / math.factorial(k) for k in range(MAX_TERMS + 1)])
 
     def _frequency(self, k) -> float:
         """ω (rad/s): the fastest undamped natural frequency of the elastic train with mesh stiffnesses k
@@ -349,7 +311,7 @@ class ContactStepper(MemoryCore):
         for k, s, c, _ in data.quantities:
             u0, u1 = max(s * (ra[k] - c), 0.0), s * (rb[k] - c)
             e0, e1 = s * dt * ra[8 + k], s * dt * rb[8 + k]
-            if _dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
+            if dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
                 return True
         for i, m in enumerate(self.excitations):
             if m.varies:
@@ -360,7 +322,7 @@ class ContactStepper(MemoryCore):
                 lo, hi = self._zone(m, xa, self.mode[i][2])
                 for u0, u1, e0, e1 in ((xa - lo, xb - lo, ea, eb), (hi - xa, hi - xb, -ea, -eb)):
                     u0, u1 = max(u0, 0.0), max(u1, 0.0)
-                    if _dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
+                    if dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
                         return True
         return False
 
@@ -370,37 +332,42 @@ class ContactStepper(MemoryCore):
         terms = taylor_terms(self.rho * length)
         K = np.empty((terms + 1, self.na))
         K[0] = y
-        for m in range(1, terms + 1):
-            np.dot(A, K[m - 1], out=K[m])
-            K[m] *= length / m
+        AL = A * length
+        for m in range(1, terms + 1):      # (A·length)^m y, then over m!
+            np.dot(AL, K[m - 1], out=K[m])
+        K *= self._inverse_factorials[:terms + 1, None]
         return K
 
     def _first_exit(self, data, C, length):
-        """The first τ in (0, 1] at which the mode no longer holds on the series (C = Q·Kᵀ, the event
-        quantities' coefficients; θ_r in closed form), located to `event_tolerance`: the end of the root
-        finder's bracket at which the mode has changed (the latest of the exits within the tolerance of the
-        first: events that coincide, such as the force and the flank at α = 0, change the mode together);
-        None: the mode holds over the whole length."""
+        """τ in (0, 1] of the first event on the series (C = Q·Kᵀ, the event quantities' coefficients; θ_r
+        in closed form): the end of the root finder's bracket of width event_tolerance/length, and that
+        width (plus 4 ulp) beyond it, where the state is classified into its new mode: events that
+        coincide (the force and the flank at α = 0) change the mode together, a force that starts from 0
+        at a contact has its sign; None: the mode holds over the whole length."""
         M1 = C.shape[1]
-        exponents = self._exponents[:M1]
         window = self.event_tolerance / length + 4.0 * _ULP
+        coefficients = C[:, ::-1].tolist()               # highest power first
 
-        def values(tau):
-            return (C @ np.power(tau, exponents)).tolist()
+        def value(tau, k):
+            """q_k(τ) (Horner)."""
+            out = 0.0
+            for a in coefficients[k]:
+                out = out * tau + a
+            return out
 
-        samples = [values(j / SAMPLES) for j in range(SAMPLES + 1)]
+        samples = (C @ self._values_at[:M1]).T.tolist()  # q at the samples
         rates = (C @ self._rates_at[:M1]).tolist()       # dq/dτ at the samples
         th, om, f = self.theta_r, self.omega_r, self.f
         exits = []
         for k, s, c, strict in data.quantities:
             def state(tau, k=k, s=s, c=c, strict=strict):
-                u = s * (values(tau)[k] - c)
+                u = s * (value(tau, k) - c)
                 return (u > 0.0 if strict else u >= 0.0), u
 
             u = [s * (v[k] - c) for v in samples]
             ok = [(x > 0.0 if strict else x >= 0.0) for x in u]
             e = [s * r / SAMPLES for r in rates[k]]
-            exits.append(self._scan(u, ok, e, state, min(exits, default=2.0) + window, length))
+            exits.append(scan(u, ok, e, state, min(exits, default=2.0) + window, self.event_tolerance / length))
             exits = [t for t in exits if t is not None]
         for i, m in enumerate(self.excitations):
             if not m.varies:
@@ -410,7 +377,7 @@ class ContactStepper(MemoryCore):
 
             def state(tau, i=i, m=m, level=level, uu=uu, lo=lo, hi=hi):
                 sg = tau * length
-                x = m.position(uu * (th + sg * om + 0.5 * sg * sg * f) + values(tau)[6 + i])
+                x = m.position(uu * (th + sg * om + 0.5 * sg * sg * f) + value(tau, 6 + i))
                 return m.level(x) == level, min(x - lo, hi - x)
 
             u, ok, e = [], [], []
@@ -421,64 +388,9 @@ class ContactStepper(MemoryCore):
                 u.append(max(min(x - lo, hi - x), 0.0) if ok[-1] else min(x - lo, hi - x))
                 rate = g * (uu * length * (om + sg * f) + rates[6 + i][j]) / SAMPLES
                 e.append(rate if x - lo < hi - x else -rate)
-            exits.append(self._scan(u, ok, e, state, min(exits, default=2.0) + window, length))
+            exits.append(scan(u, ok, e, state, min(exits, default=2.0) + window, self.event_tolerance / length))
             exits = [t for t in exits if t is not None]
-        if not exits:
-            return None
-        first = min(exits)
-        return max(t for t in exits if t <= first + window)
-
-    def _scan(self, u, ok, e, state, limit, length):
-        """The first exit of one quantity before `limit` (None: none): u, ok, e its distance to the edge of
-        the mode, whether it is in the mode and its rate at the samples; state(τ) gives (in the mode,
-        distance)."""
-        for j in range(1, SAMPLES + 1):
-            a, b = (j - 1) / SAMPLES, j / SAMPLES
-            if a >= limit:
-                break
-            ua = max(u[j - 1], 0.0)
-            if not ok[j]:
-                return self._locate(state, a, b, ua, u[j], length)
-            sigma = _dip(ua, u[j], e[j - 1], e[j], 0.0)
-            if sigma is not None:
-                tc = a + sigma / SAMPLES
-                inside, uc = state(tc)
-                if not inside:
-                    return self._locate(state, a, tc, ua, uc, length)
-        return None
-
-    def _locate(self, state, a, b, ga, gb, length):
-        """Illinois on [a, b] (in the mode at a, not at b; ga ≥ 0 ≥ gb the distances to the edge) down to
-        event_tolerance/length (or adjacent floats), with a bisection when two steps did not halve the
-        bracket: its end b."""
-        tol = self.event_tolerance / length
-        ga, gb = max(ga, 0.0), min(gb, 0.0)
-        last, slow, width = 0, 0, b - a
-        for _ in range(200):
-            mid = 0.5 * (a + b)
-            if b - a <= tol or not a < mid < b:
-                break
-            x = mid
-            if slow < 2 and ga > 0.0 > gb:
-                x = a + (b - a) * (ga / (ga - gb))
-                if not a < x < b:
-                    x = mid
-            inside, g = state(x)
-            if inside:
-                a, ga = x, max(g, 0.0)
-                if last > 0:
-                    gb *= 0.5
-                last = 1
-            else:
-                b, gb = x, min(g, 0.0)
-                if last < 0:
-                    ga *= 0.5
-                last = -1
-            if b - a <= 0.5 * width:
-                width, slow = b - a, 0
-            else:
-                slow += 1
-        return b
+        return min(min(exits) + window, 1.0) if exits else None
 
     def _start_level(self, h):
         """Internal steps 2^level per step: a stiffness zone or 1/steps_per_mesh_cycle of a cycle at most."""
@@ -517,6 +429,17 @@ class ContactStepper(MemoryCore):
             level += 1
         return level
 
+    def _step_levels(self, h):
+        """(key, bracket level, pieces' level for the natural period) of a step size h (cached)."""
+        got = self._bottoms.get(h)
+        if got is None:
+            if len(self._bottoms) > 4 * self.LADDERS:
+                self._bottoms.clear()
+            key = float(f"{h:.9g}")
+            bottom = min(self._levels(key, self.rho / BRACKET_REACH), MAX_LEVEL) if self.events_possible else 0
+            got = self._bottoms[h] = (key, bottom, self._levels(h, self._worst_rate))
+        return got
+
     def _advance(self, h, tau):
         t = tau.tolist()
         if t != self._tau:
@@ -528,7 +451,7 @@ class ContactStepper(MemoryCore):
         huge = self._huge_load or self._huge_state
         # expected overflow near the float range (see MemoryStepper._advance): one piece, no events
         level = 0 if huge else self._start_level(h)
-        pieces = level if huge else max(level, self._levels(h, self._worst_rate))
+        pieces = level if huge else max(level, self._step_levels(h)[2])
         if pieces > level and (1 << pieces) > self.MAX_PIECES:
             raise ValueError(f"step size h = {h!r} s: with backlash an internal step is at most 1/{PIECES_PER_PERIOD} "
                              f"of the fastest natural period ({PIECES_PER_PERIOD / self._worst_rate:.3g} s), which "
@@ -539,13 +462,7 @@ class ContactStepper(MemoryCore):
                              f"need {1 << level} internal steps (steps_per_mesh_cycle = {self.steps_per_mesh_cycle} "
                              f"per mesh cycle); valid: at most {self.MAX_PIECES}, i.e. steps of about "
                              f"{h * self.MAX_PIECES / (1 << level):.3g} s or less")
-        key = float(f"{h:.9g}")
-        bottom = self._bottoms.get(key)
-        if bottom is None:
-            if len(self._bottoms) > 4 * self.LADDERS:
-                self._bottoms.clear()
-            bottom = self._bottoms[key] = self._levels(key, self.rho / BRACKET_REACH) if self.events_possible else 0
-        self._bottom = min(bottom, MAX_LEVEL)
+        key, self._bottom, _ = self._step_levels(h)
         with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
             if huge:
                 self._plain_piece(h, key)
@@ -608,10 +525,51 @@ class ContactStepper(MemoryCore):
             self._accept(theta_r, omega_r, mode)
             self._ra = rb if same else None
         elif level < self._bottom:
-            self._piece(h, key, level + 1)
-            self._piece(h, key, level + 1)
+            if mode == self.mode:       # a dip suspected: halves
+                self._piece(h, key, level + 1)
+                self._piece(h, key, level + 1)
+            else:
+                self._jump(h, key, level, self._crossing(data, ra, rb, theta_r, omega_r, dt))
         else:
             self._bracket(dt)
+
+    def _crossing(self, data, ra, rb, theta_r, omega_r, dt):
+        """σ in [0, 1]: where, on their cubic Hermite interpolants, the first of the event quantities that
+        have left the mode by the end of the piece leaves it."""
+        best = 1.0
+        for k, s, c, strict in data.quantities:
+            u1 = s * (rb[k] - c)
+            if u1 < 0.0 or (strict and u1 == 0.0):
+                best = min(best, cubic_root(max(s * (ra[k] - c), 0.0), u1, s * dt * ra[8 + k], s * dt * rb[8 + k]))
+        for i, m in enumerate(self.excitations):
+            if m.varies:
+                u, g = self._u0[m.shaft], m.teeth / TWO_PI
+                xa = m.position(u * self.theta_r + ra[6 + i])
+                xb = m.position(u * theta_r + rb[6 + i])
+                ea, eb = dt * g * (u * self.omega_r + ra[14 + i]), dt * g * (u * omega_r + rb[14 + i])
+                lo, hi = self._zone(m, xa, self.mode[i][2])
+                if xb >= hi:
+                    best = min(best, cubic_root(max(hi - xa, 0.0), hi - xb, -ea, -eb))
+                elif xb < lo:
+                    best = min(best, cubic_root(max(xa - lo, 0.0), xb - lo, ea, eb))
+        return best
+
+    def _jump(self, h, key, level, sigma):
+        """The piece h/2^level covered by pieces of the ladder with the bracket piece of the estimated
+        event (at σ of the piece) first at the bracket level: the dyadic pieces before it (largest first),
+        it, the dyadic pieces after it (each checked as any piece)."""
+        k = self._bottom - level
+        n = 1 << k
+        j = min(int(sigma * n), n - 1)
+        for i in range(k - 1, -1, -1):
+            if j >> i & 1:
+                self._piece(h, key, level + k - i)
+        self._piece(h, key, level + k)
+        r = j + 1
+        while r < n:
+            low = r & -r
+            self._piece(h, key, level + k + 1 - low.bit_length())
+            r += low
 
     def _bracket(self, length):
         """A bracket piece of `length` from the current state: each event located on the Taylor series of its

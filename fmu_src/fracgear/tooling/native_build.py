@@ -61,7 +61,7 @@ from ..fmi.gear import GEAR, INITIAL_ANGLES, INITIAL_SPEEDS, gear_variables
 from ..fmi.model_description import model_description, to_bytes
 from ..model import mesh
 from ..model.train import MESH_PARAMETERS, PARAMETERS
-from ..solvers import base, contact, kernels
+from ..solvers import base, contact, events, kernels
 from ..solvers.contact import ContactStepper
 from ..solvers.memory import MemoryCore, MemoryStepper
 
@@ -282,11 +282,11 @@ def constants() -> list[tuple[str, int | float, str]]:
          "fracgear.solvers.contact.PIECES_PER_PERIOD: with backlash, internal pieces per natural period at least"),
         ("GEAR_BRACKET_REACH", contact.BRACKET_REACH,
          "fracgear.solvers.contact.BRACKET_REACH: a bracket piece has rho length at most this"),
-        ("GEAR_TAYLOR_REMAINDER", contact.TAYLOR_REMAINDER,
-         "fracgear.solvers.contact.TAYLOR_REMAINDER: the first omitted Taylor term at most this"),
-        ("GEAR_MAX_TERMS", contact.MAX_TERMS, "fracgear.solvers.contact.MAX_TERMS: Taylor terms at most"),
-        ("GEAR_SAMPLES", contact.SAMPLES,
-         "fracgear.solvers.contact.SAMPLES: sub-intervals of a bracket piece checked for an event"),
+        ("GEAR_TAYLOR_REMAINDER", events.TAYLOR_REMAINDER,
+         "fracgear.solvers.events.TAYLOR_REMAINDER: the first omitted Taylor term at most this"),
+        ("GEAR_MAX_TERMS", events.MAX_TERMS, "fracgear.solvers.events.MAX_TERMS: Taylor terms at most"),
+        ("GEAR_SAMPLES", events.SAMPLES,
+         "fracgear.solvers.events.SAMPLES: sub-intervals of a bracket piece checked for an event"),
         ("GEAR_MAX_BRACKET_EVENTS", contact.MAX_BRACKET_EVENTS,
          "fracgear.solvers.contact.MAX_BRACKET_EVENTS: events located in one bracket piece at most"),
         ("GEAR_STEP_RELATIVE", slave.STEP_START_RELATIVE,

@@ -441,6 +441,25 @@ static double dip(double u0, double u1, double e0, double e1, double margin)
     return where;
 }
 
+/* sigma in [0, 1] where the cubic Hermite interpolant of the values u0 >= 0 >= u1 and the slopes e0, e1
+ * crosses zero: four Newton steps from the chord, kept inside [0, 1] (events.cubic_root) */
+static double cubic_root(double u0, double u1, double e0, double e1)
+{
+    const double chord = u0 > u1 ? u0 / (u0 - u1) : 1.0, d = u1 - u0;
+    const double c2 = 3.0 * d - 2.0 * e0 - e1, c3 = e0 + e1 - 2.0 * d;
+    double s = chord;
+    int k;
+    for (k = 0; k < 4; k++) {
+        const double slope = e0 + s * (2.0 * c2 + 3.0 * s * c3);
+        if (slope == 0.0)
+            return chord;
+        s -= (u0 + s * (e0 + s * (c2 + s * c3))) / slope;
+        if (!(0.0 <= s && s <= 1.0))
+            return chord;
+    }
+    return s;
+}
+
 /* whether an event quantity, in the mode at both ends of a piece of dt (ra, rb: R y there), may leave
  * it inside (ContactStepper._suspect) */
 static int suspect(const GearCore *g, const GearContact *c, const ModeData *md, const double *ra, const double *rb,
@@ -632,8 +651,9 @@ static double scan(const Probe *p, const double *u, const int *ok, const double 
     return -1.0;
 }
 
-/* the first tau in (0, 1] at which the mode no longer holds on the series of `terms` terms over
- * `length` (the latest of the exits within the tolerance of the first), or -1 (ContactStepper._first_exit) */
+/* tau in (0, 1] of the first event on the series of `terms` terms over `length`: the end of the root
+ * finder's bracket and its width (plus 4 ulp) beyond, where the new mode is classified; -1: none
+ * (ContactStepper._first_exit) */
 static double first_exit(const GearCore *g, const GearContact *c, const ModeData *md, int terms, double length,
                          double f)
 {
@@ -700,16 +720,7 @@ static double first_exit(const GearCore *g, const GearContact *c, const ModeData
             exits[n++] = exit_at;
     }
 #undef LIMIT
-    if (!n)
-        return -1.0;
-    {
-        const double first = first_of(exits, n);
-        double last = first;
-        for (k = 0; k < n; k++)
-            if (exits[k] <= first + window && exits[k] > last)
-                last = exits[k];
-        return last;
-    }
+    return n ? fmin(first_of(exits, n) + window, 1.0) : -1.0;
 }
 
 /* a bracket piece of `length` from the current state: each event located on the Taylor series of its
@@ -876,6 +887,69 @@ static int plain_piece(const GearCore *g, GearContact *c, double h, double key, 
     return 0;
 }
 
+/* sigma in [0, 1]: where, on their cubic Hermite interpolants, the first of the event quantities that have
+ * left the mode by the end of the piece leaves it (ContactStepper._crossing) */
+static double crossing(const GearCore *g, const GearContact *c, const ModeData *md, const double *ra,
+                       const double *rb, double theta_r, double omega_r, double dt)
+{
+    double best = 1.0;
+    int k, i;
+    for (k = 0; k < md->nq; k++) {
+        const Quantity *q = &md->q[k];
+        const double u1 = q->s * (rb[q->row] - q->c);
+        if (u1 < 0.0 || (q->strict && u1 == 0.0))
+            best = fmin(best, cubic_root(fmax(q->s * (ra[q->row] - q->c), 0.0), u1, q->s * dt * ra[8 + q->row],
+                                         q->s * dt * rb[8 + q->row]));
+    }
+    for (i = 0; i < 2; i++) {
+        const GearExcitation *m = &c->ex[i];
+        if (m->dbl > 0.0) {
+            const double u = g->u0[m->shaft], gg = m->teeth / GEAR_TWO_PI;
+            const double xa = gear_position(m, u * c->theta_r + ra[6 + i]);
+            const double xb = gear_position(m, u * theta_r + rb[6 + i]);
+            const double ea = dt * gg * (u * c->omega_r + ra[14 + i]), eb = dt * gg * (u * omega_r + rb[14 + i]);
+            double lo, hi;
+            zone(m, xa, c->mode.v[i][2], &lo, &hi);
+            if (xb >= hi)
+                best = fmin(best, cubic_root(fmax(hi - xa, 0.0), hi - xb, -ea, -eb));
+            else if (xb < lo)
+                best = fmin(best, cubic_root(fmax(xa - lo, 0.0), xb - lo, ea, eb));
+        }
+    }
+    return best;
+}
+
+static int piece(const GearCore *g, GearContact *c, double h, double key, int level, int bottom, double f);
+
+/* the piece h/2^level covered with the bracket piece of the estimated event (at sigma of the piece) at
+ * the bracket level: the dyadic pieces before it (largest first), it, the dyadic pieces after it
+ * (ContactStepper._jump); 0, or -1 when out of memory */
+static int jump(const GearCore *g, GearContact *c, double h, double key, int level, int bottom, double f, double sigma)
+{
+    const int k = bottom - level;
+    const unsigned long long n = 1ULL << k;
+    unsigned long long j = (unsigned long long)(sigma * (double)n), r;
+    int i;
+    if (j > n - 1)
+        j = n - 1;
+    for (i = k - 1; i >= 0; i--)
+        if ((j >> i) & 1ULL)
+            if (piece(g, c, h, key, level + k - i, bottom, f) != 0)
+                return -1;
+    if (piece(g, c, h, key, level + k, bottom, f) != 0)
+        return -1;
+    for (r = j + 1; r < n;) {
+        const unsigned long long low = r & (~r + 1ULL);
+        int bits = 0;
+        while ((low >> bits) > 1ULL)
+            bits++;
+        if (piece(g, c, h, key, level + k - bits, bottom, f) != 0)
+            return -1;
+        r += low;
+    }
+    return 0;
+}
+
 /* advance by h/2^level: in halves where the mode's natural period asks for shorter pieces, or where an
  * event quantity leaves the mode at the end or may dip out of it inside (down to the bracket level
  * `bottom`, where the events are located) (ContactStepper._piece); 0, or -1 when out of memory */
@@ -911,7 +985,9 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
         return 0;
     }
     if (level < bottom) {
-        if (piece(g, c, h, key, level + 1, bottom, f) != 0)
+        if (!same_mode(&mode, &c->mode))
+            return jump(g, c, h, key, level, bottom, f, crossing(g, c, md, ra, rb, theta_r, omega_r, dt));
+        if (piece(g, c, h, key, level + 1, bottom, f) != 0)   /* a dip suspected: halves */
             return -1;
         return piece(g, c, h, key, level + 1, bottom, f);
     }
