@@ -108,6 +108,7 @@ class Slave:
         self._tried: str | None = None      # settings key whose start failed (logged once)
         self._outputs_stale = False            # feed-through outputs to re-evaluate for new inputs
         self._large = False                    # the last step's inputs or outputs were huge: keep a rollback copy
+        self._step_ok = b.step_result(OK)      # what do_step returns for OK (made once: a per-step cost under FMI 3.0)
         self._set_time()
 
     # --- public helpers for drivers and tests ---------------------------------------------------
@@ -191,21 +192,24 @@ class Slave:
         return [vals[vr] if vr in allowed else _DEFAULT[kind] for vr in vrs]
 
     def _set(self, vrs, values, kind):
-        slots = self._input_slot
+        slots, inputs, vals = self._input_slot, self._inputs, self._vals
+        changed = False
         for vr, x in zip(vrs, values):
             slot = slots.get(vr)
             if slot is None:
                 self._set_parameter(vr, x, kind)
                 continue
-            try:                          # inputs are stored as given; do_step rejects non-finite ones
-                x = float(x)
-            except (TypeError, ValueError):
-                self._log(f"{self._var[vr].name} = {x!r} is not a number; ignored", ERROR)
-                continue
-            self._inputs[slot] = x
-            self._vals[vr] = x
-            if self.spec.feedthrough or self.lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION):
-                self._outputs_stale = True    # (before initialisation: a quasi-static start depends on them)
+            if type(x) is not float:      # inputs are stored as given; do_step rejects non-finite ones
+                try:
+                    x = float(x)
+                except (TypeError, ValueError):
+                    self._log(f"{self._var[vr].name} = {x!r} is not a number; ignored", ERROR)
+                    continue
+            inputs[slot] = vals[vr] = x
+            changed = True
+        if changed and (self.spec.feedthrough or
+                        self.lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)):
+            self._outputs_stale = True    # (before initialisation: a quasi-static start depends on them)
 
     def _set_parameter(self, vr, x, kind):
         v = self._var.get(vr)
@@ -360,7 +364,7 @@ class Slave:
         self._t_comm = t + h
         if self.binding.time_vr is not None:
             self._vals[self.binding.time_vr] = self._t_comm
-        return self.binding.step_result(OK)
+        return self._step_ok
 
     # --- typed access: the names of both FMI versions -------------------------------------------------
     def get_real(self, vrs):

@@ -71,6 +71,8 @@ class Stepper(ABC):
         # ~10x more): the static map's rows and the teeth of the drivers over 2π
         self._static_rows = self.static_map.tolist()
         self._teeth = (float(train.z_1), float(train.z_3))
+        self._static_tau: list[float] | None = None   # the torques of `_static`, the static forces kept
+        self._static: tuple[float, float] = (0.0, 0.0)
         if quasi_static_tau is not None:
             tau0 = _vector("quasi_static_tau", quasi_static_tau, 3)
             self.delta_initial = self.delta_initial + self._quasi_static_deflection(tau0)
@@ -178,16 +180,19 @@ class Stepper(ABC):
         dynamic factor refers to the static force of the torques of the last step (before the first
         step: of `tau`, zeros if None). `outputs`: `self.outputs` as a list when the caller has it
         already. Floats throughout: inf or nan where the torques are near the float range, never an
-        exception."""
+        exception. (A per-step output of the FMUs: the static forces are kept per torques.)"""
         if self.torque is not None:
             tau = self.torque.tolist()
         elif tau is None:
-            tau = (0.0, 0.0, 0.0)
+            tau = [0.0, 0.0, 0.0]
+        else:
+            tau = list(tau)
+        if tau != self._static_tau:
+            self._static_tau, self._static = tau, self.static_forces(tau)
         out = self.outputs.tolist() if outputs is None else outputs
-        force = out[8:10]
-        factors = [dynamic_factor(f, s) for f, s in zip(force, self.static_forces(tau))]
-        return (self._contacts(force) + [mesh_frequency(z, w) for z, w in zip(self._teeth, out[3:5])]
-                + factors)
+        (z1, z3), (s1, s2) = self._teeth, self._static
+        return self._contacts(out[8:10]) + [mesh_frequency(z1, out[3]), mesh_frequency(z3, out[4]),
+                                            dynamic_factor(out[8], s1), dynamic_factor(out[9], s2)]
 
     def step(self, h: float, tau) -> None:
         """Advance by h (s) with torques tau = (τ_in, τ_mid, τ_out) (N·m) held over the step."""
