@@ -186,7 +186,8 @@ class ContactStepper(MemoryCore):
         fastest kernel rate, and |λ| ≤ (b + √(b² + 4ω²))/2 of the elastic train with every flank transmitting
         at the stiffer level, b the ∞-norm of its damping H·diag(s·cα·dashpot)), for the Taylor series of the
         bracket pieces; with backlash the fewest pieces per second, PIECES_PER_PERIOD·ω/2π with ω the
-        fastest natural frequency of any mode."""
+        natural frequency of the train with every flank transmitting at the stiffer level (`_natural`),
+        the fastest of any mode."""
         self._H = self.H.tolist()
         self._u0 = self.rigid_mode.tolist()
         self._gaps = self.half_gap.tolist()
@@ -204,7 +205,7 @@ class ContactStepper(MemoryCore):
         b = max(abs(h00 * damping[0]) + abs(h01 * damping[1]), abs(h10 * damping[0]) + abs(h11 * damping[1]))
         self.rho = max([0.5 * (b + math.sqrt(b * b + 4.0 * w * w))] + [float(k.rates.max()) for k in self.kernels
                                                                       if len(k.rates)])
-        self._worst_rate = PIECES_PER_PERIOD * w / TWO_PI if self.backlash else 0.0
+        self._worst_rate = PIECES_PER_PERIOD * self._natural(top) / TWO_PI if self.backlash else 0.0
         self._exponents = np.arange(MAX_TERMS + 1, dtype=float)
         nodes = np.arange(SAMPLES + 1) / SAMPLES
         m = self._exponents[:, None]
@@ -222,13 +223,27 @@ class ContactStepper(MemoryCore):
         lam = 0.5 * (a + d) + math.sqrt(half * half + (h01 * k[1]) * (h10 * k[0]))
         return math.sqrt(lam) if lam > 0.0 else 0.0
 
+    def _natural(self, factors) -> float:
+        """ω (rad/s) of the elastic train whose meshes have the stiffness factors s (0: not transmitting),
+        each element with its storage stiffness at ω, c + cα·(spring + Σ w ω²/(ω² + z²)): four fixed-point
+        steps from the static stiffness c + cα·spring."""
+        ca = self.train.c_alphas.tolist()
+        c = self.train.stiffnesses.tolist()
+        w = self._frequency([s * (c[i] + ca[i] * k.spring) for i, (s, k) in enumerate(zip(factors, self.kernels))])
+        for _ in range(4):
+            w2 = w * w
+            w = self._frequency([s * (c[i] + ca[i] * (k.spring + sum(a * w2 / (w2 + z * z) for a, z in
+                                                                     zip(k.weights.tolist(), k.rates.tolist()))))
+                                 for i, (s, k) in enumerate(zip(factors, self.kernels))])
+        return w
+
     def _mode_data(self, mode) -> _Mode:
         """The generator, event rows, natural frequency and event quantities of `mode` (cached)."""
         data = self._modes.get(mode)
         if data is None:
             A = self._generator(mode)
-            omega = self._frequency([self.excitations[i].factors[level] * self._stiff_hf[i] if transmits else 0.0
-                                     for i, (_, transmits, level) in enumerate(mode)]) if self.backlash else 0.0
+            omega = self._natural([self.excitations[i].factors[level] if transmits else 0.0
+                                   for i, (_, transmits, level) in enumerate(mode)]) if self.backlash else 0.0
             quantities = []
             for i, (side, transmits, _) in enumerate(mode):
                 if self._sides[i]:

@@ -74,10 +74,12 @@ typedef struct {
     double H[2][2];    /* G' M^-1 G */
     double MinvGT[2][3];
     double stiff_hf[2];   /* c + ca (spring + sum w): the element's stiffness at high frequency */
+    double c_el[2], ca_el[2], spring[2];   /* the elements: c, c_alpha, the kernel's spring */
     double rho;        /* spectral bound of the generators (the Taylor series of the bracket pieces) */
     double worst_rate; /* pieces per second at least with every flank transmitting at the stiffer level */
     int phi0[2], nphi[2];   /* the kernel states of mesh i: y[phi0[i] .. phi0[i] + nphi[i] - 1] */
     double *rates;     /* the kernel rates, in the order of y[4 .. ne - 1] */
+    double *weights;   /* the kernel weights, in the same order */
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
     double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
     double *A, *B, *E; /* na x na scratch: a generator, a scaled copy, its exponential */
@@ -102,14 +104,14 @@ typedef struct {
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
 /* ---- memory ---------------------------------------------------------------------------------- */
-#define N_ARRAYS 12   /* rates, fel, Q, A, B, E, K, Cq, z, y, ynew, backup */
+#define N_ARRAYS 13   /* rates, weights, fel, Q, A, B, E, K, Cq, z, y, ynew, backup */
 
 /* the stepper with its caches and arrays (destroy of the interface) */
 static void contact_free(GearStepper *s)
 {
     GearContact *c = (GearContact *)s;
-    double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq, &c->z,
-                                       &c->y, &c->ynew, &c->backup};
+    double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq,
+                                       &c->z, &c->y, &c->ynew, &c->backup};
     int i, k;
     for (i = 0; i < GEAR_LADDERS; i++)
         for (k = 0; k <= GEAR_MAX_LEVEL; k++)
@@ -235,6 +237,29 @@ static double frequency(const GearContact *c, const double k[2])
     return lam > 0.0 ? sqrt(lam) : 0.0;
 }
 
+/* the natural frequency (rad/s) of the elastic train whose meshes have the stiffness factors s (0: not
+ * transmitting), each element with its storage stiffness at it, c + ca (spring + sum w w^2/(w^2 + z^2)):
+ * four fixed-point steps from the static stiffness (ContactStepper._natural) */
+static double natural(const GearContact *c, const double s[2])
+{
+    double k[2], w;
+    int it, i, j;
+    for (i = 0; i < 2; i++)
+        k[i] = s[i] * (c->c_el[i] + c->ca_el[i] * c->spring[i]);
+    w = frequency(c, k);
+    for (it = 0; it < 4; it++) {
+        const double w2 = w * w;
+        for (i = 0; i < 2; i++) {
+            double sum = 0.0;
+            for (j = c->phi0[i]; j < c->phi0[i] + c->nphi[i]; j++)
+                sum += c->weights[j - 4] * w2 / (w2 + c->rates[j - 4] * c->rates[j - 4]);
+            k[i] = s[i] * (c->c_el[i] + c->ca_el[i] * (c->spring[i] + sum));
+        }
+        w = frequency(c, k);
+    }
+    return w;
+}
+
 /* the event rows, natural frequency and event quantities of `mode` (ContactStepper._mode_data); NULL
  * when out of memory */
 static ModeData *mode_data(GearContact *c, const Mode *mode)
@@ -257,10 +282,10 @@ static ModeData *mode_data(GearContact *c, const Mode *mode)
         }
     md->omega = 0.0;
     if (c->backlash) {
-        double kk[2];
+        double factor[2];
         for (i = 0; i < 2; i++)
-            kk[i] = mode->v[i][1] ? c->ex[i].factors[mode->v[i][2]] * c->stiff_hf[i] : 0.0;
-        md->omega = frequency(c, kk);
+            factor[i] = mode->v[i][1] ? c->ex[i].factors[mode->v[i][2]] : 0.0;
+        md->omega = natural(c, factor);
     }
     md->rate = GEAR_PIECES_PER_PERIOD * md->omega / GEAR_TWO_PI;
     md->nq = 0;
@@ -1152,9 +1177,10 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
     {
-        double **const arrays[N_ARRAYS] = {&c->rates, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq, &c->z,
-                                           &c->y, &c->ynew, &c->backup};
-        const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)4 * na, (size_t)8 * na, nn, nn, nn,
+        double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K,
+                                           &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
+        const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)(ne - 4 > 0 ? ne - 4 : 1),
+                                    (size_t)4 * na, (size_t)8 * na, nn, nn, nn,
                                     (size_t)N_TERMS * na, (size_t)8 * N_TERMS, (size_t)na, (size_t)na, (size_t)na,
                                     (size_t)na};
         if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
@@ -1190,8 +1216,13 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
             for (k = 0; k < kern[i].n; k++)
                 row[start + k] = ca * kern[i].weights[k];
         }
-        for (k = 0; k < kern[i].n; k++)
+        for (k = 0; k < kern[i].n; k++) {
             c->rates[start - 4 + k] = kern[i].rates[k];
+            c->weights[start - 4 + k] = kern[i].weights[k];
+        }
+        c->c_el[i] = p->c[i];
+        c->ca_el[i] = ca;
+        c->spring[i] = kern[i].spring;
         start += kern[i].n;
     }
     {   /* the bounds the pieces are cut by (ContactStepper._build_bounds) */
@@ -1214,7 +1245,7 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->rho = mech;
         for (k = 0; k < ne - 4; k++)
             c->rho = fmax(c->rho, c->rates[k]);
-        c->worst_rate = c->backlash ? GEAR_PIECES_PER_PERIOD * w / GEAR_TWO_PI : 0.0;
+        c->worst_rate = c->backlash ? GEAR_PIECES_PER_PERIOD * natural(c, top) / GEAR_TWO_PI : 0.0;
     }
     for (i = 0; i < 2; i++) {   /* Q: d_i, F_el of both flanks, W delta of the driver */
         c->Q[(size_t)i * na + i] = 1.0;
