@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Nonlinear mesh: cost per step of the ContactStepper against the linear mesh, side by side.
 
-    python benchmarks/bench_mesh.py [--quick | --smoke] [--native-fmu PATH | --no-native] [--out DIR]
+    python benchmarks/bench_mesh.py [--quick | --smoke] [--native-fmu PATH | --no-native] [--rattle-only] [--out DIR]
 
 Table 1 at the default tolerance (1e-6), h = 1e-5 s, started at a steady speed (ω_in = 100 rad/s
 along the rigid mode: mesh frequencies 812 Hz and 214 Hz) under a reversing balanced load
@@ -34,6 +34,13 @@ fmpy's FMU2Slave inside the same rounds (one step = setReal of the 3 torques + d
 of the 10 outputs, as in bench_native.py), and in the C host tests/native_host.c (`bench` mode:
 a constant load: the input torque T + (k & 1) N·m at step k, the output torque balancing its mean;
 each case in its own process, the cases alternating).
+
+The rattle case, apart: both meshes with 50 µm of backlash under 10 + 40·sin(2π·150 t) N·m on the
+pinion against the balancing mean load (the output torque −10·i_total N·m), at rest at t = 0; the
+teeth rattle on both flanks. RATTLE_STEPS steps of 1e-5 s from a fresh stepper (its warm-up: a matrix
+exponential per mode met) and the next RATTLE_STEPS on the same one (warm), for the library's
+stepper and the native FMU under fmpy (set + doStep + get, as above) beside the linear mesh of each
+under the same torques, the four in turn in one process, repeated; medians of the CPU time per step.
 
 Results: benchmarks/results/mesh.json (mesh_quick.json, mesh_smoke.json; or --out DIR) and
 Markdown tables on stdout (docs/performance.md, "Nonlinear mesh").
@@ -75,6 +82,9 @@ C_HOST_REPEATS = {"smoke": 1, "quick": 2, "full": 3}
 # rounds, steps per block, blocks per window
 SIZES = {"smoke": (4, 300, 2), "quick": (60, 200, 10), "full": (100, 1000, 10)}
 WARM_STEPS = (1, 10, 100)
+RATTLE = dict(backlash_1=50e-6, backlash_2=50e-6)
+RATTLE_STEPS = {"smoke": 300, "quick": 3000, "full": 3000}
+RATTLE_REPEATS = {"smoke": 1, "quick": 3, "full": 7}
 CONTACT_EVERY = 20          # steps between samples of contact_1 (outside the timed part)
 
 
@@ -124,7 +134,7 @@ class FmuStepper:
     """The native FMU (FMI 2.0) under fmpy's FMU2Slave, with the calls the rounds make: one step is
     setReal(3 torques) + doStep + getReal(10 outputs), as in bench_native.py."""
 
-    def __init__(self, fmu, params):
+    def __init__(self, fmu, params, omega=OMEGA_IN):
         from fmpy.fmi2 import FMU2Slave
         md, folder = fmu["model"], fmu["dir"]
         vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -133,7 +143,7 @@ class FmuStepper:
         s.instantiate()
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
-        values = native_parameters(params)
+        values = native_parameters(params, omega)
         s.setReal([vr[k] for k in values], list(values.values()))
         s.exitInitializationMode()
         self.inputs = [vr[k] for k in ("tau_in", "tau_mid", "tau_out")]
@@ -151,10 +161,10 @@ class FmuStepper:
         return self.slave.getInteger(self.contacts)
 
 
-def native_parameters(params) -> dict:
+def native_parameters(params, omega=OMEGA_IN) -> dict:
     """FMU parameter values of a case: its mesh parameters and the steady initial speeds (rad/s)."""
     u0 = GearTrain().rigid_mode
-    return {**params, **{f"omega_{k}_0": float(OMEGA_IN * u) for k, u in zip(("in", "mid", "out"), u0, strict=True)}}
+    return {**params, **{f"omega_{k}_0": float(omega * u) for k, u in zip(("in", "mid", "out"), u0, strict=True)}}
 
 
 def native_setup(tmp, fmu_path):
@@ -378,6 +388,80 @@ def native_markdown(native, library):
     return "\n".join(lines)
 
 
+def rattle_load(steps: int, train: GearTrain) -> np.ndarray:
+    """(2 steps, 3) torques: 10 + 40 sin(2π 150 t) N·m on the pinion, the output balancing the mean."""
+    t = np.arange(2 * steps) * H
+    return np.stack([10.0 + 40.0 * np.sin(2 * np.pi * 150.0 * t), np.zeros(2 * steps),
+                     np.full(2 * steps, -10.0 * train.ratios[2])], axis=1)
+
+
+def rattle(mode, native) -> dict:
+    """The rattle case against the linear mesh, library and native FMU side by side (module docstring):
+    per case µs per step from a fresh stepper (with its warm-up) and warm, events and steps with one."""
+    steps, repeats = RATTLE_STEPS[mode], RATTLE_REPEATS[mode]
+    train = GearTrain(**RATTLE)
+    tau = rattle_load(steps, train)
+    kinds = [("library", "linear"), ("library", "rattle")]
+    if native:
+        kinds += [("native", "linear"), ("native", "rattle")]
+    times = {k: {"fresh": [], "warm": []} for k in kinds}
+    counts = {}
+    for _ in range(repeats):
+        for kind in kinds:
+            params = RATTLE if kind[1] == "rattle" else {}
+            st = make_stepper(GearTrain(**params)) if kind[0] == "library" else FmuStepper(native, params, omega=0.0)
+            for part, rows in (("fresh", tau[:steps]), ("warm", tau[steps:])):
+                events, changed = getattr(st, "events", 0), 0
+                cpu = time.thread_time()
+                for row in rows:
+                    e = getattr(st, "events", 0)
+                    st.step(H, row)
+                    changed += getattr(st, "events", 0) != e
+                times[kind][part].append((time.thread_time() - cpu) / steps * 1e6)
+                if kind[0] == "library":
+                    counts[(kind[1], part)] = {"events": getattr(st, "events", 0) - events, "steps_with_event": changed}
+    out = {"steps": steps, "repeats": repeats, "parameters": RATTLE, "cases": {}}
+    for (where, case), t in times.items():
+        med = {part: statistics.median(v) for part, v in t.items()}
+        lin = {part: statistics.median(v) for part, v in times[(where, "linear")].items()}
+        out["cases"][f"{where}, {case}"] = {
+            "fresh_us_per_step": med["fresh"], "warm_us_per_step": med["warm"],
+            "fresh_ratio_to_linear": med["fresh"] / lin["fresh"], "warm_ratio_to_linear": med["warm"] / lin["warm"],
+            "runs_us": t}
+        if where == "library":
+            out["cases"][f"{where}, {case}"]["counts"] = {p: counts[(case, p)] for p in ("fresh", "warm")}
+    return out
+
+
+def rattle_markdown(r) -> str:
+    lines = [f"{r['steps']} steps of {H:g} s from a fresh stepper, then {r['steps']} more on it (warm); medians of "
+             f"{r['repeats']} runs, CPU time per step; × linear: against the linear mesh of the same (library or "
+             "native under fmpy) under the same torques.", "",
+             "| case | fresh: µs/step | × linear | warm: µs/step | × linear | events (steps with one), fresh / warm |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, c in r["cases"].items():
+        n = c.get("counts")
+        ev = (f"{n['fresh']['events']} ({n['fresh']['steps_with_event']}) / {n['warm']['events']} "
+              f"({n['warm']['steps_with_event']})") if n else "–"
+        lines.append(f"| {name} | {c['fresh_us_per_step']:.1f} | {c['fresh_ratio_to_linear']:.2f} | "
+                     f"{c['warm_us_per_step']:.1f} | {c['warm_ratio_to_linear']:.2f} | {ev} |")
+    return "\n".join(lines)
+
+
+def rattle_main(args) -> int:
+    """--rattle-only: the rattle case alone, into rattle.json (rattle_quick.json, rattle_smoke.json)."""
+    mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
+    t_start = time.perf_counter()
+    tmp = tempfile.TemporaryDirectory(prefix="bench_mesh_")
+    native = None if args.no_native else native_setup(Path(tmp.name), args.native_fmu)
+    results = {"mode": mode, "machine": machine_info(), "h": H}
+    results["rattle"] = rattle(mode, native)
+    results["rattle"]["table"] = rattle_markdown(results["rattle"])
+    log(results["rattle"]["table"])
+    tmp.cleanup()
+    return finish("bench_mesh", "rattle", mode, results, args.out, t_start)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     g = ap.add_mutually_exclusive_group()
@@ -386,7 +470,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
     ap.add_argument("--native-fmu", type=Path, help="GearTransmissionNative.fmu to measure (default: built here)")
     ap.add_argument("--no-native", action="store_true", help="the library only")
+    ap.add_argument("--rattle-only", action="store_true", help="the rattle case only (its own results file)")
     args = ap.parse_args(argv)
+    if args.rattle_only:
+        return rattle_main(args)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     rounds, n, per_window = SIZES[mode]
     t_start = time.perf_counter()
@@ -441,6 +528,10 @@ def main(argv=None) -> int:
     else:
         results["native"] = None
         log("native FMU: not measured (--no-native)")
+    log("rattle (both meshes 50 µm, 10 + 40 sin(2π 150 t) N·m) ...")
+    results["rattle"] = rattle(mode, native)
+    results["rattle"]["table"] = rattle_markdown(results["rattle"])
+    log(results["rattle"]["table"])
     tmp.cleanup()
     return finish("bench_mesh", "mesh", mode, results, args.out, t_start)
 

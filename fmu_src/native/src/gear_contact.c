@@ -55,7 +55,8 @@ typedef struct {
 } Quantity;
 
 typedef struct {       /* what a mode's pieces need (ContactStepper._mode_data) */
-    double *R;         /* 16 x na: Q and Q A (the event quantities and their rates); NULL: not yet made */
+    double *RT;        /* na x 16: Q and Q A (the event quantities and their rates), transposed for
+                        * gear_axpy_matvec; NULL: not yet made */
     double omega;      /* rad/s: the fastest undamped natural frequency (0 without backlash) */
     double rate;       /* pieces per second at least */
     int nq;
@@ -82,6 +83,7 @@ typedef struct {
     double *weights;   /* the kernel weights, in the same order */
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
     double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
+    double *QT;        /* na x 8: Q transposed */
     double *A, *B, *E; /* na x na scratch: a generator, a scaled copy, its exponential */
     double *K;         /* N_TERMS x na: the Taylor series of a bracket piece */
     double *Cq;        /* 8 x N_TERMS: its event quantities' coefficients */
@@ -93,6 +95,8 @@ typedef struct {
     double *y, *ynew, *backup;
     double theta_r, omega_r;
     Mode mode;
+    double ra[16];     /* R y of the current mode and state when ra_valid */
+    int ra_valid;
     int huge_state;    /* the outputs reached GEAR_HUGE: one piece per step, no events */
 } GearContact;
 
@@ -104,20 +108,20 @@ typedef struct {
 #define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
 
 /* ---- memory ---------------------------------------------------------------------------------- */
-#define N_ARRAYS 13   /* rates, weights, fel, Q, A, B, E, K, Cq, z, y, ynew, backup */
+#define N_ARRAYS 14   /* rates, weights, fel, Q, QT, A, B, E, K, Cq, z, y, ynew, backup */
 
 /* the stepper with its caches and arrays (destroy of the interface) */
 static void contact_free(GearStepper *s)
 {
     GearContact *c = (GearContact *)s;
-    double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K, &c->Cq,
-                                       &c->z, &c->y, &c->ynew, &c->backup};
+    double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->QT, &c->A, &c->B, &c->E, &c->K,
+                                       &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
     int i, k;
     for (i = 0; i < GEAR_LADDERS; i++)
         for (k = 0; k <= GEAR_MAX_LEVEL; k++)
             free(c->ladders[i].E[k]);
     for (i = 0; i < N_MODES; i++)
-        free(c->modes[i].R);
+        free(c->modes[i].RT);
     gear_free_arrays(N_ARRAYS, arrays);
     free(c);
 }
@@ -207,6 +211,20 @@ static Ladder *ladder(GearContact *c, int code, double key)
     return victim;
 }
 
+/* q = Q x (8 values) */
+static void event_values(const GearContact *c, const double *x, double q[8])
+{
+    memset(q, 0, sizeof(double) * 8);
+    gear_axpy_matvec(8, c->na, c->QT, x, q);
+}
+
+/* r = R x (16 values: the event quantities and their rates in the mode of md) */
+static void event_rows(const GearContact *c, const ModeData *md, const double *x, double r[16])
+{
+    memset(r, 0, sizeof(double) * 16);
+    gear_axpy_matvec(16, c->na, md->RT, x, r);
+}
+
 /* out = A(mode) x (the generator's structure, O(na)) */
 static void apply_generator(const GearContact *c, const Mode *mode, const double *x, double *out)
 {
@@ -267,18 +285,18 @@ static ModeData *mode_data(GearContact *c, const Mode *mode)
     ModeData *md = &c->modes[mode_code(mode)];
     const int na = c->na;
     int i, j, k;
-    if (md->R)
+    if (md->RT)
         return md;
-    if (!(md->R = (double *)malloc(sizeof(double) * (size_t)16 * na)))
+    if (!(md->RT = (double *)malloc(sizeof(double) * (size_t)16 * na)))
         return NULL;
     generator(c, mode, c->A);
-    memcpy(md->R, c->Q, sizeof(double) * (size_t)8 * na);
-    for (i = 0; i < 8; i++)     /* Q A, each sum over the rows of A in ascending order */
-        for (j = 0; j < na; j++) {
+    for (j = 0; j < na; j++)    /* column j: Q[:, j], then (Q A)[:, j], each sum over the rows of A in order */
+        for (i = 0; i < 8; i++) {
             double s = 0.0;
             for (k = 0; k < na; k++)
                 s += c->Q[(size_t)i * na + k] * c->A[(size_t)k * na + j];
-            md->R[(size_t)(8 + i) * na + j] = s;
+            md->RT[(size_t)j * 16 + i] = c->Q[(size_t)i * na + j];
+            md->RT[(size_t)j * 16 + 8 + i] = s;
         }
     md->omega = 0.0;
     if (c->backlash) {
@@ -560,9 +578,12 @@ static int series(GearContact *c, const Mode *mode, double length)
         for (i = 0; i < na; i++)
             k[i] *= s;
     }
-    for (i = 0; i < 8; i++)     /* Cq = Q K' */
-        for (m = 0; m <= terms; m++)
-            c->Cq[(size_t)i * N_TERMS + m] = gear_dot(na, c->Q + (size_t)i * na, c->K + (size_t)m * na);
+    for (m = 0; m <= terms; m++) {   /* Cq = Q K' */
+        double q[8];
+        event_values(c, c->K + (size_t)m * na, q);
+        for (i = 0; i < 8; i++)
+            c->Cq[(size_t)i * N_TERMS + m] = q[i];
+    }
     return terms;
 }
 
@@ -781,14 +802,14 @@ static int bracket(const GearCore *g, GearContact *c, double length, double f)
             c->y[i] = v;
         }
         if (tau < 0.0)
-            for (i = 0; i < 8; i++)
-                q[i] = gear_dot(na, c->Q + (size_t)i * na, c->y);
+            event_values(c, c->y, q);
         else
             values_at(c, terms, tau, q);
         mode_from(g, c, q, theta_r, &mode);
         c->theta_r = theta_r;
         c->omega_r = omega_r;
         c->mode = mode;
+        c->ra_valid = 0;
         if (tau < 0.0)
             return 0;
         done += s;
@@ -896,19 +917,18 @@ static int plain_piece(const GearCore *g, GearContact *c, double h, double key, 
     const double *E;
     double q[8];
     Mode mode;
-    int i;
     if (c->any_ste)
         aim_error(g, c, f, h);
     if (!(E = ladder_rows(c, &c->mode, key, 0, bottom)))
         return -1;
     propagate(c, E, key, 0, h);
-    for (i = 0; i < 8; i++)
-        q[i] = gear_dot(c->na, c->Q + (size_t)i * c->na, c->ynew);
+    event_values(c, c->ynew, q);
     {
         const double theta_r = c->theta_r + h * c->omega_r + 0.5 * h * h * f;
         mode_from(g, c, q, theta_r, &mode);
         accept(c, theta_r, c->omega_r + h * f, &mode);
     }
+    c->ra_valid = 0;
     return 0;
 }
 
@@ -985,7 +1005,6 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
     const double *E;
     double ra[16], rb[16], theta_r, omega_r;
     Mode mode;
-    int k;
     if (!md)
         return -1;
     if (dt * md->rate > 1.0 && level < GEAR_MAX_LEVEL) {
@@ -993,19 +1012,25 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
             return -1;
         return piece(g, c, h, key, level + 1, bottom, f);
     }
-    if (c->any_ste)
+    if (c->any_ste) {
         aim_error(g, c, f, dt);
-    for (k = 0; k < 16; k++)
-        ra[k] = gear_dot(c->na, md->R + (size_t)k * c->na, c->y);
+        c->ra_valid = 0;
+    }
+    if (!c->ra_valid) {
+        event_rows(c, md, c->y, c->ra);
+        c->ra_valid = 1;
+    }
+    memcpy(ra, c->ra, sizeof ra);
     if (!(E = ladder_rows(c, &c->mode, key, level, bottom)))
         return -1;
     propagate(c, E, key, level, h);
     theta_r = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f;
     omega_r = c->omega_r + dt * f;
-    for (k = 0; k < 16; k++)
-        rb[k] = gear_dot(c->na, md->R + (size_t)k * c->na, c->ynew);
+    event_rows(c, md, c->ynew, rb);
     mode_from(g, c, rb, theta_r, &mode);
     if (!isfinite(rb[0]) || (same_mode(&mode, &c->mode) && !suspect(g, c, md, ra, rb, theta_r, omega_r, dt))) {
+        c->ra_valid = same_mode(&mode, &c->mode);
+        memcpy(c->ra, rb, sizeof rb);
         accept(c, theta_r, omega_r, &mode);
         return 0;
     }
@@ -1045,8 +1070,11 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
     int huge, level, pieces, bottom, i, rc = 0;
     unsigned long long k, n;
     memcpy(c->backup, c->y, sizeof(double) * (size_t)c->na);
-    for (i = 0; i < 3; i++)
+    for (i = 0; i < 3; i++) {
+        if (c->y[TAU(c) + i] != tau[i])
+            c->ra_valid = 0;   /* the rates of the event quantities depend on the torques */
         c->y[TAU(c) + i] = tau[i];
+    }
     /* expected overflow near the float range (torques or a state left by them): one piece, no events */
     huge = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < GEAR_HUGE) || c->huge_state;
     level = huge ? 0 : start_level(g, c, h, f);
@@ -1086,6 +1114,7 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
         c->theta_r = theta_r;
         c->omega_r = omega_r;
         c->mode = mode;
+        c->ra_valid = 0;
         return rc;
     }
     c->huge_state = 0;
@@ -1134,6 +1163,7 @@ static int contact_load(GearStepper *s, const double *in)
     c->omega_r = rest[1];
     c->mode = mode;
     c->huge_state = rest[8] != 0.0;
+    c->ra_valid = 0;
     return 0;
 }
 
@@ -1177,10 +1207,10 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
     {
-        double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->A, &c->B, &c->E, &c->K,
-                                           &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
+        double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->QT, &c->A, &c->B, &c->E,
+                                           &c->K, &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
         const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)(ne - 4 > 0 ? ne - 4 : 1),
-                                    (size_t)4 * na, (size_t)8 * na, nn, nn, nn,
+                                    (size_t)4 * na, (size_t)8 * na, (size_t)8 * na, nn, nn, nn,
                                     (size_t)N_TERMS * na, (size_t)8 * N_TERMS, (size_t)na, (size_t)na, (size_t)na,
                                     (size_t)na};
         if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
@@ -1247,13 +1277,16 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
             c->rho = fmax(c->rho, c->rates[k]);
         c->worst_rate = c->backlash ? GEAR_PIECES_PER_PERIOD * natural(c, top) / GEAR_TWO_PI : 0.0;
     }
-    for (i = 0; i < 2; i++) {   /* Q: d_i, F_el of both flanks, W delta of the driver */
+    for (i = 0; i < 2; i++) {   /* Q: d_i, F_el of both flanks, W delta of the driver (QT: transposed below) */
         c->Q[(size_t)i * na + i] = 1.0;
         c->Q[(size_t)i * na + OFF(c) + i] = -1.0;
         memcpy(c->Q + (size_t)(2 + 2 * i) * na, c->fel + (size_t)(2 * i) * na, sizeof(double) * (size_t)2 * na);
         c->Q[(size_t)(6 + i) * na] = g->W[c->ex[i].shaft][0];
         c->Q[(size_t)(6 + i) * na + 1] = g->W[c->ex[i].shaft][1];
     }
+    for (i = 0; i < 8; i++)
+        for (k = 0; k < na; k++)
+            c->QT[(size_t)k * 8 + i] = c->Q[(size_t)i * na + k];
     /* the initial state: the relaxed element, F(0) = s c g0, the flank with g0 != 0 transmits */
     gear_initial(p, &init);
     c->y[0] = init.delta0[0];
