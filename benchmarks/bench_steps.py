@@ -17,9 +17,8 @@ import statistics
 import sys
 import time
 
-from _common import finish, fmu_bench_arguments, log, machine_info
-
 import numpy as np
+from _common import finish, fmu_bench_arguments, log, machine_info
 
 from fracgear import GearTrain, make_stepper, simulate
 
@@ -75,7 +74,8 @@ def main(argv=None) -> int:
     log(f"stepper: fixed h {s['fixed_step_us']:.1f} us, new h every step {s['new_h_step_us']:.1f} us "
         f"({s['new_h_ratio']:.2f}x)")
     results["simulate"] = simulate_cost(n)
-    log(f"simulate: {n} steps {results['simulate']['cpu_s']:.3f} s CPU ({results['simulate']['per_step_us']:.2f} us/step)")
+    sim = results["simulate"]
+    log(f"simulate: {n} steps {sim['cpu_s']:.3f} s CPU ({sim['per_step_us']:.2f} us/step)")
     return finish("bench_steps", "steps", mode, results, args.out, t_start)
 
 

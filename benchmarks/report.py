@@ -329,10 +329,30 @@ Generated sections are refreshed by `make bench` (`benchmarks/run_all.py`).
 <!-- bench:fmu -->
 <!-- /bench:fmu -->
 
+## Step sizes
+<!-- bench:steps -->
+<!-- /bench:steps -->
+
 ## Memory
 <!-- bench:memory -->
 <!-- /bench:memory -->
 """
+
+
+def steps_table(steps) -> str:
+    """The memory solver's step at a fixed and at a new step size, and simulate's cost per step."""
+    st, sim = steps["stepper"], steps["simulate"]
+    return "\n".join([
+        "| case | µs per step | ratio |",
+        "|---|---|---|",
+        f"| `MemoryStepper.step`, fixed h = 10 µs | {st['fixed_step_us']:.1f} | 1 |",
+        f"| `MemoryStepper.step`, a new h every step | {st['new_h_step_us']:.1f} | {st['new_h_ratio']:.2f} "
+        f"(rounds {min(st['new_h_ratio_per_round']):.2f} … {max(st['new_h_ratio_per_round']):.2f}) |",
+        f"| `simulate`, {sim['steps']:,} steps | {sim['per_step_us']:.2f} | |",
+        "",
+        f"Modal form: {st['modal']} (balanced eigenvector condition {st['modal_condition']:.3g}); "
+        f"{st['rounds']} alternating rounds of {st['block']} steps, medians.",
+    ]) + "\n"
 
 
 def fill(doc: str, name: str, body: str) -> str:
@@ -355,6 +375,7 @@ def main(argv=None) -> int:
     sol = load(f"solvers{suffix}", args.results)
     fmu = load(f"fmu{suffix}", args.results)
     mem = load(f"memory{suffix}", args.results)
+    steps = load(f"steps{suffix}", args.results)
     doc_path = args.doc or (ROOT / "docs" / "performance.md" if args.mode == "full"
                             else args.results / f"report_{args.mode}.md")
     fig_dir = args.figures or (ROOT / "docs" / "figures" if args.mode == "full" else args.results)
@@ -372,6 +393,8 @@ def main(argv=None) -> int:
         doc = fill(doc, "fmu", fmu_tables(fmu))
     if mem:
         doc = fill(doc, "memory", memory_table(mem))
+    if steps:
+        doc = fill(doc, "steps", steps_table(steps))
     doc_path.parent.mkdir(parents=True, exist_ok=True)
     doc_path.write_text(doc, encoding="utf-8")
     print(f"report: wrote {doc_path}")

@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     g.add_argument("--smoke", action="store_true")
     ap.add_argument("--fmu", type=Path, default=ROOT / "dist" / "GearTransmission.fmu")
     ap.add_argument("--out", type=Path, default=HERE / "results", help="results folder")
-    ap.add_argument("--only", default="solvers,fmu,memory,memory_solver,sweep,native,mesh",
+    ap.add_argument("--only", default="solvers,steps,fmu,memory,memory_solver,sweep,native,mesh",
                     help="comma-separated subset")
     args = ap.parse_args(argv)
     mode = ["--smoke"] if args.smoke else (["--quick"] if args.quick else [])
@@ -40,7 +40,8 @@ def main(argv=None) -> int:
     env = {**os.environ, **{v: os.environ.get(v, "1") for v in
                             ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
     env.pop("PYTHONPATH", None)
-    scripts = {"solvers": ["bench_solvers.py"], "fmu": ["bench_fmu.py", "--fmu", str(args.fmu)],
+    scripts = {"solvers": ["bench_solvers.py"], "steps": ["bench_steps.py"],
+               "fmu": ["bench_fmu.py", "--fmu", str(args.fmu)],
                "memory": ["bench_memory.py", "--fmu", str(args.fmu)],
                "memory_solver": ["bench_memory_solver.py"], "sweep": ["bench_sweep.py"], "native": ["bench_native.py"],
                "mesh": ["bench_mesh.py"]}

@@ -47,6 +47,22 @@ def test_bench_solvers_and_report_smoke(tmp_path):
     assert (results / "performance_error_vs_time.png").stat().st_size > 1000
 
 
+def test_bench_steps_and_its_report_smoke(tmp_path):
+    """bench_steps.py measures the fixed and the new-step-size stepper in alternating rounds and
+    simulate; the report fills its section from the results."""
+    out = run("bench_steps.py", "--smoke", "--out", tmp_path)
+    data = json.loads((tmp_path / "steps_smoke.json").read_text())
+    st = data["stepper"]
+    assert st["modal"] and st["fixed_step_us"] > 0 and st["new_h_step_us"] > 0
+    assert len(st["new_h_ratio_per_round"]) == st["rounds"] == 3
+    assert data["simulate"]["steps"] == 2000 and data["simulate"]["per_step_us"] > 0
+    assert "new h every step" in out
+    run("report.py", "--mode", "smoke", "--results", tmp_path)
+    doc = (tmp_path / "report_smoke.md").read_text()
+    section = doc[doc.index("<!-- bench:steps -->"):doc.index("<!-- /bench:steps -->")]
+    assert "a new h every step" in section and "`simulate`, 2,000 steps" in section
+
+
 def test_bench_fmu_and_memory_smoke(tmp_path, fmu2):
     results = tmp_path
     out = run("bench_fmu.py", "--smoke", "--fmu", fmu2, "--out", results)
