@@ -3,6 +3,7 @@
  *   native_host run   2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *   native_host state 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *   native_host bench 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
+ *   native_host benchh 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *   native_host threads 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]
  *
  * dlopens BINARY, instantiates it (FMI 2.0 or 3.0 co-simulation), sets the Real/Float64 parameters
@@ -12,11 +13,24 @@
  * state: after N/2 steps serialises the FMU state, steps on to N, frees the instance, offers a fresh
  *        instance corrupt copies of the state (truncated, bytes flipped), restores the real one and
  *        replays; prints "identical" when the replay is bit for bit.
- * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out).
+ * bench: prints the mean wall time (ns) of one set + doStep + get (torques in, 10 outputs out), the
+ *        torques changing every step, the step size DT throughout.
+ * benchh: as bench with a new step size every step, h_k = DT (1 + 1e-7 (k mod 1000)): every step
+ *        another 9-digit key (the matrix-exponential path computes one expm per step).
  * threads: four instances (torques scaled by 1, 2, 3, 4) run N steps in four threads at once, then
  *        the same four runs one after the other; prints "identical" when every output matches.
  * Exit status 0 on success; FMI errors print the failing call and exit 1. The resource location
  * passed to instantiate is $FMU_RESOURCES (a file: URI; "" when unset: the native FMU needs none).
+ *
+ *   native_host eigen < MATRIX
+ *
+ * Only when compiled with -DNATIVE_HOST_LINALG and the FMU's sources/gear_linalg.c (the model layer
+ * on its own, no FMU): reads n and the n x n matrix A (row by row, whitespace separated) from stdin,
+ * balances it (gear_balance_scaling), decomposes the balanced matrix Ab as gear_linear.c does
+ * (gear_eigen, gear_inverse, gear_eigen_refine, gear_inverse) and prints, %.17g, the line "d" and
+ * the n scaling factors, the lines "wr" and "wi" with the eigenvalues, the line "cond" with the
+ * 1-norm condition number of the eigenvectors, then n lines of V (the real form of gear_eigen) and n
+ * lines of Ab. Exit status 1 when gear_eigen fails.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdarg.h>
@@ -37,6 +51,9 @@
 
 #include "fmi2Functions.h"
 #include "fmi3Functions.h"
+#ifdef NATIVE_HOST_LINALG
+#include "gear_linalg.h"
+#endif
 
 #define MAX_PARAMS 64
 
@@ -325,6 +342,55 @@ static int threads_mode(const Fmu *f, int np, const unsigned *pvr, const double 
 }
 #endif
 
+#ifdef NATIVE_HOST_LINALG
+static void print_row(const char *name, int n, const double *x)
+{
+    int i;
+    if (name)
+        printf("%s", name);
+    for (i = 0; i < n; i++)
+        printf(i || name ? " %.17g" : "%.17g", x[i]);
+    printf("\n");
+}
+
+static int eigen_mode(void)
+{
+    int n, i, rc;
+    size_t nn;
+    double *A, *Ab, *V, *Vinv, *d, *wr, *wi;
+    if (scanf("%d", &n) != 1 || n < 1 || n > 4096)
+        return 2;
+    nn = (size_t)n * n;
+    A = (double *)malloc(sizeof(double) * (4 * nn + 3 * (size_t)n));
+    if (!A)
+        die("malloc");
+    Ab = A + nn; V = Ab + nn; Vinv = V + nn; d = Vinv + nn; wr = d + n; wi = wr + n;
+    for (i = 0; i < (int)nn; i++)
+        if (scanf("%lf", &A[i]) != 1)
+            return 2;
+    if (gear_balance_scaling(n, A, d) != 0)
+        die("gear_balance_scaling");
+    memcpy(Ab, A, sizeof(double) * nn);
+    if ((rc = gear_eigen(n, A, wr, wi, V)) != 0) {
+        fprintf(stderr, "native_host: gear_eigen returned %d\n", rc);
+        return 1;
+    }
+    if (gear_inverse(n, V, Vinv) != 0 || gear_eigen_refine(n, Ab, wr, wi, V, Vinv) != 0
+        || gear_inverse(n, V, Vinv) != 0)
+        die("gear_inverse, gear_eigen_refine");
+    print_row("d", n, d);
+    print_row("wr", n, wr);
+    print_row("wi", n, wi);
+    printf("cond %.17g\n", gear_eigenvector_condition(n, wi, V, Vinv));
+    for (i = 0; i < n; i++)
+        print_row(NULL, n, V + (size_t)i * n);
+    for (i = 0; i < n; i++)
+        print_row(NULL, n, Ab + (size_t)i * n);
+    free(A);
+    return 0;
+}
+#endif
+
 int main(int argc, char **argv)
 {
     Fmu f;
@@ -332,8 +398,12 @@ int main(int argc, char **argv)
     double pval[MAX_PARAMS], tau[3], dt, out[10];
     int np = 0, n, k, i;
     const char *mode;
+#ifdef NATIVE_HOST_LINALG
+    if (argc == 2 && strcmp(argv[1], "eigen") == 0)
+        return eigen_mode();
+#endif
     if (argc < 12) {
-        fprintf(stderr, "usage: native_host run|state|bench|threads 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]\n");
+        fprintf(stderr, "usage: native_host run|state|bench|benchh|threads 2|3 BINARY TOKEN N DT VR_TAU0 VR_OUT0 TAU_IN TAU_MID TAU_OUT [VR=VALUE ...]\n");
         return 2;
     }
     mode = argv[1];
@@ -393,15 +463,18 @@ int main(int argc, char **argv)
         if (!same)
             return 1;
 #ifndef _WIN32
-    } else if (strcmp(mode, "bench") == 0) {
+    } else if (strcmp(mode, "bench") == 0 || strcmp(mode, "benchh") == 0) {
+        const int vary = strcmp(mode, "benchh") == 0;
         struct timespec a, b;
         double tsum = 0.0, t = 0.0;
         for (k = 0; k < 100; k++, t += dt)   /* warm up: the propagator of the step size is computed once */
             step(&f, t, dt, vr_tau, tau, vr_out, out);
         clock_gettime(CLOCK_MONOTONIC, &a);
-        for (k = 0; k < n; k++, t += dt) {
+        for (k = 0; k < n; k++) {
+            const double h = vary ? dt * (1.0 + 1e-7 * (k % 1000)) : dt;
             tau[0] = 100.0 + (k & 1);    /* the inputs change every step */
-            step(&f, t, dt, vr_tau, tau, vr_out, out);
+            step(&f, t, h, vr_tau, tau, vr_out, out);
+            t += h;
             tsum += out[9];
         }
         clock_gettime(CLOCK_MONOTONIC, &b);

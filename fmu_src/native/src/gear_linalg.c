@@ -358,3 +358,694 @@ int gear_expm(int n, const double *A0, double *E)
     free(buf);
     return 0;
 }
+
+/* ---- eigendecomposition of a real nonsymmetric matrix ---------------------------------------- */
+/* Balancing, Hessenberg reduction, shifted QR and eigenvectors, after EISPACK's balanc, orthes and
+ * hqr2 as the public-domain JAMA EigenvalueDecomposition has them (Wilkinson & Reinsch, Handbook
+ * for Automatic Computation II, 1971), with an iteration limit and non-finite input refused. */
+
+/* LAPACK's safe range of the balancing (dgebal): SFMIN1 = safe minimum / precision = 2^-970 */
+#define BAL_SFMIN1 0x1p-970
+#define BAL_SFMAX1 0x1p970
+#define BAL_SFMIN2 0x1p-969
+#define BAL_SFMAX2 0x1p969
+
+/* the Euclidean norm of n entries at stride, scaled against overflow */
+static double norm2_strided(int n, const double *x, size_t stride)
+{
+    double big = 0.0, s = 0.0;
+    int i;
+    for (i = 0; i < n; i++)
+        if (fabs(x[(size_t)i * stride]) > big)
+            big = fabs(x[(size_t)i * stride]);
+    if (big == 0.0 || !isfinite(big))
+        return big;
+    for (i = 0; i < n; i++) {
+        const double t = x[(size_t)i * stride] / big;
+        s += t * t;
+    }
+    return big * sqrt(s);
+}
+
+static double max_abs_strided(int n, const double *x, size_t stride)
+{
+    double big = 0.0;
+    int i;
+    for (i = 0; i < n; i++)
+        if (fabs(x[(size_t)i * stride]) > big)
+            big = fabs(x[(size_t)i * stride]);
+    return big;
+}
+
+int gear_balance_scaling(int n, double *A, double *d)
+{
+    int i, j, noconv = 1, sweeps = 0;
+    for (i = 0; i < n; i++)
+        d[i] = 1.0;
+    while (noconv) {
+        noconv = 0;
+        if (++sweeps > 10000)
+            return -1;
+        for (i = 0; i < n; i++) {
+            double c = norm2_strided(n, A + i, (size_t)n), r = norm2_strided(n, A + (size_t)i * n, 1);
+            double ca = max_abs_strided(n, A + i, (size_t)n), ra = max_abs_strided(n, A + (size_t)i * n, 1);
+            double f = 1.0, g, s;
+            if (c == 0.0 || r == 0.0)
+                continue;
+            if (!isfinite(c + ca + r + ra))
+                return -1;
+            g = r / 2.0;
+            s = c + r;
+            while (c < g && fmax(f, fmax(c, ca)) < BAL_SFMAX2 && fmin(r, fmin(g, ra)) > BAL_SFMIN2) {
+                f *= 2.0;
+                c *= 2.0;
+                ca *= 2.0;
+                r /= 2.0;
+                g /= 2.0;
+                ra /= 2.0;
+            }
+            g = c / 2.0;
+            while (g >= r && fmax(r, ra) < BAL_SFMAX2 && fmin(fmin(f, c), fmin(g, ca)) > BAL_SFMIN2) {
+                f /= 2.0;
+                c /= 2.0;
+                g /= 2.0;
+                ca /= 2.0;
+                r *= 2.0;
+                ra *= 2.0;
+            }
+            if (c + r >= 0.95 * s)
+                continue;
+            if (f < 1.0 && d[i] < 1.0 && f * d[i] <= BAL_SFMIN1)
+                continue;
+            if (f > 1.0 && d[i] > 1.0 && d[i] >= BAL_SFMAX1 / f)
+                continue;
+            d[i] *= f;
+            noconv = 1;
+            for (j = 0; j < n; j++) {
+                A[(size_t)i * n + j] *= 1.0 / f;
+                A[(size_t)j * n + i] *= f;
+            }
+        }
+    }
+    return 0;
+}
+
+/* Hessenberg form by Householder similarities (orthes) and the accumulated transformation
+ * (ortran): H (n x n, in place) = V' A V; ort: n scratch */
+#define H_(r, q) H[(size_t)(r) * ld + (size_t)(q)]
+#define V_(r, q) V[(size_t)(r) * ld + (size_t)(q)]
+
+static void hessenberg(int n, double *H, double *V, double *ort)
+{
+    const size_t ld = (size_t)n;
+    const int high = n - 1;
+    int m, i, j;
+    for (m = 1; m <= high - 1; m++) {
+        double scale = 0.0, h = 0.0, g;
+        for (i = m; i <= high; i++)
+            scale += fabs(H_(i, m - 1));
+        if (scale == 0.0)
+            continue;
+        for (i = high; i >= m; i--) {
+            ort[i] = H_(i, m - 1) / scale;
+            h += ort[i] * ort[i];
+        }
+        g = sqrt(h);
+        if (ort[m] > 0)
+            g = -g;
+        h -= ort[m] * g;
+        ort[m] -= g;
+        /* H = (I - u u'/h) H (I - u u'/h) */
+        for (j = m; j < n; j++) {
+            double f = 0.0;
+            for (i = high; i >= m; i--)
+                f += ort[i] * H_(i, j);
+            f /= h;
+            for (i = m; i <= high; i++)
+                H_(i, j) -= f * ort[i];
+        }
+        for (i = 0; i <= high; i++) {
+            double f = 0.0;
+            for (j = high; j >= m; j--)
+                f += ort[j] * H_(i, j);
+            f /= h;
+            for (j = m; j <= high; j++)
+                H_(i, j) -= f * ort[j];
+        }
+        ort[m] *= scale;
+        H_(m, m - 1) = scale * g;
+    }
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++)
+            V_(i, j) = i == j ? 1.0 : 0.0;
+    for (m = high - 1; m >= 1; m--) {
+        if (H_(m, m - 1) == 0.0)
+            continue;
+        for (i = m + 1; i <= high; i++)
+            ort[i] = H_(i, m - 1);
+        for (j = m; j <= high; j++) {
+            double g = 0.0;
+            for (i = m; i <= high; i++)
+                g += ort[i] * V_(i, j);
+            g = (g / ort[m]) / H_(m, m - 1);   /* double division avoids possible underflow */
+            for (i = m; i <= high; i++)
+                V_(i, j) += g * ort[i];
+        }
+    }
+}
+
+/* (xr + i xi) / (yr + i yi) (Smith) */
+static void cdiv(double xr, double xi, double yr, double yi, double *zr, double *zi)
+{
+    double r, d;
+    if (fabs(yr) > fabs(yi)) {
+        r = yi / yr;
+        d = yr + r * yi;
+        *zr = (xr + r * xi) / d;
+        *zi = (xi - r * xr) / d;
+    } else {
+        r = yr / yi;
+        d = yi + r * yr;
+        *zr = (r * xr + xi) / d;
+        *zi = (r * xi - xr) / d;
+    }
+}
+
+/* Schur form of the Hessenberg H by the shifted (Francis double shift) QR iteration, the
+ * transformations accumulated into V (hqr2, first half); eigenvalues wr + i wi, a complex pair with
+ * wi > 0 first. 0, or 1 when an eigenvalue needs more than 30 n iterations in all. */
+static int schur(int n, double *H, double *V, double *wr, double *wi, double *norm_out)
+{
+    const double eps = 0x1p-52;
+    const size_t ld = (size_t)n;
+    const int nn = n, low = 0, high = n - 1;
+    int i, j, k, iter = 0, total = 0;
+    double exshift = 0.0, p = 0, q = 0, r = 0, s = 0, z = 0, w, x, y, norm = 0.0;
+    for (i = 0; i < nn; i++)
+        for (j = i > 0 ? i - 1 : 0; j < nn; j++)
+            norm += fabs(H_(i, j));
+    *norm_out = norm;
+    n = nn - 1;
+    while (n >= low) {
+        int l = n, m;
+        while (l > low) {   /* a single small subdiagonal element */
+            s = fabs(H_(l - 1, l - 1)) + fabs(H_(l, l));
+            if (s == 0.0)
+                s = norm;
+            if (fabs(H_(l, l - 1)) < eps * s)
+                break;
+            l--;
+        }
+        if (l == n) {   /* one root */
+            H_(n, n) += exshift;
+            wr[n] = H_(n, n);
+            wi[n] = 0.0;
+            n--;
+            iter = 0;
+        } else if (l == n - 1) {   /* two roots */
+            w = H_(n, n - 1) * H_(n - 1, n);
+            p = (H_(n - 1, n - 1) - H_(n, n)) / 2.0;
+            q = p * p + w;
+            z = sqrt(fabs(q));
+            H_(n, n) += exshift;
+            H_(n - 1, n - 1) += exshift;
+            x = H_(n, n);
+            if (q >= 0) {   /* a real pair */
+                z = p >= 0 ? p + z : p - z;
+                wr[n - 1] = x + z;
+                wr[n] = wr[n - 1];
+                if (z != 0.0)
+                    wr[n] = x - w / z;
+                wi[n - 1] = 0.0;
+                wi[n] = 0.0;
+                x = H_(n, n - 1);
+                s = fabs(x) + fabs(z);
+                p = x / s;
+                q = z / s;
+                r = sqrt(p * p + q * q);
+                p /= r;
+                q /= r;
+                for (j = n - 1; j < nn; j++) {   /* row modification */
+                    z = H_(n - 1, j);
+                    H_(n - 1, j) = q * z + p * H_(n, j);
+                    H_(n, j) = q * H_(n, j) - p * z;
+                }
+                for (i = 0; i <= n; i++) {   /* column modification */
+                    z = H_(i, n - 1);
+                    H_(i, n - 1) = q * z + p * H_(i, n);
+                    H_(i, n) = q * H_(i, n) - p * z;
+                }
+                for (i = low; i <= high; i++) {   /* accumulate */
+                    z = V_(i, n - 1);
+                    V_(i, n - 1) = q * z + p * V_(i, n);
+                    V_(i, n) = q * V_(i, n) - p * z;
+                }
+            } else {   /* a complex pair */
+                wr[n - 1] = x + p;
+                wr[n] = x + p;
+                wi[n - 1] = z;
+                wi[n] = -z;
+            }
+            n -= 2;
+            iter = 0;
+        } else {   /* no convergence yet: form the shift */
+            if (++total > 30 * nn)
+                return 1;
+            x = H_(n, n);
+            y = 0.0;
+            w = 0.0;
+            if (l < n) {
+                y = H_(n - 1, n - 1);
+                w = H_(n, n - 1) * H_(n - 1, n);
+            }
+            if (iter == 10) {   /* Wilkinson's exceptional shift */
+                exshift += x;
+                for (i = low; i <= n; i++)
+                    H_(i, i) -= x;
+                s = fabs(H_(n, n - 1)) + fabs(H_(n - 1, n - 2));
+                x = y = 0.75 * s;
+                w = -0.4375 * s * s;
+            }
+            if (iter == 30) {   /* MATLAB's exceptional shift */
+                s = (y - x) / 2.0;
+                s = s * s + w;
+                if (s > 0) {
+                    s = sqrt(s);
+                    if (y < x)
+                        s = -s;
+                    s = x - w / ((y - x) / 2.0 + s);
+                    for (i = low; i <= n; i++)
+                        H_(i, i) -= s;
+                    exshift += s;
+                    x = y = w = 0.964;
+                }
+            }
+            iter++;
+            for (m = n - 2; m >= l; m--) {   /* two consecutive small subdiagonal elements */
+                z = H_(m, m);
+                r = x - z;
+                s = y - z;
+                p = (r * s - w) / H_(m + 1, m) + H_(m, m + 1);
+                q = H_(m + 1, m + 1) - z - r - s;
+                r = H_(m + 2, m + 1);
+                s = fabs(p) + fabs(q) + fabs(r);
+                p /= s;
+                q /= s;
+                r /= s;
+                if (m == l)
+                    break;
+                if (fabs(H_(m, m - 1)) * (fabs(q) + fabs(r))
+                    < eps * (fabs(p) * (fabs(H_(m - 1, m - 1)) + fabs(z) + fabs(H_(m + 1, m + 1)))))
+                    break;
+            }
+            for (i = m + 2; i <= n; i++) {
+                H_(i, i - 2) = 0.0;
+                if (i > m + 2)
+                    H_(i, i - 3) = 0.0;
+            }
+            for (k = m; k <= n - 1; k++) {   /* the double QR step on rows l..n, columns m..n */
+                const int notlast = k != n - 1;
+                if (k != m) {
+                    p = H_(k, k - 1);
+                    q = H_(k + 1, k - 1);
+                    r = notlast ? H_(k + 2, k - 1) : 0.0;
+                    x = fabs(p) + fabs(q) + fabs(r);
+                    if (x == 0.0)
+                        continue;
+                    p /= x;
+                    q /= x;
+                    r /= x;
+                }
+                s = sqrt(p * p + q * q + r * r);
+                if (p < 0)
+                    s = -s;
+                if (s == 0)
+                    continue;
+                if (k != m)
+                    H_(k, k - 1) = -s * x;
+                else if (l != m)
+                    H_(k, k - 1) = -H_(k, k - 1);
+                p += s;
+                x = p / s;
+                y = q / s;
+                z = r / s;
+                q /= p;
+                r /= p;
+                for (j = k; j < nn; j++) {   /* row modification */
+                    p = H_(k, j) + q * H_(k + 1, j);
+                    if (notlast) {
+                        p += r * H_(k + 2, j);
+                        H_(k + 2, j) -= p * z;
+                    }
+                    H_(k, j) -= p * x;
+                    H_(k + 1, j) -= p * y;
+                }
+                for (i = 0; i <= (n < k + 3 ? n : k + 3); i++) {   /* column modification */
+                    p = x * H_(i, k) + y * H_(i, k + 1);
+                    if (notlast) {
+                        p += z * H_(i, k + 2);
+                        H_(i, k + 2) -= p * r;
+                    }
+                    H_(i, k) -= p;
+                    H_(i, k + 1) -= p * q;
+                }
+                for (i = low; i <= high; i++) {   /* accumulate */
+                    p = x * V_(i, k) + y * V_(i, k + 1);
+                    if (notlast) {
+                        p += z * V_(i, k + 2);
+                        V_(i, k + 2) -= p * r;
+                    }
+                    V_(i, k) -= p;
+                    V_(i, k + 1) -= p * q;
+                }
+            }
+        }
+    }
+    return 0;
+}
+
+/* The eigenvectors of the quasi-triangular Schur form by back substitution, transformed back by V
+ * (hqr2, second half); H is overwritten */
+static void schur_vectors(int nn, double *H, double *V, const double *wr, const double *wi, double norm)
+{
+    const double eps = 0x1p-52;
+    const size_t ld = (size_t)nn;
+    const int low = 0, high = nn - 1;
+    int n, i, j, k;
+    double p, q, r = 0, s = 0, t, w, x, y, z = 0;
+    if (norm == 0.0)
+        return;
+    for (n = nn - 1; n >= 0; n--) {
+        p = wr[n];
+        q = wi[n];
+        if (q == 0) {   /* a real vector */
+            int l = n;
+            H_(n, n) = 1.0;
+            for (i = n - 1; i >= 0; i--) {
+                w = H_(i, i) - p;
+                r = 0.0;
+                for (j = l; j <= n; j++)
+                    r += H_(i, j) * H_(j, n);
+                if (wi[i] < 0.0) {
+                    z = w;
+                    s = r;
+                } else {
+                    l = i;
+                    if (wi[i] == 0.0) {
+                        H_(i, n) = w != 0.0 ? -r / w : -r / (eps * norm);
+                    } else {   /* real equations of a 2 x 2 block */
+                        x = H_(i, i + 1);
+                        y = H_(i + 1, i);
+                        q = (wr[i] - p) * (wr[i] - p) + wi[i] * wi[i];
+                        t = (x * s - z * r) / q;
+                        H_(i, n) = t;
+                        H_(i + 1, n) = fabs(x) > fabs(z) ? (-r - w * t) / x : (-s - y * t) / z;
+                    }
+                    t = fabs(H_(i, n));   /* overflow control */
+                    if ((eps * t) * t > 1)
+                        for (j = i; j <= n; j++)
+                            H_(j, n) /= t;
+                }
+            }
+        } else if (q < 0) {   /* a complex vector (the second of a pair: columns n - 1, n) */
+            int l = n - 1;
+            if (fabs(H_(n, n - 1)) > fabs(H_(n - 1, n))) {
+                H_(n - 1, n - 1) = q / H_(n, n - 1);
+                H_(n - 1, n) = -(H_(n, n) - p) / H_(n, n - 1);
+            } else {
+                cdiv(0.0, -H_(n - 1, n), H_(n - 1, n - 1) - p, q, &H_(n - 1, n - 1), &H_(n - 1, n));
+            }
+            H_(n, n - 1) = 0.0;
+            H_(n, n) = 1.0;
+            for (i = n - 2; i >= 0; i--) {
+                double ra = 0.0, sa = 0.0, vr, vi;
+                for (j = l; j <= n; j++) {
+                    ra += H_(i, j) * H_(j, n - 1);
+                    sa += H_(i, j) * H_(j, n);
+                }
+                w = H_(i, i) - p;
+                if (wi[i] < 0.0) {
+                    z = w;
+                    r = ra;
+                    s = sa;
+                } else {
+                    l = i;
+                    if (wi[i] == 0) {
+                        cdiv(-ra, -sa, w, q, &H_(i, n - 1), &H_(i, n));
+                    } else {   /* complex equations of a 2 x 2 block */
+                        x = H_(i, i + 1);
+                        y = H_(i + 1, i);
+                        vr = (wr[i] - p) * (wr[i] - p) + wi[i] * wi[i] - q * q;
+                        vi = (wr[i] - p) * 2.0 * q;
+                        if (vr == 0.0 && vi == 0.0)
+                            vr = eps * norm * (fabs(w) + fabs(q) + fabs(x) + fabs(y) + fabs(z));
+                        cdiv(x * r - z * ra + q * sa, x * s - z * sa - q * ra, vr, vi, &H_(i, n - 1), &H_(i, n));
+                        if (fabs(x) > fabs(z) + fabs(q)) {
+                            H_(i + 1, n - 1) = (-ra - w * H_(i, n - 1) + q * H_(i, n)) / x;
+                            H_(i + 1, n) = (-sa - w * H_(i, n) - q * H_(i, n - 1)) / x;
+                        } else {
+                            cdiv(-r - y * H_(i, n - 1), -s - y * H_(i, n), z, q, &H_(i + 1, n - 1), &H_(i + 1, n));
+                        }
+                    }
+                    t = fmax(fabs(H_(i, n - 1)), fabs(H_(i, n)));   /* overflow control */
+                    if ((eps * t) * t > 1)
+                        for (j = i; j <= n; j++) {
+                            H_(j, n - 1) /= t;
+                            H_(j, n) /= t;
+                        }
+                }
+            }
+        }
+    }
+    for (j = nn - 1; j >= low; j--)   /* back to the vectors of the Hessenberg matrix's origin */
+        for (i = low; i <= high; i++) {
+            z = 0.0;
+            for (k = low; k <= (j < high ? j : high); k++)
+                z += V_(i, k) * H_(k, j);
+            V_(i, j) = z;
+        }
+#undef H_
+#undef V_
+}
+
+int gear_eigen(int n, double *A, double *wr, double *wi, double *V)
+{
+    double *ort, norm;
+    size_t i, nn = (size_t)n * n;
+    int j, rc;
+    for (i = 0; i < nn; i++)
+        if (!isfinite(A[i]))
+            return 1;
+    ort = (double *)malloc(sizeof(double) * (size_t)(n > 0 ? n : 1));
+    if (!ort)
+        return -1;
+    hessenberg(n, A, V, ort);
+    free(ort);
+    rc = schur(n, A, V, wr, wi, &norm);
+    if (rc != 0)
+        return rc;
+    schur_vectors(n, A, V, wr, wi, norm);
+    for (j = 0; j < n; j++) {   /* unit Euclidean norm, a complex pair's as one complex vector */
+        const int pair = wi[j] > 0.0 && j + 1 < n;
+        double big = 0.0, s = 0.0, scale;
+        int k, col;
+        for (col = j; col <= j + pair; col++)
+            for (k = 0; k < n; k++)
+                big = fmax(big, fabs(V[(size_t)k * n + col]));
+        if (big == 0.0 || !isfinite(big))
+            return 1;
+        for (col = j; col <= j + pair; col++)
+            for (k = 0; k < n; k++) {
+                const double t = V[(size_t)k * n + col] / big;
+                s += t * t;
+            }
+        scale = 1.0 / (big * sqrt(s));
+        for (col = j; col <= j + pair; col++)
+            for (k = 0; k < n; k++)
+                V[(size_t)k * n + col] *= scale;
+        j += pair;
+    }
+    return 0;
+}
+
+int gear_inverse(int n, const double *A, double *X)
+{
+    const size_t nn = (size_t)n * n;
+    double *Q = (double *)malloc(sizeof(double) * (nn > 0 ? nn : 1));
+    size_t i;
+    if (!Q)
+        return -1;
+    memcpy(Q, A, sizeof(double) * nn);
+    for (i = 0; i < nn; i++)
+        X[i] = 0.0;
+    for (i = 0; i < (size_t)n; i++)
+        X[i * n + i] = 1.0;
+    solve(n, Q, X);
+    free(Q);
+    for (i = 0; i < nn; i++)
+        if (!isfinite(X[i]))
+            return 1;
+    return 0;
+}
+
+double gear_eigenvector_condition(int n, const double *wi, const double *V, const double *Vinv)
+{
+    double nv = 0.0, ni = 0.0;
+    int i, j;
+    for (j = 0; j < n; j++) {   /* |V|_1: a pair's two columns (v, conj v) have the same moduli */
+        const int pair = wi[j] > 0.0 && j + 1 < n;
+        double s = 0.0;
+        for (i = 0; i < n; i++)
+            s += pair ? hypot(V[(size_t)i * n + j], V[(size_t)i * n + j + 1]) : fabs(V[(size_t)i * n + j]);
+        if (!(s <= nv))
+            nv = s;
+        j += pair;
+    }
+    for (j = 0; j < n; j++) {   /* |V^-1|_1: a pair's rows are (w_j -+ i w_j+1) / 2, w the rows of Vinv */
+        double s = 0.0;
+        for (i = 0; i < n; i++) {
+            const int pair = wi[i] > 0.0 && i + 1 < n;
+            if (pair) {
+                s += hypot(Vinv[(size_t)i * n + j], Vinv[(size_t)(i + 1) * n + j]);
+                i++;
+            } else {
+                s += fabs(Vinv[(size_t)i * n + j]);
+            }
+        }
+        if (!(s <= ni))
+            ni = s;
+    }
+    return nv * ni;
+}
+
+/* mode i of the real form (gear_eigen) as a complex eigenpair: its column j = col[i] of V and
+ * whether it is a pair's first member (+1), second (-1) or real (0) */
+typedef struct {
+    int j, sign;
+} EigenMode;
+
+/* component r of the complex eigenvector of mode m */
+static void mode_vector(int n, const double *V, EigenMode m, int r, double *re, double *im)
+{
+    const double *row = V + (size_t)r * n;
+    *re = row[m.j];
+    *im = m.sign == 0 ? 0.0 : m.sign * row[m.j + 1];
+}
+
+/* component r of the row of the complex V^-1 of mode m: (Vinv[j] -+ i Vinv[j + 1]) / 2 for a pair */
+static void mode_left(int n, const double *Vinv, EigenMode m, int r, double *re, double *im)
+{
+    if (m.sign == 0) {
+        *re = Vinv[(size_t)m.j * n + r];
+        *im = 0.0;
+    } else {
+        *re = 0.5 * Vinv[(size_t)m.j * n + r];
+        *im = -0.5 * m.sign * Vinv[(size_t)(m.j + 1) * n + r];
+    }
+}
+
+int gear_eigen_refine(int n, const double *A, double *wr, double *wi, double *V, const double *Vinv)
+{
+    const size_t nn = (size_t)n * n;
+    double *buf = (double *)malloc(sizeof(double) * (nn + 6 * (size_t)n) + sizeof(EigenMode) * (size_t)n);
+    double *Vn, *rr, *ri, *er, *ei, *nwr, *nwi;
+    EigenMode *mode;
+    int i, j, k, r;
+    if (!buf)
+        return -1;
+    Vn = buf; rr = Vn + nn; ri = rr + n; er = ri + n; ei = er + n; nwr = ei + n; nwi = nwr + n;
+    mode = (EigenMode *)(nwi + n);
+    memcpy(nwr, wr, sizeof(double) * (size_t)n);
+    memcpy(nwi, wi, sizeof(double) * (size_t)n);
+    for (j = 0; j < n; j++) {
+        const int pair = wi[j] > 0.0 && j + 1 < n;
+        mode[j].j = j;
+        mode[j].sign = pair ? 1 : 0;
+        if (pair) {
+            mode[j + 1].j = j;
+            mode[j + 1].sign = -1;
+            j++;
+        }
+    }
+    memcpy(Vn, V, sizeof(double) * nn);
+    for (k = 0; k < n; k++) {
+        const EigenMode mk = mode[k];
+        const double a = wr[k], b = mk.sign ? wi[k] : 0.0;
+        if (mk.sign < 0)
+            continue;   /* a pair is refined through its first member; the second is the conjugate */
+        for (r = 0; r < n; r++) {   /* R = A v - lambda v */
+            const double *row = A + (size_t)r * n;
+            double xr = 0.0, xi = 0.0, vr, vi;
+            for (i = 0; i < n; i++) {
+                mode_vector(n, V, mk, i, &vr, &vi);
+                xr += row[i] * vr;
+                xi += row[i] * vi;
+            }
+            mode_vector(n, V, mk, r, &vr, &vi);
+            rr[r] = xr - (a * vr - b * vi);
+            ri[r] = xi - (a * vi + b * vr);
+        }
+        for (i = 0; i < n; i++) {   /* E[i, k] = w_i R */
+            double sr = 0.0, si = 0.0, lr, li;
+            for (r = 0; r < n; r++) {
+                mode_left(n, Vinv, mode[i], r, &lr, &li);
+                sr += lr * rr[r] - li * ri[r];
+                si += lr * ri[r] + li * rr[r];
+            }
+            er[i] = sr;
+            ei[i] = si;
+        }
+        /* v += sum_i v_i E[i, k] / (lambda_k - lambda_i) over the modes i the first-order
+         * perturbation describes (|E[i, k]| below 1e-3 of the gap: not a cluster of equal
+         * eigenvalues, whose vectors are any basis of their space) */
+        for (i = 0; i < n; i++) {
+            const EigenMode mi = mode[i];
+            const double gr = a - wr[i], gi = b - (mi.sign ? mi.sign * wi[mi.j] : 0.0);
+            double fr, fi;
+            if (i == k || !(hypot(er[i], ei[i]) < 1e-3 * hypot(gr, gi)))
+                continue;
+            cdiv(er[i], ei[i], gr, gi, &fr, &fi);
+            for (r = 0; r < n; r++) {
+                double vr, vi;
+                mode_vector(n, V, mi, r, &vr, &vi);
+                Vn[(size_t)r * n + k] += vr * fr - vi * fi;
+                if (mk.sign)
+                    Vn[(size_t)r * n + k + 1] += vr * fi + vi * fr;
+            }
+        }
+        if (isfinite(er[k]) && isfinite(ei[k]) && (!mk.sign || b + ei[k] > 0.0)) {
+            nwr[k] = a + er[k];
+            if (mk.sign) {
+                nwr[k + 1] = nwr[k];
+                nwi[k] = b + ei[k];
+                nwi[k + 1] = -nwi[k];
+            }
+        }
+    }
+    memcpy(wr, nwr, sizeof(double) * (size_t)n);
+    memcpy(wi, nwi, sizeof(double) * (size_t)n);
+    for (j = 0; j < n; j++) {   /* unit Euclidean norm again */
+        const int pair = mode[j].sign > 0;
+        double big = 0.0, sum = 0.0, scale;
+        int col;
+        for (col = j; col <= j + pair; col++)
+            for (r = 0; r < n; r++)
+                big = fmax(big, fabs(Vn[(size_t)r * n + col]));
+        if (!(big > 0.0 && isfinite(big))) {
+            free(buf);
+            return 1;
+        }
+        for (col = j; col <= j + pair; col++)
+            for (r = 0; r < n; r++) {
+                const double t = Vn[(size_t)r * n + col] / big;
+                sum += t * t;
+            }
+        scale = 1.0 / (big * sqrt(sum));
+        for (col = j; col <= j + pair; col++)
+            for (r = 0; r < n; r++)
+                V[(size_t)r * n + col] = Vn[(size_t)r * n + col] * scale;
+        j += pair;
+    }
+    free(buf);
+    return 0;
+}
