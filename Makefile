@@ -14,12 +14,14 @@ stage   = @printf '\n==> %s\n' "$(1)"
 # One environment for everything: fracgear (editable) with the [test] extra, which holds [plot]
 # (matplotlib, for the demo's figure), [fmu] (pythonfmu, pythonfmu3, fmpy, ziglang: the FMUs' build
 # and `fmpy simulate`), [sweep] and the checkers build_fmu.py runs (fmu-manipulation-toolbox,
-# libcosimpy), pytest and ruff; pip prints each package as it collects it.
+# libcosimpy), pytest and ruff; pip prints each package as it collects it. --no-compile: Python
+# writes the bytecode of a module when it is first imported; compiling all of it at install time
+# (8300 modules, plotly, pandas and scipy the most) took 23 of the 67 s of the install.
 $(STAMP): pyproject.toml
 	$(call stage,$(VENV): a Python environment with fracgear[test] (about 1 min))
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install -e ".[test]"
+	$(PY) -m pip install --no-compile -e ".[test]"
 	touch $(STAMP)
 
 install: $(STAMP)
