@@ -1,9 +1,13 @@
-"""Cross-compiled binaries of the native FMUs (zig from the ziglang package): every platform folder
-of FMI 2.0 and FMI 3.0 holds a binary of the right format and CPU; the aarch64 Linux binary, run
-under qemu-user (when installed, with the Debian package libc6-arm64-cross) by the test host
-cross-compiled the same way, gives the x86_64 results bit for bit (no FMA contraction, the same
-libm algorithms); the win64 binary under wine64 (Debian package wine64, when installed) agrees to
-1e-15 relative (mingw's libm rounds a few results differently in the last bit)."""
+"""Cross-compiled binaries of the native FMUs (zig from the ziglang package, `build_native(cross=True)`,
+the compilers in parallel): every platform folder of FMI 2.0 and FMI 3.0 holds a binary of the right
+format and CPU, each compile reported when it starts and ends; both Linux binaries (x86_64, aarch64)
+need no glibc symbol version above 2.17 and take their math from the C library; the aarch64 Linux
+binary, run under qemu-user (when installed, with the Debian package libc6-arm64-cross) by the test
+host cross-compiled the same way, gives the x86_64 results bit for bit (-ffp-contract=off: clang
+would contract into aarch64's FMA; glibc's libm has the same algorithms on both); the win64 binary
+under wine64 (Debian package wine64, when installed) agrees to 1e-15 relative (its exp, log, log2,
+sin and cos are not imported from the UCRT but linked in by zig, and round a few results differently
+in the last bit)."""
 from __future__ import annotations
 
 import os
@@ -14,7 +18,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from test_native_fmu import FMI_HEADERS, HERE, build_host, host_args, run_host, token
+from test_native_fmu import FMI_HEADERS, HERE, build_host, check_linux_binary, host_args, run_host, token
 
 from fracgear.tooling import native_build
 
@@ -71,10 +75,16 @@ def _unpack(cross_dir: Path, dest: Path) -> tuple[Path, str]:
 
 
 @pytest.fixture(scope="module")
-def cross_dir(tmp_path_factory) -> Path:
-    dest = tmp_path_factory.mktemp("native_cross")
-    native_build.build_native(dest, cross=True, require_cross=True, log=lambda *a: None)
-    return dest
+def cross_build(tmp_path_factory) -> tuple[Path, list[str]]:
+    """The folder of the two FMUs with all platforms, and the lines the build logged."""
+    dest, lines = tmp_path_factory.mktemp("native_cross"), []
+    native_build.build_native(dest, cross=True, require_cross=True, log=lines.append)
+    return dest, lines
+
+
+@pytest.fixture(scope="module")
+def cross_dir(cross_build) -> Path:
+    return cross_build[0]
 
 
 @pytest.mark.parametrize("version", ("2.0", "3.0"))
@@ -86,6 +96,27 @@ def test_all_platforms_in_the_fmu(cross_dir, version):
     folders = [p.fmi2 if version == "2.0" else p.fmi3 for p in platforms]
     assert sorted(found) == sorted(folders)
     assert found == {f: EXPECTED[f] for f in folders}
+
+
+def test_each_compile_reported(cross_build):
+    _, lines = cross_build
+    for version, name in native_build.FMU_NAMES.items():
+        for p in (native_build.HOST, *native_build.CROSS):
+            label = f"{name}: {p.fmi2 if version == '2.0' else p.fmi3}"
+            assert f"native: compiling {label} (zig cc -target {p.zig}) ..." in lines, lines
+            assert sum(x.startswith(f"native: {label} done in ") for x in lines) == 1, lines
+    assert not [x for x in lines if x.startswith("WARNING")]
+
+
+@pytest.mark.parametrize("folder", ("linux64", "aarch64-linux"))
+@pytest.mark.parametrize("version", ("2.0", "3.0"))
+def test_linux_binaries_need_glibc_2_17_and_its_libm(cross_dir, tmp_path, version, folder):
+    if version == "3.0":
+        folder = {"linux64": "x86_64-linux"}.get(folder, folder)
+    name = f"binaries/{folder}/{native_build.MODEL_IDENTIFIER}.so"
+    with zipfile.ZipFile(cross_dir / native_build.FMU_NAMES[version]) as z:
+        lib = Path(z.extract(name, tmp_path))
+    check_linux_binary(lib)
 
 
 @pytest.mark.skipif(shutil.which("qemu-aarch64") is None or not (ARM_SYSROOT / "lib").is_dir(),

@@ -1,6 +1,7 @@
 """The native GearTransmissionNative FMUs: built from fmu_src/native by
-fracgear.tooling.native_build, run by fmpy and by a small C importer (tests/native_host.c, compiled here
-with the system cc and the FMI headers fmpy ships) in a process with an empty environment.
+fracgear.tooling.native_build (zig, glibc 2.17), run by fmpy and by a small C importer
+(tests/native_host.c, compiled here with the system cc, or zig's without one, and the FMI headers
+fmpy ships) in a process with an empty environment.
 
 Numbers are checked against the Python memory solver (fracgear.simulate / make_stepper, ≤ 1e-12
 relative at the default tolerance and at 1e-9, see RTOL_PYTHON) and against the exact
@@ -41,16 +42,25 @@ GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "for
 # differently: measured max 5e-13 at 1e-6 and 7e-13 at 1e-9 over CASES (200 steps).
 RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 1e-12}
 EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # against the exact solutions, per tolerance
+# the compiler of the test programs: the system cc, or zig's where there is none
+ZIG = native_build.zig_command()
+CC = native_build.system_cc() or ([*ZIG, "cc"] if ZIG else ["cc"])
 
 
 # =================================================================================================
 # fixtures: the two FMUs (host binary only; tests/test_native_cross.py covers zig) and the C host
 # =================================================================================================
 @pytest.fixture(scope="session")
-def native_dir(tmp_path_factory) -> Path:
-    dest = tmp_path_factory.mktemp("native")
-    native_build.build_native(dest, cross=False, log=lambda *a: None)
-    return dest
+def native_build_log(tmp_path_factory) -> tuple[Path, list[str]]:
+    """The folder of the two FMUs and the lines the build logged."""
+    dest, lines = tmp_path_factory.mktemp("native"), []
+    native_build.build_native(dest, cross=False, log=lines.append)
+    return dest, lines
+
+
+@pytest.fixture(scope="session")
+def native_dir(native_build_log) -> Path:
+    return native_build_log[0]
 
 
 def fmu_path(native_dir: Path, version: str) -> Path:
@@ -79,8 +89,8 @@ def token(unpacked_dir: Path) -> str:
 
 
 def build_host(exe: Path) -> Path:
-    """tests/native_host.c compiled with the system cc into `exe`."""
-    proc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-isystem",
+    """tests/native_host.c compiled (CC) into `exe`."""
+    proc = subprocess.run([*CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-isystem",
                            str(FMI_HEADERS), str(HERE / "native_host.c"), "-ldl", "-pthread", "-o", str(exe)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -143,6 +153,49 @@ def test_binary_needs_no_python(unpacked, version):
     functions = [line.split()[-1] for line in exported.splitlines() if len(line.split()) == 3]
     prefix = "fmi2" if version == "2.0" else "fmi3"
     assert functions and all(s.startswith(prefix) for s in functions), functions
+
+
+GLIBC = tuple(int(x) for x in native_build.GLIBC.split("."))
+# the double functions of <math.h> that zig's compiler_rt defines too (weak, hidden): linked into a
+# binary they take the place of the C library's and round differently (native_build.ZIG_CFLAGS)
+COMPILER_RT_MATH = ("cos", "exp", "exp2", "log", "log10", "log2", "sin", "sincos", "tan")
+
+
+def glibc_versions(lib: Path) -> list[str]:
+    """The GLIBC_* symbol versions `lib` needs, as `readelf -V` lists them."""
+    text = subprocess.run(["readelf", "-V", "-W", str(lib)], capture_output=True, text=True, check=True).stdout
+    return sorted(set(re.findall(r"Name: GLIBC_(\S+)", text)))
+
+
+def math_called() -> set[str]:
+    """The functions of COMPILER_RT_MATH that the C sources call (comments left out)."""
+    text = "".join(p.read_text() for p in sorted(native_build.SOURCE_DIR.glob("*.c")))
+    code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    return {f for f in COMPILER_RT_MATH if re.search(rf"(?<![\w.]){f}\s*\(", code)}
+
+
+def imported(lib: Path) -> set[str]:
+    """The names of the functions `lib` takes from other libraries (nm -D --undefined-only)."""
+    text = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True,
+                          check=True).stdout
+    return {line.split()[-1].split("@")[0] for line in text.splitlines() if line.strip()}
+
+
+def check_linux_binary(lib: Path) -> None:
+    """`lib` loads with glibc 2.17 (no symbol version above GLIBC_2.17) and takes the math it calls
+    (exp, log, log2, sin, cos, ...) from the C library, not from a compiler runtime."""
+    versions = glibc_versions(lib)
+    assert versions and all(re.fullmatch(r"[0-9.]+", v) for v in versions), versions
+    assert max(tuple(map(int, v.split("."))) for v in versions) <= GLIBC, versions
+    called = math_called()
+    assert {"exp", "log", "sin", "cos"} <= called
+    assert called <= imported(lib), (called, imported(lib))
+
+
+@pytest.mark.skipif(ZIG is None, reason="ziglang not installed: the host binary is built with cc")
+@pytest.mark.parametrize("version", VERSIONS)
+def test_linux_binary_needs_glibc_2_17_and_its_libm(unpacked, version):
+    check_linux_binary(binary(unpacked[version], version))
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -240,7 +293,7 @@ def test_generated_parameters_and_structural_key_cover_the_table(unpacked, tmp_p
         assert "Generated by fracgear.tooling.native_build" in first and "do not edit" in (src / name).read_text()
     (tmp_path / "probe.c").write_text(PARAMETER_PROBE)
     exe = tmp_path / "probe"
-    proc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-I", str(src),
+    proc = subprocess.run([*CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-I", str(src),
                            str(tmp_path / "probe.c"), str(src / "gear_parameters.c"), str(src / "gear_variables.c"),
                            "-o", str(exe)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -625,10 +678,13 @@ def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, 
 # =================================================================================================
 # the FMU's own sources; valgrind
 # =================================================================================================
+@pytest.mark.skipif(native_build.system_cc() is None, reason="no system C compiler")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
     """sources/ of the FMU (listed in <SourceFiles> / buildDescription.xml) and the standard FMI
-    headers are all it takes: the rebuilt binary gives the shipped binary's results bit for bit."""
+    headers are all it takes: the binary the system cc builds from them (with gcc also the AVX2
+    clone of the propagator product; x86-64 without -march has no FMA to contract into) gives the
+    shipped binary's results (zig, glibc 2.17) bit for bit, with the linear and the nonlinear mesh."""
     src = unpacked[version] / "sources"
     if version == "2.0":
         files = re.findall(r'<File name="([^"]+)"', (unpacked[version] / "modelDescription.xml").read_text())
@@ -636,14 +692,17 @@ def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
         files = re.findall(r'<SourceFile name="([^"]+)"', (src / "buildDescription.xml").read_text())
     assert files and all((src / f).exists() for f in files)
     lib = tmp_path / "rebuilt.so"
-    proc = subprocess.run(["cc", "-std=c99", "-O2", "-fPIC", "-shared", "-isystem", str(FMI_HEADERS),
-                           *(str(src / f) for f in files), "-o", str(lib), "-lm"], capture_output=True, text=True)
+    proc = subprocess.run([*native_build.system_cc(), "-std=c99", "-O2", "-fPIC", "-shared", "-isystem",
+                           str(FMI_HEADERS), *(str(src / f) for f in files), "-o", str(lib), "-lm"],
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     tok = token(unpacked[version])
-    args = dict(n=100, params={"alpha_1": 0.8, "c_1": 2e9})
-    a = run_host(host, *host_args("run", version, lib, tok, **args)).stdout
-    b = run_host(host, *host_args("run", version, binary(unpacked[version], version), tok, **args)).stdout
-    assert a == b
+    for params in ({"alpha_1": 0.8, "c_1": 2e9},
+                   {"backlash_1": 20e-6, "stiffness_ratio_2": 1.5, "ste_amplitude_1": 1e-6, "omega_in_0": 200.0}):
+        args = dict(n=100, params=params)
+        a = run_host(host, *host_args("run", version, lib, tok, **args)).stdout
+        b = run_host(host, *host_args("run", version, binary(unpacked[version], version), tok, **args)).stdout
+        assert a and a == b, params
 
 
 @pytest.mark.slow   # two valgrind runs of ~60-90 s each: make test-all
@@ -769,17 +828,40 @@ def test_bench_native_smoke(tmp_path):
         assert set(data[host]) == {"native", "pythonfmu", "do-nothing"} and all(v > 0 for v in data[host].values())
 
 
+@pytest.mark.skipif(native_build.system_cc() is None, reason="no system C compiler")
 def test_without_zig_the_build_says_so_and_keeps_the_host_binary(tmp_path, monkeypatch):
+    """Without ziglang: the host binary from the system cc, with a warning that it needs this
+    machine's glibc; every cross platform left out with a warning (an error with require_cross)."""
     monkeypatch.setattr(native_build, "zig_command", lambda: None)
     lines = []
     paths = native_build.build_native(tmp_path / "a", cross=True, log=lines.append)
     warnings = [x for x in lines if x.startswith("WARNING: no ")]
     assert len(warnings) == 2 * len(native_build.CROSS) and all("zig is not available" in x for x in warnings)
+    host_warnings = [x for x in lines if x.startswith("WARNING: ") and "not glibc 2.17" in x]
+    assert len(host_warnings) == 2 and all("pip install ziglang" in x for x in host_warnings), lines
     for path, folder in zip(paths, (native_build.HOST.fmi2, native_build.HOST.fmi3)):
         with zipfile.ZipFile(path) as z:
             assert sorted({n.split("/")[1] for n in z.namelist() if n.startswith("binaries/")}) == [folder]
     with pytest.raises(native_build.NativeBuildError, match="zig is not available"):
         native_build.build_native(tmp_path / "b", cross=True, require_cross=True, log=lines.append)
+
+
+def test_without_any_compiler_the_build_names_both(tmp_path, monkeypatch):
+    monkeypatch.setattr(native_build, "zig_command", lambda: None)
+    monkeypatch.setattr(native_build, "system_cc", lambda: None)
+    with pytest.raises(native_build.NativeBuildError, match=r"zig comes with the \[fmu\] extra.*or install cc"):
+        native_build.build_native(tmp_path, log=lambda *a: None)
+    assert not list(tmp_path.iterdir())
+
+
+def test_host_build_reports_each_binary(native_build_log):
+    """A line when each compile starts and one when it is done; the zig target names the glibc."""
+    dest, lines = native_build_log
+    for name, folder in ((native_build.FMU_NAMES["2.0"], "linux64"), (native_build.FMU_NAMES["3.0"], "x86_64-linux")):
+        what = f"(zig cc -target x86_64-linux-gnu.{native_build.GLIBC})" if ZIG else "("
+        assert any(x.startswith(f"native: compiling {name}: {folder} {what}") for x in lines), lines
+        assert any(re.fullmatch(rf"native: {name}: {folder} done in [0-9.]+ s", x) for x in lines), lines
+        assert f"built {dest / name} (binaries: {folder})" in lines
 
 
 # =================================================================================================
