@@ -21,9 +21,10 @@ Each Python FMU bundles its slave script, the runtime part of the ``fracgear`` p
 under a private name of its own (``bundled_package``: it never replaces or shadows an installed
 fracgear) and ``requirements.txt`` (the package's runtime dependencies, for ``pip install -r`` or
 ``pythonfmu deploy``) in its ``resources/`` folder. The FMI 2.0 FMUs carry, for Linux x86-64,
-pythonfmu 0.7.0's export library built from its sources with the patch of fmu_src/pythonfmu_export
-(Error where the FMI standard asks for it; cmake and a C++ compiler, cached in build/); for Windows
-they keep pythonfmu's own binary. The steps:
+pythonfmu 0.7.0's export library built from its sources with the patch of fmu_src/pythonfmu_export,
+the FMI 3.0 FMU pythonfmu3 0.3.4's with the patch of fmu_src/pythonfmu3_export (Error where the FMI
+standard asks for it; cmake and a C++ compiler, cached in build/); for Windows they keep pythonfmu's
+and pythonfmu3's own binaries. The steps:
 
 1. build every target;
 2. validate: ``fmpy validate`` (no problems), ``fmutool -input X.fmu -check`` from
@@ -40,6 +41,7 @@ import argparse
 import ast
 import hashlib
 import importlib
+import importlib.metadata
 import os
 import platform
 import re
@@ -50,6 +52,7 @@ import sysconfig
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
 from fracgear import __version__
 from fracgear.tooling import system
@@ -62,11 +65,30 @@ SMOKE = HERE / "tools" / "smoke_run.py"
 # native build, fmpy driver) and the library driver `simulation` run around FMUs, never inside one
 RUNTIME = ("__init__.py", "parameters.py", "model", "solvers", "fmi")
 CACHES = ("__pycache__", "*.pyc")
-# pythonfmu 0.7.0's FMI 2.0 export library: its sources (upstream/) and our patch, built by fmi2_binary()
-EXPORT = SRC / "pythonfmu_export"
-EXPORT_PATCH = EXPORT / "fmi2-status.patch"
 EXPORT_CACHE = HERE / "build" / "pythonfmu-export"
-EXPORT_PLATFORM = "linux64"             # the FMI 2.0 platform folder the built binary replaces
+
+
+class Export(NamedTuple):
+    """The export library (the FMU's binary) of one pythonfmu package: its upstream sources and our patch in
+    `folder` (upstream/, the patch, README.md), built by export_binary() for Linux x86-64."""
+
+    package: str        # the Python package whose FMUs carry it
+    version: str        # the version the sources are from (the installed package must be this one)
+    fmi: str
+    folder: Path
+    patch: str
+    platform: str       # the FMU's binaries/ folder the built library replaces
+
+    @property
+    def label(self) -> str:
+        return f"{self.fmi} binary"
+
+
+EXPORTS = {
+    "pythonfmu": Export("pythonfmu", "0.7.0", "FMI 2.0", SRC / "pythonfmu_export", "fmi2-status.patch", "linux64"),
+    "pythonfmu3": Export("pythonfmu3", "0.3.4", "FMI 3.0", SRC / "pythonfmu3_export", "fmi3-status.patch",
+                         "x86_64-linux"),
+}
 SLAVES = {       # target -> (slave script, FMU file, pythonfmu package)
     "fmi2": (SRC / "GearTransmission.py", "GearTransmission.fmu", "pythonfmu"),
     "fmi3": (SRC / "GearTransmission_fmi3.py", "GearTransmission_fmi3.fmu", "pythonfmu3"),
@@ -139,11 +161,11 @@ def stage_resources(staging: Path, package: str) -> list[Path]:
 
 
 def build_fmus(dest: Path, kinds) -> list[Path]:
-    """Build the FMUs named in `kinds` (keys of SLAVES) into dest with pythonfmu / pythonfmu3; the
-    FMI 2.0 ones with the binary of fmi2_binary() where it can be built."""
+    """Build the FMUs named in `kinds` (keys of SLAVES) into dest with pythonfmu / pythonfmu3, each with
+    the binary of export_binary() for its package where it can be built."""
     out = []
     dest.mkdir(parents=True, exist_ok=True)
-    binary = fmi2_binary() if any(SLAVES[k][2] == "pythonfmu" for k in kinds) else None
+    binaries = {package: export_binary(EXPORTS[package]) for package in dict.fromkeys(SLAVES[k][2] for k in kinds)}
     for kind in kinds:
         script, fmu_name, package = SLAVES[kind]
         builder = importlib.import_module(f"{package}.builder").FmuBuilder
@@ -154,8 +176,9 @@ def build_fmus(dest: Path, kinds) -> list[Path]:
             files = stage_resources(staging, private)
             (staging / script.name).write_text(bundled_script(script, private), encoding="utf-8")
             built = Path(builder.build_FMU(staging / script.name, dest=Path(tmp) / "out", project_files=files))
-            if package == "pythonfmu" and binary is not None:
-                replace_member(built, f"binaries/{EXPORT_PLATFORM}/{script.stem}.so", binary.read_bytes())
+            if binaries[package] is not None:
+                replace_member(built, f"binaries/{EXPORTS[package].platform}/{script.stem}.so",
+                               binaries[package].read_bytes())
             target = dest / fmu_name
             shutil.move(str(built), str(target))
         print(f"built {target}")
@@ -174,7 +197,7 @@ def replace_member(archive: Path, name: str, data: bytes) -> None:
     os.replace(new, archive)
 
 
-# --- the FMI 2.0 binary ---------------------------------------------------------------------------
+# --- the binaries: pythonfmu's and pythonfmu3's export libraries with our patches --------------------
 def _first_line(cmd: list[str]) -> str:
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     return (out.stdout or out.stderr).strip().splitlines()[0] if out.returncode == 0 else ""
@@ -191,43 +214,53 @@ def _export_tools() -> tuple[str, str] | str:
     return cmake, cxx
 
 
-def fmi2_binary() -> Path | None:
-    """pythonfmu 0.7.0's FMI 2.0 export library for Linux x86-64, built from fmu_src/pythonfmu_export:
-    the upstream sources with fmi2-status.patch applied (the FMU reports Error where the FMI
-    standard asks for it; fmu_src/pythonfmu_export/README.md), compiled with cmake against this
+def export_binary(export: Export) -> Path | None:
+    """The export library of `export` (pythonfmu 0.7.0's for FMI 2.0, pythonfmu3 0.3.4's for FMI 3.0) for
+    Linux x86-64, built from its folder: the upstream sources with its patch applied (the FMU reports
+    Error where the FMI standard asks for it; README.md there), compiled with cmake against this
     Python's headers (stable ABI).
 
     Built once per sources, patch, tools and Python and cached in build/pythonfmu-export/ (about
     15 s). None, after a WARNING, where it cannot be built (another platform, no cmake, no C++
-    compiler): the FMUs then keep pythonfmu's own binary; a failing build is a BuildError."""
+    compiler, another installed version of the package than the sources'): the FMUs then keep the
+    package's own binary; a failing build is a BuildError."""
+    own = f"the {export.fmi} FMUs keep {export.package}'s own binary"
     if not (sys.platform.startswith("linux") and platform.machine().lower() in ("x86_64", "amd64")):
-        print(f"WARNING: the FMI 2.0 FMUs keep pythonfmu's own binary: the patched one is built on Linux x86-64 "
-              f"only (this is {sys.platform} {platform.machine()})", flush=True)
+        print(f"WARNING: {own}: the patched one is built on Linux x86-64 only "
+              f"(this is {sys.platform} {platform.machine()})", flush=True)
+        return None
+    try:
+        installed = importlib.metadata.version(export.package)
+    except importlib.metadata.PackageNotFoundError:
+        installed = "none"
+    if installed != export.version:
+        print(f"WARNING: {own} (which does not meet the error contract, docs/fmu.md): the patched one is built from "
+              f"{export.package} {export.version}'s sources, {installed} is installed", flush=True)
         return None
     tools = _export_tools()
     if isinstance(tools, str):
-        print(f"WARNING: the FMI 2.0 FMUs keep pythonfmu's own binary (whose errors are Fatal or Discard, "
-              f"docs/fmu.md): {tools}", flush=True)
+        print(f"WARNING: {own} (which does not meet the error contract, docs/fmu.md): {tools}", flush=True)
         return None
     cmake, cxx = tools
     include = sysconfig.get_paths()["include"]
-    key = hashlib.sha256()
-    for f in [*sorted(p for p in (EXPORT / "upstream").rglob("*") if p.is_file()), EXPORT_PATCH]:
-        key.update(str(f.relative_to(EXPORT)).encode() + b"\0" + f.read_bytes())
+    patch_file = export.folder / export.patch
+    key = hashlib.sha256(export.package.encode() + b"\0")
+    for f in [*sorted(p for p in (export.folder / "upstream").rglob("*") if p.is_file()), patch_file]:
+        key.update(str(f.relative_to(export.folder)).encode() + b"\0" + f.read_bytes())
     for part in (_first_line([cmake, "--version"]), cxx, _first_line([cxx, "--version"]), include,
                  sysconfig.get_config_var("VERSION") or ""):
         key.update(part.encode() + b"\0")
-    cached = EXPORT_CACHE / key.hexdigest()[:16] / "libpythonfmu-export.so"
+    cached = EXPORT_CACHE / f"{export.package}-{key.hexdigest()[:16]}" / "libpythonfmu-export.so"
     if cached.exists():
-        print(f"FMI 2.0 binary: {cached.relative_to(HERE)} (cached)", flush=True)
+        print(f"{export.label}: {cached.relative_to(HERE)} (cached)", flush=True)
         return cached
-    print(f"FMI 2.0 binary: building pythonfmu 0.7.0's export library with {EXPORT_PATCH.name} "
+    print(f"{export.label}: building {export.package} {export.version}'s export library with {export.patch} "
           f"({Path(cmake).name}, {Path(cxx).name}; about 15 s) ...", flush=True)
-    with tempfile.TemporaryDirectory(prefix="pythonfmu_export_") as tmp:
-        src = Path(tmp) / "pythonfmu-export"   # upstream writes the library to ../resources/binaries/linux64
-        shutil.copytree(EXPORT / "upstream", src)
-        patch = (["patch", "-p1", "--forward", "--batch", "-i", str(EXPORT_PATCH)] if shutil.which("patch")
-                 else ["git", "apply", str(EXPORT_PATCH)])
+    with tempfile.TemporaryDirectory(prefix=f"{export.package}_export_") as tmp:
+        src = Path(tmp) / "pythonfmu-export"   # upstream writes the library to ../resources/binaries/<platform>
+        shutil.copytree(export.folder / "upstream", src)
+        patch = (["patch", "-p1", "--forward", "--batch", "-i", str(patch_file)] if shutil.which("patch")
+                 else ["git", "apply", str(patch_file)])
         steps = [patch,
                  [cmake, "-S", str(src), "-B", str(src / "build"), "-DCMAKE_BUILD_TYPE=Release",
                   f"-DCMAKE_CXX_COMPILER={cxx}", f"-DPython3_EXECUTABLE={sys.executable}",
@@ -237,16 +270,16 @@ def fmi2_binary() -> Path | None:
             try:
                 proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=900)
             except OSError as e:
-                raise BuildError(f"FMI 2.0 binary: {cmd[0]}: {e}") from None
+                raise BuildError(f"{export.label}: {cmd[0]}: {e}") from None
             if proc.returncode != 0:
-                raise BuildError(f"FMI 2.0 binary: `{' '.join(cmd)}` failed ({proc.returncode}):\n"
+                raise BuildError(f"{export.label}: `{' '.join(cmd)}` failed ({proc.returncode}):\n"
                                  f"{(proc.stdout + proc.stderr)[-4000:]}")
-        built = Path(tmp) / "resources" / "binaries" / EXPORT_PLATFORM / "libpythonfmu-export.so"
+        built = next((Path(tmp) / "resources" / "binaries").glob("*/libpythonfmu-export.so"))
         cached.parent.mkdir(parents=True, exist_ok=True)
         partial = cached.with_name(f".{os.getpid()}.so")     # concurrent builds: each renames a whole file
         shutil.copy2(built, partial)
         os.replace(partial, cached)
-    print(f"FMI 2.0 binary: built {cached.relative_to(HERE)}", flush=True)
+    print(f"{export.label}: built {cached.relative_to(HERE)}", flush=True)
     return cached
 
 

@@ -12,7 +12,8 @@ Every case runs the same calls on every FMU, in three ways:
 
 The contract is the same for every FMU (below, and docs/fmu.md, "Error contract"); what it leaves to each
 FMU is ONE table, :data:`EXPECTED`. Where a Python FMU does not meet the contract with the pythonfmu
-binary it ships, the (FMU, case) pair is in one of the gap sets next to it and runs as a strict xfail.
+binary it ships, the (FMU, case) pair goes into :data:`GAPS` next to it and runs as a strict xfail (none
+today: the Python FMUs carry the binaries build_fmu.py builds from pythonfmu's and pythonfmu3's sources).
 """
 from __future__ import annotations
 
@@ -70,15 +71,12 @@ PYTHON = Expect(warns_at_set=True, bad_set=(OK, CONTRACT_STATUS))
 NATIVE = Expect(warns_at_set=False, bad_set=(ERROR, OK))
 EXPECTED = {"gear2": PYTHON, "gear3": PYTHON, "native2": NATIVE, "native3": NATIVE, "drive": PYTHON, "load": PYTHON}
 
-# Where a Python FMU does not meet the contract with the pythonfmu binary it ships today: (FMU, case) pairs,
-# each run as a strict xfail (cases of the plain command line are "cli:<case>"). Remove a pair, or a whole
-# set, once the binary reports what the contract says.
-PYTHONFMU3 = ("pythonfmu3 0.3.4 (the binary of the Python FMI 3.0 FMU) answers every exception of the slave, "
-              "also the invalid parameter set it raises in exitInitializationMode, with Fatal")
-PYTHONFMU3_GAPS = {("gear3", "invalid_parameter"), ("gear3", "cli:invalid_parameter")}
-GAPS = dict.fromkeys(PYTHONFMU3_GAPS, PYTHONFMU3)
-# what such an FMU answers instead, by call (for tests/test_fmu_errors.py)
-GAP_STATUS = {PYTHONFMU3: {"exit": FATAL, "step": ERROR}}
+# Where a Python FMU does not meet the contract with the pythonfmu binary it ships: (FMU, case) -> the reason,
+# each pair run as a strict xfail (cases of the plain command line are "cli:<case>"), and by reason what such an
+# FMU answers instead, by call (for tests/test_fmu_errors.py). Empty: all six FMUs meet the contract. Remove a
+# pair once the binary reports what the contract says.
+GAPS: dict[tuple[str, str], str] = {}
+GAP_STATUS: dict[str, dict[str, int]] = {}
 
 
 def gap_marks(key: str, case: str) -> list:

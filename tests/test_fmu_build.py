@@ -277,23 +277,34 @@ def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_aft
                         "ste_amplitude_2": 0.0, "ste_second_2": 0.0, "ste_third_2": 0.0}
 
 
-# --- the FMI 2.0 binary: pythonfmu 0.7.0's export library with fmu_src/pythonfmu_export/fmi2-status.patch ----
+# --- the binaries: pythonfmu 0.7.0's and pythonfmu3 0.3.4's export libraries with our patches ---------------
+# (fmu_src/pythonfmu_export/fmi2-status.patch, fmu_src/pythonfmu3_export/fmi3-status.patch)
 FMI2_FMUS = ("GearTransmission.fmu", "DriveMotor.fmu", "LoadMachine.fmu")
 LINUX_X86_64 = pytest.mark.skipif(not (sys.platform.startswith("linux") and platform.machine() == "x86_64"),
                                   reason="build_fmu.py builds the patched binary on Linux x86-64")
 
 
-def pythonfmus_own(name: str) -> Path:
-    """pythonfmu's installed binary `name` (found by its distribution: once a Python FMI 2.0 FMU ran in
-    this process, `import pythonfmu` gives the copy the FMU bundles, without binaries)."""
+def packages_own(package: str, name: str) -> Path:
+    """The installed binary `name` of `package` (pythonfmu, pythonfmu3), found by its distribution: once a
+    Python FMU ran in this process, `import pythonfmu` gives the copy the FMU bundles, without binaries."""
     import importlib.metadata
-    return Path(importlib.metadata.distribution("pythonfmu").locate_file(f"pythonfmu/resources/binaries/{name}"))
+    return Path(importlib.metadata.distribution(package).locate_file(f"{package}/resources/binaries/{name}"))
+
+
+def pythonfmus_own(name: str) -> Path:
+    return packages_own("pythonfmu", name)
+
+
+def export_binary(package: str) -> Path | None:
+    """The patched binary build_fmu.py builds for `package` (cached by the session's build)."""
+    build = load_build_module()
+    return build.export_binary(build.EXPORTS[package])
 
 
 @LINUX_X86_64
 @pytest.mark.parametrize("fmu", FMI2_FMUS)
 def test_the_fmi2_fmus_carry_the_patched_binary_for_linux_and_pythonfmus_for_windows(fmu_dir, fmu):
-    binary = load_build_module().fmi2_binary()          # cached by the session's build
+    binary = export_binary("pythonfmu")
     model = Path(fmu).stem
     with zipfile.ZipFile(fmu_dir / fmu) as z:
         linux, win = z.read(f"binaries/linux64/{model}.so"), z.read(f"binaries/win64/{model}.dll")
@@ -303,11 +314,33 @@ def test_the_fmi2_fmus_carry_the_patched_binary_for_linux_and_pythonfmus_for_win
 
 
 @LINUX_X86_64
-def test_the_binary_is_built_once_and_then_taken_from_the_cache(capsys):
+def test_the_fmi3_fmu_carries_the_patched_binary_for_linux_and_pythonfmu3s_for_windows(fmu3):
+    binary = export_binary("pythonfmu3")
+    with zipfile.ZipFile(fmu3) as z:
+        linux = z.read("binaries/x86_64-linux/GearTransmission_fmi3.so")
+        win = z.read("binaries/x86_64-windows/GearTransmission_fmi3.dll")
+    assert linux == binary.read_bytes() and b"reports_status" in linux
+    assert linux != packages_own("pythonfmu3", "x86_64-linux/libpythonfmu-export.so").read_bytes()
+    assert win == packages_own("pythonfmu3", "x86_64-windows/pythonfmu-export.dll").read_bytes()
+
+
+@LINUX_X86_64
+@pytest.mark.parametrize("package", ["pythonfmu", "pythonfmu3"])
+def test_the_binary_is_built_once_and_then_taken_from_the_cache(capsys, package):
     build = load_build_module()
-    first, second = build.fmi2_binary(), build.fmi2_binary()
-    assert first == second and first.is_relative_to(build.EXPORT_CACHE)
+    first, second = export_binary(package), export_binary(package)
+    assert first == second and first.is_relative_to(build.EXPORT_CACHE) and package in first.parent.name
     assert "(cached)" in capsys.readouterr().out
+
+
+@LINUX_X86_64
+def test_another_installed_version_keeps_the_packages_own_binary(monkeypatch, capsys):
+    """The patch is for the vendored sources' version: with another version installed the FMU keeps the
+    package's binary (and the build says so) rather than mix a wrapper of one version with the other."""
+    build = load_build_module()
+    monkeypatch.setattr(build.importlib.metadata, "version", lambda package: "9.9.9")
+    assert build.export_binary(build.EXPORTS["pythonfmu3"]) is None
+    assert "WARNING: the FMI 3.0 FMUs keep pythonfmu3's own binary" in capsys.readouterr().out
 
 
 PROBE = '''
@@ -358,7 +391,7 @@ class StatusProbe(Fmi2Slave):
 def probe_fmu(tmp_path_factory) -> Path:
     """A minimal pythonfmu slave whose answers are set by a parameter, with the patched binary."""
     build = load_build_module()
-    binary = build.fmi2_binary()
+    binary = export_binary("pythonfmu")
     if binary is None:
         pytest.skip("no patched binary on this platform")
     folder = tmp_path_factory.mktemp("probe")
@@ -368,7 +401,7 @@ def probe_fmu(tmp_path_factory) -> Path:
     subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(folder)], check=True,
                    capture_output=True, timeout=120, cwd=folder)
     fmu = folder / "StatusProbe.fmu"
-    build.replace_member(fmu, f"binaries/{build.EXPORT_PLATFORM}/StatusProbe.so", binary.read_bytes())
+    build.replace_member(fmu, f"binaries/{build.EXPORTS['pythonfmu'].platform}/StatusProbe.so", binary.read_bytes())
     return fmu
 
 
@@ -444,3 +477,135 @@ def test_with_pythonfmus_own_binary_the_slave_keeps_its_fatal_and_discard_answer
     cut = fmpy_simulate("tau_in", "inf")
     assert cut.returncode == 0 and "must be finite numbers" in cut.stderr
     assert len(out.read_text().splitlines()) < 5      # header and t = 0 only
+
+
+PROBE3 = '''
+from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3StepResult, Fmi3Variability, Float64, Int32
+
+from fracgear.fmi.pythonfmu_compat import release_interpreter_guard_at_exit
+
+
+class StatusProbe3(Fmi3Slave):
+    """exit_initialization_mode, do_step and the Int32 setter answer as `answer` says: 0 None / an OK step
+    result, 1 a step result with status Error, 2 Fmi3Status.error, 3 raise, 4 False; each call logs
+    "debug N" (OK, debug), "warn N" (Warning, debug) and "answer N" (Error)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.time, self.answer, self.steps, self.reports = 0.0, 0, 0, int(bool(kwargs.get("reports_status")))
+        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
+                                       variability=Fmi3Variability.continuous))
+        self.register_variable(Int32("answer", causality=Fmi3Causality.parameter,
+                                     variability=Fmi3Variability.tunable))
+        for name in ("steps", "reports"):
+            self.register_variable(Int32(name, causality=Fmi3Causality.output, variability=Fmi3Variability.discrete))
+        release_interpreter_guard_at_exit(self.resources)
+
+    def _answer(self, ok):
+        self.log(f"debug {self.answer}", Fmi3Status.ok, debug=True)
+        self.log(f"warn {self.answer}", Fmi3Status.warning, debug=True)
+        self.log(f"answer {self.answer}", Fmi3Status.error)
+        if self.answer == 3:
+            raise ValueError("the probe raised")
+        return [ok, Fmi3StepResult(status=Fmi3Status.error), Fmi3Status.error, None, False][self.answer]
+
+    def exit_initialization_mode(self):
+        return self._answer(None)
+
+    def do_step(self, current_time, step_size):
+        self.steps += 1
+        return self._answer(Fmi3StepResult())
+'''
+
+
+@pytest.fixture(scope="module")
+def probe3_fmu(tmp_path_factory) -> Path:
+    """A minimal pythonfmu3 slave whose answers are set by a parameter, with the patched binary."""
+    build = load_build_module()
+    binary = export_binary("pythonfmu3")
+    if binary is None:
+        pytest.skip("no patched binary on this platform")
+    folder = tmp_path_factory.mktemp("probe3")
+    script = folder / "StatusProbe3.py"
+    script.write_text(PROBE3)
+    subprocess.run([sys.executable, "-m", "pythonfmu3", "build", "-f", str(script), "-d", str(folder)], check=True,
+                   capture_output=True, timeout=120, cwd=folder)
+    fmu = folder / "StatusProbe3.fmu"
+    build.replace_member(fmu, f"binaries/{build.EXPORTS['pythonfmu3'].platform}/StatusProbe3.so", binary.read_bytes())
+    return fmu
+
+
+def _fmi3_status(call) -> int:
+    from fmpy.fmi1 import FMICallException
+    try:
+        call()
+        return 0
+    except FMICallException as e:
+        return e.status
+
+
+@LINUX_X86_64
+def test_the_patched_fmi3_binary_reports_what_do_step_returns_and_an_exception_as_error(probe3_fmu, open_fmu):
+    """do_step: a step result's status as it is, a false result Discard (pythonfmu3's convention), an
+    exception Error, the instance answering on. Messages of status Warning and above reach the logger with
+    debug logging off and whatever categories are set, also debug ones; OK debug messages do not."""
+    g = open_fmu(probe3_fmu, logging=False, name="probe3")
+    f = g.fmu
+    f.setDebugLogging(False, ["logStatusDiscard"])          # categories that are none of the messages'
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    assert g.get("reports") == 1
+    expected = {0: 0, 1: 3, 2: 0, 3: 3, 4: 2, 5: 0}    # 2: an integer is no step result (OK, as pythonfmu3)
+    for answer, status in expected.items():
+        g.messages.clear()
+        g.set(answer=answer % 5)
+        assert _fmi3_status(lambda: f.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3)) == status, \
+            (answer, g.messages)
+        texts = [text for level, text in g.messages]
+        assert f"answer {answer % 5}" in texts and f"warn {answer % 5}" in texts, g.messages
+        assert f"debug {answer % 5}" not in texts, g.messages
+        if answer == 3:
+            assert any(level == 3 and "ValueError('the probe raised')" in text for level, text in g.messages)
+    assert g.get("steps") == len(expected)            # every call reached the slave, also after the exception
+    g.close()                                         # terminate and free: OK
+
+
+@LINUX_X86_64
+@pytest.mark.parametrize("answer", [1, 2, 3])
+def test_the_patched_fmi3_binary_reports_exit_initialization_mode_errors(probe3_fmu, open_fmu, answer):
+    """exit_initialization_mode: a status (an Fmi3Status, an object's `status`) as it is, an exception Error,
+    not Fatal; the instance answers on (getters, a doStep that fails as the probe says), terminates and is
+    freed cleanly."""
+    g = open_fmu(probe3_fmu, logging=False, name="probe3-init")
+    f = g.fmu
+    f.enterInitializationMode()
+    g.set(answer=answer)
+    assert _fmi3_status(f.exitInitializationMode) == 3
+    assert any(level == 3 and text == f"answer {answer}" for level, text in g.messages), g.messages
+    assert g.get("reports") == 1 and g.get("steps") == 0
+    step = _fmi3_status(lambda: f.doStep(currentCommunicationPoint=0.0, communicationStepSize=1e-3))
+    assert step == {1: 3, 2: 0, 3: 3}[answer] and g.get("steps") == 1     # (do_step's 2 is true: OK)
+    g.close()
+
+
+@LINUX_X86_64
+def test_with_pythonfmu3s_own_binary_an_invalid_parameter_set_is_fatal(fmu3, tmp_path):
+    """What the FMI 3.0 FMU does where it carries pythonfmu3's own binary (Windows), measured with its
+    Linux build: an invalid parameter set is Fatal at exitInitializationMode; a step it cannot take is
+    Error, as with the patched binary."""
+    stock = tmp_path / fmu3.name
+    shutil.copy(fmu3, stock)
+    load_build_module().replace_member(stock, "binaries/x86_64-linux/GearTransmission_fmi3.so",
+                                       packages_own("pythonfmu3", "x86_64-linux/libpythonfmu-export.so").read_bytes())
+
+    def fmpy_simulate(*start_values):
+        return subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(stock), "--start-values", *start_values,
+                               "--output-file", str(tmp_path / "result.csv")], capture_output=True, text=True,
+                              timeout=120)
+
+    bad = fmpy_simulate("alpha_1", "1.5")          # fmpy prints the FMU's messages on stdout
+    assert bad.returncode == 1 and "fmi3ExitInitializationMode failed with status 4 (fatal)" in bad.stderr
+    assert "[ERROR] invalid parameters: alpha_1 = 1.5 is out of range" in bad.stdout
+    refused = fmpy_simulate("tau_in", "inf")
+    assert refused.returncode == 1 and "fmi3DoStep failed with status 3 (error)" in refused.stderr
+    assert "must be finite numbers" in refused.stdout

@@ -95,8 +95,11 @@ FMI2 = Binding(
 
 # FMI 3.0 through pythonfmu3, which passes doStep's status through (fmi3Error) and forwards Warning
 # and Error messages to the importer also with debug logging off. An invalid parameter set is
-# reported at exitInitializationMode as under FMI 2.0: pythonfmu3 0.3.4 ignores the return value of
-# exit_initialization_mode and answers every Python exception with fmi3Fatal (never fmi3Error).
+# reported at exitInitializationMode as under FMI 2.0. Its wrapper as build_fmu.py builds it for Linux
+# (fmu_src/pythonfmu3_export) returns the Fmi3Status exit_initialization_mode gives (Error) and tells
+# the slave so (Slave.reports_status); pythonfmu3 0.3.4's own binary (Windows) ignores that return
+# value and answers every Python exception with fmi3Fatal (never fmi3Error), so under it the slave
+# raises there (Fatal; the instance stays alive).
 FMI3 = Binding(
     version="3.0", vr_offset=1, time_vr=0, token="instantiationToken", printf_logger=False,
     fails_at_initialisation=True,

@@ -12,8 +12,9 @@ both FMI versions, logs with FMI status and saves and restores FMU states. Its l
   importers take for the end of the simulation or repeat); the instance steps on once the input
   or the step is corrected, or after a saved FMU state is restored;
 - an invalid parameter set is logged with status Error naming the parameter, the value and the
-  valid range, and makes exitInitializationMode fail (the slave raises :class:`InvalidParameters`;
-  what status the pythonfmu wrapper makes of that: :mod:`fracgear.fmi.bindings`); every doStep
+  valid range, and makes exitInitializationMode fail (the slave returns Error where the wrapper
+  reports statuses, else raises :class:`InvalidParameters`; what status each pythonfmu wrapper makes
+  of that: :mod:`fracgear.fmi.bindings`); every doStep
   then fails with Error;
 - a call the FMI standard would answer with Error (a failed setFMUstate, changing a fixed
   parameter after initialisation, setting an output or an unknown value reference, a step that
@@ -74,7 +75,8 @@ class Slave:
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         # the binary passes on the status a callback returns and answers an exception with Error, keeping
-        # the instance (the FMI 2.0 binary build_fmu.py builds, fmu_src/pythonfmu_export); pythonfmu's own do not
+        # the instance (the binaries build_fmu.py builds, fmu_src/pythonfmu_export and fmu_src/pythonfmu3_export);
+        # pythonfmu's and pythonfmu3's own do not
         self.reports_status = bool(kwargs.get("reports_status"))
         spec, b = self.spec, self.binding
         self.modelName = type(self).__name__
@@ -292,7 +294,7 @@ class Slave:
         if self.binding.fails_at_initialisation and self.reports_status:
             return self.binding.status(ERROR)     # exitInitializationMode returns Error
         if self.binding.fails_at_initialisation:
-            # pythonfmu 0.7.0 and pythonfmu3 0.3.4 answer the exception with Fatal and release
+            # pythonfmu 0.7.0's and pythonfmu3 0.3.4's own binaries answer the exception with Fatal and release
             # (Py_XDECREF) the instance, its class and its log queue (pythonfmu3 after passing the
             # queued messages on), and release them again in freeInstance (pythonfmu3: also in reset),
             # without forgetting the pointers. Two extra references to each keep the instance alive
