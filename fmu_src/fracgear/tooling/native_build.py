@@ -23,7 +23,7 @@ and their one-way dependency direction; docs/fmu.md, "The native FMU"). This mod
   stay in the Python FMU);
 - compiles every binary with zig (the ``ziglang`` package of the ``[fmu]`` extra, ``python -m
   ziglang cc``): Linux x86_64 always, and with ``cross`` Windows x86_64, macOS x86_64 and aarch64
-  and Linux aarch64, the compiler runs in parallel (``jobs``); the Linux binaries are linked for
+  and Linux aarch64, the compilers in parallel (``jobs``); the Linux binaries are linked for
   glibc 2.17 (``GLIBC``). Without ziglang the Linux x86_64 binary is built with the system C
   compiler (``$CC``, ``cc``, ``gcc`` or ``clang``) and needs the build machine's glibc;
 - zips each FMU with its binaries, its sources (FMI 2.0: listed in ``<SourceFiles>``; FMI 3.0:
