@@ -121,12 +121,13 @@ class MemoryStepper(MemoryCore):
         self._cache = OrderedDict()     # exact h -> propagator (oldest first)
         self._build_modes()
         if self.modal:
-            # zx = (z (ne), θ_r, ω_r, 1): the outputs are Re(LVx · zx)
+            # zx = (z (ne), θ_r, ω_r, 1); the outputs are Re(LVx · zx) = LR · (zx as interleaved real and
+            # imaginary parts): one real product straight into the outputs
             self.zx = np.zeros(ne + 3, dtype=complex)
             self.zx[:ne] = self.Vinv @ self.s[:ne]
             self.zx[ne:] = self.s[ne], self.s[ne + 1], 1.0
-            self._z = self.zx[:ne]
-            self._cb = np.empty(10, dtype=complex)
+            self._z, self._zf = self.zx[:ne], self.zx.view(float)
+            self._theta_r, self._omega_r = float(self.s[ne]), float(self.s[ne + 1])   # the rigid state, floats
         else:
             self._snew = self.s.copy()
             self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
@@ -198,6 +199,8 @@ class MemoryStepper(MemoryCore):
         LVx[:, ne:ne + 2] = self.L[:, ne:ne + 2]
         LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]   # the δ0 part of the forces
         self.LVx = LVx
+        self.LR = np.empty((10, 2 * (ne + 3)))
+        self.LR[:, 0::2], self.LR[:, 1::2] = LVx.real, -LVx.imag
         self._g = None                                         # Λ⁻¹V⁻¹B u of the torques at hand
 
     def _modal_factors(self, h):
@@ -273,7 +276,8 @@ class MemoryStepper(MemoryCore):
         """Take the torques t (list of 3) into the state: rigid acceleration, input slots, overflow flag."""
         ne = self.ne
         self._tau = t
-        self.s[ne + 2:ne + 6] = [self._rigid_acceleration(*t)] + t
+        self._f = self._rigid_acceleration(*t)
+        self.s[ne + 2:ne + 6] = [self._f] + t
         self._huge_load = not sum(map(abs, t)) < HUGE
         if self.modal:
             self._g = self.VinvB @ self.s[ne + 3:]
@@ -313,18 +317,13 @@ class MemoryStepper(MemoryCore):
             self._mu, m1 = self._modal_factors(h)
             self._c = m1 * self._g
             self._h = h
-        s, ne, zx = self.s, self.ne, self.zx
-        z = self._z
+        z, zf, ne2 = self._z, self._zf, 2 * self.ne
         z *= self._mu
         z += self._c
-        f = s[ne + 2]
-        theta_r, omega_r = s[ne], s[ne + 1]
-        s[ne] = theta_r = theta_r + h * omega_r + 0.5 * h * h * f
-        s[ne + 1] = omega_r = omega_r + h * f
-        zx[ne] = theta_r
-        zx[ne + 1] = omega_r
-        np.dot(self.LVx, zx, out=self._cb)
-        self.outputs[:] = self._cb.real
+        f, omega_r = self._f, self._omega_r
+        zf[ne2] = self._theta_r = self._theta_r + h * omega_r + 0.5 * h * h * f
+        zf[ne2 + 2] = self._omega_r = omega_r + h * f
+        np.dot(self.LR, zf, out=self.outputs)
 
     def run(self, h, torques) -> tuple[np.ndarray, np.ndarray]:
         """`Stepper.run` with the modal form's step inlined: the same operations as `step`, so the
@@ -334,13 +333,13 @@ class MemoryStepper(MemoryCore):
                 or self._huge_state:
             return super().run(h, torques)
         h, _ = self._check_step(h, torques[0])
-        ne, s, zx, z, LVx = self.ne, self.s, self.zx, self._z, self.LVx
+        z, zf, ne2, LR = self._z, self._zf, 2 * self.ne, self.LR
         dot, multiply = np.dot, np.multiply
-        out = np.empty((len(torques), 10), dtype=complex)   # the products as `step` forms them
+        out = np.empty((len(torques), 10))
         rows = torques.tolist()
         half_h2 = 0.5 * h * h
         time = self.time
-        theta_r, omega_r = float(s[ne]), float(s[ne + 1])
+        theta_r, omega_r = self._theta_r, self._omega_r
         mu = c = f = None
         for k, t in enumerate(rows):
             if t != self._tau or h != self._h or mu is None:
@@ -350,35 +349,34 @@ class MemoryStepper(MemoryCore):
                     self._mu, m1 = self._modal_factors(h)
                     self._c = m1 * self._g
                     self._h = h
-                mu, c, f = self._mu, self._c, float(s[ne + 2])
+                mu, c, f = self._mu, self._c, self._f
             multiply(z, mu, out=z)
             z += c
-            theta_r = theta_r + h * omega_r + half_h2 * f
-            omega_r = omega_r + h * f
-            zx[ne] = theta_r
-            zx[ne + 1] = omega_r
-            dot(LVx, zx, out=out[k])
+            zf[ne2] = theta_r = theta_r + h * omega_r + half_h2 * f
+            zf[ne2 + 2] = omega_r = omega_r + h * f
+            dot(LR, zf, out=out[k])
             time += h
-        s[ne], s[ne + 1] = theta_r, omega_r
+        self._theta_r, self._omega_r = theta_r, omega_r
         self.time = time
         self.torque = torques[-1].copy()
-        out = out.real.copy()
         self.outputs[:] = out[-1]
         return out, np.where(out[:, 8:10] >= 0.0, 1, -1)
 
     def _memory(self):
         ne = self.ne
         if self.modal:
-            return {"z": self._z, "rigid": self.s[ne:ne + 2], "delta0": self.s[ne + 6:]}
+            return {"z": self._z, "rigid": np.array([self._theta_r, self._omega_r]), "delta0": self.s[ne + 6:]}
         return {"s": self.s[:ne + 2], "delta0": self.s[ne + 6:]}
 
     def _restore(self, m):
         ne = self.ne
         if self.modal:
             self._z[:] = m["z"]
-            self.s[ne:ne + 2] = m["rigid"]
+            self._theta_r, self._omega_r = (float(v) for v in m["rigid"])
+            self.zx[ne:ne + 2] = self._theta_r, self._omega_r
             self.s[ne + 6:] = m["delta0"]
             self.LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
+            self.LR[:, 2 * ne + 4], self.LR[:, 2 * ne + 5] = self.LVx[:, ne + 2].real, -self.LVx[:, ne + 2].imag
             self._tau = None            # the modal inputs V⁻¹B u (with δ0) are rebuilt at the next step
         else:
             self.s[:ne + 2] = m["s"]
