@@ -280,23 +280,25 @@ def test_first_impact_at_fractional_order_against_the_exact_train(alpha, c_alpha
     assert np.all(out[contact == 0, 8] == 0.0)
 
 
-def test_transmission_error_is_second_order_in_the_internal_step():
-    """STE (harmonics 1 and 2) on mesh 1 with a viscous element (α = 1, the force sees the rate of
-    the excitation) at 300 rad/s against DOP853; steps_per_mesh_cycle 64, 128, 256 give 2, 4, 8
-    internal steps per 10 µs step."""
+def test_transmission_error_against_dop853():
+    """STE (harmonics 1 and 2) on mesh 1 with a viscous element (α = 1, the force sees the rate of the
+    excitation) at 300 rad/s against DOP853: at the default settings (one piece per 10 µs step, 41 per
+    mesh cycle) within 1e-4 of the peak force (measured 9.2e-6); steps_per_mesh_cycle 64 and 128 (2 and
+    4 pieces per step) show the order of the cubic aimed at the piece's own end (measured 4.0 for F and
+    δ; beyond, DOP853's own error, ~1e-8, is reached)."""
     gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, ste_amplitude_1=2e-6,
                    ste_second_1=0.5e-6)
     h, n = 1e-5, 300
     omega0 = tuple(300 * U0)
     ref = ode_mesh(reference_train(gt), (1.0, 1.0), BALANCED, np.arange(1, n + 1) * h, np.zeros(3), np.array(omega0))
     errs = []
-    for cycle_steps in (64, 128, 256):
-        out, _, _ = run(gt, BALANCED, n, h, steps_per_mesh_cycle=cycle_steps, omega0=omega0)
-        errs.append(errors(out, ref))
+    for settings in ({}, {"steps_per_mesh_cycle": 64}, {"steps_per_mesh_cycle": 128}):
+        out, _, _ = run(gt, BALANCED, n, h, omega0=omega0, **settings)
+        errs.append(errors(out, ref[:, :10]))
     errs = np.array(errs)
-    orders = np.log2(errs[:-1] / errs[1:])       # per halving of the internal step, per quantity
-    assert np.all(orders[:, 2:] >= 1.7), orders   # δ and F
-    assert errs[-1, 3] <= 4e-5
+    assert errs[0, 3] <= 1e-4 and errs[0, 2] <= 1e-4, errs[0]
+    orders = np.log2(errs[1] / errs[2])          # per halving of the internal step, per quantity
+    assert np.all(orders[2:] >= 3.0), orders       # δ and F
 
 
 def test_a_rigid_spin_does_not_change_the_backlash_response():

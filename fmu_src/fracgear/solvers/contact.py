@@ -21,9 +21,9 @@ event is located by a bracketing root finder (Illinois) on the series to `event_
 state is taken there from the series and the rest of the piece goes on in the new mode. With
 backlash the pieces are at most 1/`PIECES_PER_PERIOD` of the fastest natural period of the mode, so
 that a separation and a new strike within one communication step are seen. The transmission error
-enters as a known displacement, quadratic in time over each internal step (its value and rate at the
-start, aimed at e at the predicted roll position at the end), which is second order in the internal
-step for the motion and for the force (its viscous part sees the rate).
+enters as a known displacement, cubic in time over each internal step (its value and rate at the
+start, the value and rate of e at the roll position predicted for the end), which is third order in the
+internal step for the force (its viscous part sees the rate).
 """
 from __future__ import annotations
 
@@ -63,8 +63,8 @@ class _Mode(NamedTuple):
 class ContactStepper(MemoryCore):
     """The memory solver with backlash, a mesh-stiffness wave and a transmission error.
 
-    Augmented state y = (e (ne), off (2), off' (2), off'' (2), τ (3), g0 (2), 1): e = (δ, v, φ) as
-    in `MemoryStepper`, off the transmission error, off' its rate, off'' (held) its second
+    Augmented state y = (e (ne), off (2), off' (2), off'' (2), off''' (2), τ (3), g0 (2), 1): e = (δ, v, φ)
+    as in `MemoryStepper`, off the transmission error, off' off'' its derivatives, off''' (held) its third
     derivative over the internal step, g0 the
     contact deflection at t = 0 (where the kernel's slow part is measured from). A mode is
     (side, transmits, stiffness level) per mesh; the propagators are cached per (mode, level k,
@@ -125,9 +125,10 @@ class ContactStepper(MemoryCore):
         c, ca = tr.stiffnesses, tr.c_alphas
         sizes = [len(k.rates) for k in self.kernels]
         ne = 4 + sum(sizes)
-        self.ne, self.na = ne, ne + 12
-        self.OFF, self.RATE, self.CURV, self.TAU, self.G0 = ne, ne + 2, ne + 4, ne + 6, ne + 9
-        self.nprop = ne + 4             # propagated rows: e, off, off
+        self.ne, self.na = ne, ne + 14
+        self.OFF, self.RATE, self.CURV, self.JERK = ne, ne + 2, ne + 4, ne + 6
+        self.TAU, self.G0 = ne + 8, ne + 11
+        self.nprop = ne + 6             # propagated rows: e, off, off', off''
         self.phi = []
         # fel[i][side]: F_el of mesh i against that flank (side +1 front, −1 back), unit stiffness factor
         self.fel = np.zeros((2, 2, self.na))
@@ -179,6 +180,7 @@ class ContactStepper(MemoryCore):
                 A[sl, 2 + i], A[sl, self.RATE + i] = 1.0, -1.0
         A[self.OFF:self.OFF + 2, self.RATE:self.RATE + 2] = np.eye(2)
         A[self.RATE:self.RATE + 2, self.CURV:self.CURV + 2] = np.eye(2)
+        A[self.CURV:self.CURV + 2, self.JERK:self.JERK + 2] = np.eye(2)
         return A
 
     def _build_bounds(self):
@@ -190,6 +192,7 @@ class ContactStepper(MemoryCore):
         the fastest of any mode."""
         self._H = self.H.tolist()
         self._u0 = self.rigid_mode.tolist()
+        self._W = self.W.tolist()
         self._gaps = self.half_gap.tolist()
         self._sides = self.two_sided.tolist()
         ca = self.train.c_alphas.tolist()
@@ -419,22 +422,30 @@ class ContactStepper(MemoryCore):
                 level = max(level, math.ceil(math.log2(advance / limit)))
         return min(level, MAX_LEVEL)
 
-    def _aim_error(self, y, theta_r, dt):
-        """Set off' to the rate of e now and off'' so that off reaches e at the roll position
-        predicted for t + dt (from θ, ω and the acceleration now)."""
+    def _aim_error(self, y, theta_r, dt, E):
+        """Make off a cubic in time over the piece dt (E: the piece's propagator rows): its value (continuous)
+        and its rate e'(x)·ẋ now, the value and the rate of e at the roll position where the piece ends
+        (the cubic Hermite interpolant in time of those four; off', off'' and off''' (held) set). The end
+        is the piece's own propagation, twice: with the transmission error as last aimed, then as aimed
+        (the error's feedback on δ and v over the piece)."""
         ne = self.ne
-        F = self._force_rows(self.mode) @ y
-        acc = -self.H @ F + self.MinvG.T @ y[self.TAU:self.TAU + 3]
-        for i, m in enumerate(self.excitations):
-            if m.has_ste:
-                sh = m.shaft
-                theta = self.rigid_mode[sh] * theta_r + self.W[sh] @ y[0:2]
-                omega = self.rigid_mode[sh] * self.omega_r + self.W[sh] @ y[2:4]
-                alpha = self.rigid_mode[sh] * self.f + self.W[sh] @ acc
-                target = m.error(m.position(theta + dt * omega + 0.5 * dt * dt * alpha))
-                rate = m.error_slope(m.position(theta)) * m.teeth * omega / (2 * math.pi)
-                y[self.RATE + i] = rate
-                y[self.CURV + i] = 2.0 * (target - y[ne + i] - rate * dt) / (dt * dt)
+        theta_end, omega_end = theta_r + dt * self.omega_r + 0.5 * dt * dt * self.f, self.omega_r + dt * self.f
+        for _ in range(2):
+            ahead = (E[:4] @ y).tolist()     # δ, v at the end
+            for i, m in enumerate(self.excitations):
+                if m.has_ste:
+                    u, (w0, w1) = self._u0[m.shaft], self._W[m.shaft]
+                    theta = u * theta_r + (w0 * y[0] + w1 * y[1])
+                    omega = u * self.omega_r + (w0 * y[2] + w1 * y[3])
+                    end = m.position(u * theta_end + (w0 * ahead[0] + w1 * ahead[1]))
+                    rate = m.error_slope(m.position(theta)) * m.teeth * omega / TWO_PI
+                    gap = m.error(end) - y[ne + i] - rate * dt           # value left to off'' and off'''
+                    turn = (m.error_slope(end) * m.teeth * (u * omega_end + (w0 * ahead[2] + w1 * ahead[3]))
+                            / TWO_PI - rate)                              # rate left to off'' and off'''
+                    jerk = (6.0 * turn * dt - 12.0 * gap) / (dt * dt * dt)
+                    y[self.RATE + i] = rate
+                    y[self.CURV + i] = turn / dt - 0.5 * jerk * dt
+                    y[self.JERK + i] = jerk
 
     # --- stepping --------------------------------------------------------------------------
     def _levels(self, h, rate) -> int:
@@ -508,7 +519,7 @@ class ContactStepper(MemoryCore):
         """The whole step as one piece, the mode classified at its end (states near the float range)."""
         data = self._mode_data(self.mode)
         if self.has_ste:
-            self._aim_error(self.y, self.theta_r, h)
+            self._aim_error(self.y, self.theta_r, h, self._ladder(self.mode, key, 0))
         theta_r, omega_r = self._propagate(data, key, 0, h, h)
         mode = self._mode_from((self.Q @ self._ynew).tolist(), theta_r)
         if mode != self.mode:
@@ -527,7 +538,7 @@ class ContactStepper(MemoryCore):
             self._piece(h, key, level + 1)
             return
         if self.has_ste:
-            self._aim_error(self.y, self.theta_r, dt)
+            self._aim_error(self.y, self.theta_r, dt, self._ladder(self.mode, key, level))
             self._ra = None
         ra = self._ra
         if ra is None:

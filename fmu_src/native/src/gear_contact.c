@@ -4,9 +4,10 @@
  * same algorithm, so that the pieces and the events are the same. Uses gear_linalg.c, gear_mesh.c
  * (the excitation) and gear_core.c (geometry, kernels, initial state), beside gear_linear.c:
  *
- * Augmented state y = (e (ne), off (2), off' (2), off'' (2), tau (3), g0 (2), 1): e = (delta, v,
- * phi_1, phi_2) as in gear_linear.c, off the transmission error, off' its rate, off'' (held) its
- * second derivative over the internal step (aimed at the predicted end value), g0 the contact
+ * Augmented state y = (e (ne), off (2), off' (2), off'' (2), off''' (2), tau (3), g0 (2), 1): e = (delta,
+ * v, phi_1, phi_2) as in gear_linear.c, off the transmission error, off', off'' its derivatives, off'''
+ * (held) its third derivative over the internal step (a cubic aimed at the value and rate of the
+ * transmission error at the predicted end), g0 the contact
  * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode the
  * system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
  * expm(A key/2^level) (key = h rounded to 9 digits; off the grid the piece is corrected to first
@@ -69,7 +70,7 @@ typedef struct {
     double half_gap[2];
     int two_sided[2];  /* backlash 0: the linear two-sided mesh */
     int any_ste, backlash, events_possible;
-    int ne, na;        /* na = ne + 12 */
+    int ne, na;        /* na = ne + 14 */
     double event_tolerance;
     int steps_per_mesh_cycle;
     double H[2][2];    /* G' M^-1 G */
@@ -103,9 +104,10 @@ typedef struct {
 #define OFF(c) ((c)->ne)
 #define RATE(c) ((c)->ne + 2)
 #define CURV(c) ((c)->ne + 4)
-#define TAU(c) ((c)->ne + 6)
-#define G0(c) ((c)->ne + 9)
-#define PROP(c) ((c)->ne + 4)   /* the propagated rows: e, off, off' */
+#define JERK(c) ((c)->ne + 6)
+#define TAU(c) ((c)->ne + 8)
+#define G0(c) ((c)->ne + 11)
+#define PROP(c) ((c)->ne + 6)   /* the propagated rows: e, off, off', off'' */
 
 /* ---- memory ---------------------------------------------------------------------------------- */
 #define N_ARRAYS 14   /* rates, weights, fel, Q, QT, A, B, E, K, Cq, z, y, ynew, backup */
@@ -178,9 +180,10 @@ static void generator(const GearContact *c, const Mode *mode, double *A)
                 A[(size_t)k * na + RATE(c) + i] = -1.0;
             }
         }
-    for (i = 0; i < 2; i++) {   /* off' = off' and off'' = off'' (held) */
+    for (i = 0; i < 2; i++) {   /* off' = off', off'' = off'', off''' = off''' (held) */
         A[(size_t)(OFF(c) + i) * na + RATE(c) + i] = 1.0;
         A[(size_t)(RATE(c) + i) * na + CURV(c) + i] = 1.0;
+        A[(size_t)(CURV(c) + i) * na + JERK(c) + i] = 1.0;
     }
 }
 
@@ -243,6 +246,7 @@ static void apply_generator(const GearContact *c, const Mode *mode, const double
     for (i = 0; i < 2; i++) {
         out[OFF(c) + i] = x[RATE(c) + i];
         out[RATE(c) + i] = x[CURV(c) + i];
+        out[CURV(c) + i] = x[JERK(c) + i];
     }
 }
 
@@ -844,29 +848,39 @@ static int start_level(const GearCore *g, const GearContact *c, double h, double
     return level;
 }
 
-/* off' the rate of e now, off'' such that off reaches e at the roll position predicted for t + dt
- * from theta, omega and the acceleration now (ContactStepper._aim_error) */
-static void aim_error(const GearCore *g, GearContact *c, double f, double dt)
+/* off a cubic in time over the piece dt (E: the piece's propagator rows): its value (continuous) and the
+ * rate of e now, the value and rate of e at the roll position where the piece ends, that end the piece's
+ * own propagation twice: with the transmission error as last aimed, then as aimed
+ * (ContactStepper._aim_error) */
+static void aim_error(const GearCore *g, GearContact *c, double f, double dt, const double *E)
 {
-    double *y = c->y, F[2], acc[2];
-    int i;
-    forces(c, &c->mode, y, F);
-    for (i = 0; i < 2; i++)
-        acc[i] = -(c->H[i][0] * F[0] + c->H[i][1] * F[1])
-                 + (c->MinvGT[i][0] * y[TAU(c)] + c->MinvGT[i][1] * y[TAU(c) + 1] + c->MinvGT[i][2] * y[TAU(c) + 2]);
-    for (i = 0; i < 2; i++) {
-        const GearExcitation *m = &c->ex[i];
-        const int sh = m->shaft;
-        double theta, omega, alpha, target, rate;
-        if (!gear_has_ste(m))
-            continue;
-        theta = g->u0[sh] * c->theta_r + driver(g, sh, y[0], y[1]);
-        omega = g->u0[sh] * c->omega_r + driver(g, sh, y[2], y[3]);
-        alpha = g->u0[sh] * f + driver(g, sh, acc[0], acc[1]);
-        target = gear_error(m, gear_position(m, theta + dt * omega + 0.5 * dt * dt * alpha));
-        rate = gear_error_slope(m, gear_position(m, theta)) * m->teeth * omega / GEAR_TWO_PI;
-        y[RATE(c) + i] = rate;
-        y[CURV(c) + i] = 2.0 * (target - y[OFF(c) + i] - rate * dt) / (dt * dt);
+    double *y = c->y;
+    const double theta_end = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f, omega_end = c->omega_r + dt * f;
+    const int na = c->na, rows = PROP(c);
+    int pass, i, j;
+    for (pass = 0; pass < 2; pass++) {
+        double ahead[4] = {0.0, 0.0, 0.0, 0.0};   /* delta, v at the end */
+        for (j = 0; j < na; j++)
+            for (i = 0; i < 4; i++)
+                ahead[i] += E[(size_t)j * rows + i] * y[j];
+        for (i = 0; i < 2; i++) {
+            const GearExcitation *m = &c->ex[i];
+            const int sh = m->shaft;
+            double theta, omega, end, rate, gap, turn, jerk;
+            if (!gear_has_ste(m))
+                continue;
+            theta = g->u0[sh] * c->theta_r + driver(g, sh, y[0], y[1]);
+            omega = g->u0[sh] * c->omega_r + driver(g, sh, y[2], y[3]);
+            end = gear_position(m, g->u0[sh] * theta_end + driver(g, sh, ahead[0], ahead[1]));
+            rate = gear_error_slope(m, gear_position(m, theta)) * m->teeth * omega / GEAR_TWO_PI;
+            gap = gear_error(m, end) - y[OFF(c) + i] - rate * dt;   /* value left to off'' and off''' */
+            turn = gear_error_slope(m, end) * m->teeth * (g->u0[sh] * omega_end + driver(g, sh, ahead[2], ahead[3]))
+                   / GEAR_TWO_PI - rate;                            /* rate left to off'' and off''' */
+            jerk = (6.0 * turn * dt - 12.0 * gap) / (dt * dt * dt);
+            y[RATE(c) + i] = rate;
+            y[CURV(c) + i] = turn / dt - 0.5 * jerk * dt;
+            y[JERK(c) + i] = jerk;
+        }
     }
 }
 
@@ -917,10 +931,10 @@ static int plain_piece(const GearCore *g, GearContact *c, double h, double key, 
     const double *E;
     double q[8];
     Mode mode;
-    if (c->any_ste)
-        aim_error(g, c, f, h);
     if (!(E = ladder_rows(c, &c->mode, key, 0, bottom)))
         return -1;
+    if (c->any_ste)
+        aim_error(g, c, f, h, E);
     propagate(c, E, key, 0, h);
     event_values(c, c->ynew, q);
     {
@@ -1012,8 +1026,10 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
             return -1;
         return piece(g, c, h, key, level + 1, bottom, f);
     }
+    if (!(E = ladder_rows(c, &c->mode, key, level, bottom)))
+        return -1;
     if (c->any_ste) {
-        aim_error(g, c, f, dt);
+        aim_error(g, c, f, dt, E);
         c->ra_valid = 0;
     }
     if (!c->ra_valid) {
@@ -1021,8 +1037,6 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
         c->ra_valid = 1;
     }
     memcpy(ra, c->ra, sizeof ra);
-    if (!(E = ladder_rows(c, &c->mode, key, level, bottom)))
-        return -1;
     propagate(c, E, key, level, h);
     theta_r = c->theta_r + dt * c->omega_r + 0.5 * dt * dt * f;
     omega_r = c->omega_r + dt * f;
@@ -1193,7 +1207,7 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
     c->base.ops = &OPS;
     gear_excitations(p, c->ex);
     ne = g->ne;
-    na = ne + 12;
+    na = ne + 14;
     nn = (size_t)na * na;
     c->ne = ne;
     c->na = na;
