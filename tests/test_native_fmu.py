@@ -38,8 +38,10 @@ FMI_HEADERS = native_build.fmi_headers()
 VERSIONS = ("2.0", "3.0")
 N_STEPS, DT = 200, 1e-5
 GROUPS = {"theta": slice(0, 3), "omega": slice(3, 6), "delta": slice(6, 8), "force": slice(8, 10)}
-# The C matrix exponential (balanced Pade, Higham 2005, refined solve) and scipy.linalg.expm round
-# differently: measured max 5e-13 at 1e-6 and 7e-13 at 1e-9 over CASES (200 steps).
+# Both steppers are in the modal form; the native FMU's eigendecomposition gets two Newton steps and
+# is within 1.5e-14 of a 34-digit reference of the same system over 200 steps, the library's (numpy's
+# eig) within 5.9e-13 (alpha_0.1 at 1e-6) and 2.5e-12 (alpha_0.1 at 1e-9). Measured native vs
+# library over CASES (200 steps): at most 8e-14 but for alpha_0.1: 5.9e-13 at 1e-6, 2.5e-12 at 1e-9.
 RTOL_PYTHON = {1e-6: 1e-12, 1e-9: 1e-12}
 EXACT_BOUND = {1e-6: 1e-6, 1e-9: 1e-9}   # against the exact solutions, per tolerance
 # the compiler of the test programs: the system cc, or zig's where there is none
@@ -709,8 +711,9 @@ def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_valgrind_clean(unpacked, host, version):
-    """Run, FMU state round trips (linear and nonlinear mesh) and an invalid parameter set under
-    valgrind (memcheck): no error, no leak; four instances in four threads under helgrind: no data race."""
+    """Run, FMU state round trips (linear mesh: the modal form and the matrix-exponential path;
+    nonlinear mesh) and an invalid parameter set under valgrind (memcheck): no error, no leak; four
+    instances in four threads under helgrind: no data race."""
     lib, tok = binary(unpacked[version], version), token(unpacked[version])
     vg = ["valgrind", "--error-exitcode=99", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect",
           "-q"]
@@ -722,6 +725,7 @@ def test_valgrind_clean(unpacked, host, version):
     for args, rc in ((host_args("run", version, lib, tok, n=20), 0),
                      (host_args("state", version, lib, tok, n=20, params={"alpha_1": 0.2}), 0),
                      (host_args("state", version, lib, tok, n=10, params=mesh), 0),
+                     (host_args("state", version, lib, tok, n=10, params=CRITICAL), 0),   # the expm path
                      (host_args("run", version, lib, tok, n=1, params={"alpha_1": 1.5}), 1)):
         proc = subprocess.run([*vg, str(host), *args], capture_output=True, text=True, env=env, timeout=600)
         assert proc.returncode == rc, proc.stderr[-3000:]
@@ -1023,3 +1027,217 @@ def test_fmu_state_replay_with_nonlinear_mesh(unpacked, host, version):
     assert proc.stdout.startswith("identical"), proc.stdout
     proc = run_host(host, *host_args("threads", version, lib, tok, n=100, params=params))
     assert proc.stdout.strip() == "identical", proc.stdout
+
+
+# =================================================================================================
+# the linear stepper's modal form: the eigendecomposition in C, the decision, the agreement
+# =================================================================================================
+# Critical damping of the α = 1 train's upper mode at cα_1 = cα_2 = 104457.1034959191 N·s/m (found
+# by bisection on numpy's count of real eigenvalues): the balanced eigenvectors' condition number is
+# 1.4e8 there (the matrix-exponential path), 5.5e4 at 104457.103391462 (still the modal form).
+CRITICAL = {"alpha_1": 1.0, "alpha_2": 1.0, "c_alpha_1": 104457.1034959191, "c_alpha_2": 104457.1034959191}
+NEAR_CRITICAL = {**CRITICAL, "c_alpha_1": 104457.103391462, "c_alpha_2": 104457.103391462}
+EIGEN_CASES = {   # name: (train parameters, tolerance)
+    "table1": ({}, 1e-6),
+    "table1 at 1e-9": ({}, 1e-9),
+    "elastic": ({"alpha_1": 0.0, "alpha_2": 0.0}, 1e-6),
+    "viscous": ({"alpha_1": 1.0, "alpha_2": 1.0}, 1e-6),
+    "alpha near 0": ({"alpha_1": 1e-9}, 1e-6),
+    "alpha near 1": ({"alpha_2": 1.0 - 4e-9}, 1e-6),
+    "mixed 0.02/0.98 at 1e-9": ({"alpha_1": 0.02, "alpha_2": 0.98}, 1e-9),
+    "near critical damping": (NEAR_CRITICAL, 1e-6),
+}
+
+
+@pytest.fixture(scope="session")
+def linalg_host(unpacked, tmp_path_factory) -> Path:
+    """tests/native_host.c with its eigen mode: compiled with -DNATIVE_HOST_LINALG and the FMU's own
+    sources/gear_linalg.c (the bottom layer of the model on its own), the build's floating-point flags."""
+    src = unpacked["2.0"] / "sources"
+    exe = tmp_path_factory.mktemp("linalg") / "native_host_linalg"
+    proc = subprocess.run([*CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-ffp-contract=off",
+                           "-isystem", str(FMI_HEADERS), "-DNATIVE_HOST_LINALG", "-I", str(src),
+                           str(HERE / "native_host.c"), str(src / "gear_linalg.c"), "-ldl", "-pthread", "-lm",
+                           "-o", str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def c_eigen(exe: Path, A: np.ndarray) -> dict:
+    """The native_host eigen mode on A: D, the eigenvalues, the complex eigenvectors, the condition
+    number and the balanced matrix."""
+    n = len(A)
+    text = f"{n}\n" + "\n".join(" ".join(repr(float(x)) for x in row) for row in A) + "\n"
+    proc = subprocess.run([str(exe), "eigen"], input=text, capture_output=True, text=True, env={}, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    head = {line.split()[0]: np.array(line.split()[1:], dtype=float) for line in lines[:4]}
+    wr, wi = head["wr"], head["wi"]
+    V = np.loadtxt(lines[4:4 + n], ndmin=2)
+    Vc = V.astype(complex)
+    j = 0
+    while j < n:   # a pair: the columns j, j + 1 are the real and imaginary parts of the first member
+        if wi[j] != 0.0:
+            assert wi[j] > 0.0 and wi[j + 1] == -wi[j] and wr[j + 1] == wr[j], (j, wr[j:j + 2], wi[j:j + 2])
+            Vc[:, j], Vc[:, j + 1] = V[:, j] + 1j * V[:, j + 1], V[:, j] - 1j * V[:, j + 1]
+            j += 2
+        else:
+            j += 1
+    return {"d": head["d"], "lam": wr + 1j * wi, "V": Vc, "cond": float(head["cond"][0]),
+            "Ab": np.loadtxt(lines[4 + n:4 + 2 * n], ndmin=2)}
+
+
+def _matching(lam: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The indices into lam that pair each of ref's eigenvalues with its nearest (an assignment)."""
+    from scipy.optimize import linear_sum_assignment
+    rows, cols = linear_sum_assignment(np.abs(lam[:, None] - ref[None, :]))
+    out = np.empty(len(ref), dtype=int)
+    out[cols] = rows
+    return out
+
+
+def _condition_numbers(V: np.ndarray) -> np.ndarray:
+    """Each eigenvalue's condition number |w_i| |v_i| (w_i: the rows of V^-1)."""
+    return np.linalg.norm(np.linalg.inv(V), axis=1) * np.linalg.norm(V, axis=0)
+
+
+@pytest.mark.parametrize("case", EIGEN_CASES)
+def test_eigendecomposition_of_the_generator_as_numpy(linalg_host, case):
+    """gear_linalg.c on the elastic generator A = Aug[:ne, :ne] of fracgear's MemoryStepper: the
+    balancing D and the balanced matrix Ab are scipy's matrix_balance(permute=False) bit for bit;
+    the eigenpairs reconstruct Ab, ||Ab V − V Λ||_1 ≤ 1e-15 ||Ab||_1 (measured ≤ 2e-16, numpy's
+    3e-15); every eigenvalue is within 1e-14 ||Ab||_1 κ_i of numpy's (κ_i its condition number;
+    measured ≤ 2.7e-15: numpy's backward error; the two slow kernel modes of equal rates differ by up
+    to 5e-4 relatively, see the next test for who is right); the eigenvectors have unit norm; the
+    1-norm condition number is within 2% of the library's modal_condition (measured ≤ 0.5%: the
+    bases of clusters of equal eigenvalues differ) and on the same side of MODAL_CONDITION_LIMIT."""
+    import scipy.linalg
+
+    from fracgear.solvers.memory import MemoryStepper
+    kw, tol = EIGEN_CASES[case]
+    st = MemoryStepper(GearTrain(**kw), tolerance=tol)
+    A = st.aug[:st.ne, :st.ne]
+    got = c_eigen(linalg_host, A)
+    Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    assert np.array_equal(got["d"], scale) and np.array_equal(got["Ab"], Ab)
+    lam, V, norm = got["lam"], got["V"], np.linalg.norm(Ab, 1)
+    assert np.linalg.norm(Ab @ V - V * lam, 1) <= 1e-15 * norm
+    assert np.allclose(np.linalg.norm(V, axis=0), 1.0, rtol=0, atol=1e-14)
+    ref = np.linalg.eigvals(Ab)
+    k = _matching(lam, ref)
+    dev = np.abs(lam[k] - ref) / (norm * _condition_numbers(V)[k])
+    assert dev.max() <= 1e-14, dev.max()
+    assert got["cond"] == pytest.approx(st.modal_condition, rel=0.02)
+    assert (got["cond"] <= MemoryStepper.MODAL_CONDITION_LIMIT) == st.modal
+
+
+@pytest.mark.parametrize("kw", [{}, {"alpha_1": 0.02, "alpha_2": 0.98}])
+def test_eigenvalues_to_full_precision(linalg_host, kw):
+    """Against 30-digit eigenvalues (mpmath) of a small generator (tolerance 1e-2: ne = 48, rates
+    from 1e-6 to 1e7 rad/s, Table 1's pairs of equal rates): every eigenvalue of gear_linalg.c within
+    1e-13 of its size (measured ≤ 1e-14, after the two Newton steps of gear_linear.c; numpy's QR
+    alone: 5e-4, from errors of ~eps |Ab| in the slow ones)."""
+    import mpmath
+    import scipy.linalg
+
+    from fracgear.solvers.memory import MemoryStepper
+    st = MemoryStepper(GearTrain(**kw), tolerance=1e-2)
+    A = st.aug[:st.ne, :st.ne]
+    Ab = scipy.linalg.matrix_balance(A, permute=False)[0]
+    with mpmath.workdps(30):
+        exact = np.array([complex(x) for x in mpmath.eig(mpmath.matrix(Ab.tolist()), left=False, right=False)])
+    lam = c_eigen(linalg_host, A)["lam"]
+    lam = lam[_matching(lam, exact)]
+    assert np.abs(exact).min() < 1e-12 * np.linalg.norm(Ab, 1)   # graded: the slow modes are tiny
+    assert np.all(np.abs(lam - exact) <= 1e-13 * np.abs(exact)), (np.abs(lam - exact) / np.abs(exact)).max()
+
+
+@pytest.mark.parametrize("n, seed", [(7, 1), (40, 2), (120, 3)])
+def test_eigendecomposition_of_random_matrices(linalg_host, n, seed):
+    """Dense random nonsymmetric matrices (complex pairs, no structure): the reconstruction
+    ||A V − V Λ||_1 ≤ 1e-14 ||A||_1 and every eigenvalue within 1e-12 ||A||_1 of numpy's; a
+    triangular one (every eigenvalue isolated by the Hessenberg form already): its diagonal to 1e-15
+    relative."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n)) * np.exp(rng.uniform(-3.0, 3.0, n))[None, :]
+    got = c_eigen(linalg_host, A)
+    Ab, lam, V = got["Ab"], got["lam"], got["V"]
+    norm = np.linalg.norm(Ab, 1)
+    assert np.any(lam.imag != 0) and np.linalg.norm(Ab @ V - V * lam, 1) <= 1e-14 * norm
+    ref = np.linalg.eigvals(A)
+    assert np.abs(lam[_matching(lam, ref)] - ref).max() <= 1e-12 * norm
+    T = np.triu(A) + np.diag(np.arange(1.0, n + 1))
+    lam = c_eigen(linalg_host, T)["lam"]
+    assert np.all(lam.imag == 0)
+    assert np.allclose(np.sort(lam.real), np.sort(np.diag(T)), rtol=1e-15, atol=0)
+
+
+def _stepped_runs(native_dir, version, start: dict, steps, torques) -> tuple[np.ndarray, np.ndarray]:
+    """The native FMU (fmpy) and fracgear's MemoryStepper over the same steps and torques: (n, 10) each."""
+    three = version == "3.0"
+    s, vrs = _slave(native_dir, version, "linear")
+    set_real, get_real = (s.setFloat64, s.getFloat64) if three else (s.setReal, s.getReal)
+    set_real([vrs[k] for k in start], [float(x) for x in start.values()])
+    tau = [vrs[k] for k in ("tau_in", "tau_mid", "tau_out")]
+    set_real(tau, list(torques[0]))
+    s.exitInitializationMode()
+    outs = [vrs[k] for k in OUTPUT_NAMES]
+    t, got = 0.0, []
+    for h, tq in zip(steps, torques):
+        set_real(tau, list(tq))
+        s.doStep(t, h)
+        t += h
+        got.append(get_real(outs))
+    s.terminate()
+    s.freeInstance()
+    omega0 = tuple(start.get(k, 0.0) for k in ("omega_in_0", "omega_mid_0", "omega_out_0"))
+    train = GearTrain(**{k: v for k, v in start.items() if not k.startswith("omega_") and k != "tolerance"})
+    st = make_stepper(train, "memory", tolerance=start.get("tolerance", 1e-6), omega0=omega0)
+    ref = []
+    for h, tq in zip(steps, torques):
+        st.step(h, np.array(tq))
+        ref.append(st.outputs.copy())
+    return np.array(got), np.array(ref)
+
+
+LINEAR_CASES = {
+    "alpha near 0": {"alpha_1": 1e-9, "alpha_2": 2e-100},
+    "alpha near 1": {"alpha_1": 1.0 - 4e-9, "alpha_2": 1.0 - 1e-9},
+    "rigid spin": {**_rigid_speed(1000.0), "alpha_2": 0.3},
+    "near critical damping": NEAR_CRITICAL,
+    "critical damping (matrix-exponential path)": CRITICAL,
+}
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+@pytest.mark.parametrize("case", LINEAR_CASES)
+def test_linear_mesh_with_a_new_step_size_every_step(native_dir, case, version):
+    """200 steps of 200 different sizes (5 to 15 us, more than the step-size caches hold) with
+    torques changing every step: the native FMU (fmpy) follows fracgear's MemoryStepper stepped the
+    same way to RTOL_PYTHON; orders at and near 0 and 1, a rigid spin at 1000 rad/s, a mode close
+    to critical damping (modal form, condition number 5.5e4) and at it (the matrix-exponential path
+    of both). Measured: at most 5e-13 (α near 0), 2.6e-13 (the spin), 2e-15 (near and at critical
+    damping)."""
+    n = 200
+    steps = [1e-5 * (1.0 + 0.5 * np.sin(1.3 * k)) for k in range(n)]
+    torques = [(100.0 + 40.0 * np.sin(0.7 * k), 10.0 * np.cos(0.3 * k), -300.0) for k in range(n)]
+    got, ref = _stepped_runs(native_dir, version, LINEAR_CASES[case], steps, torques)
+    err = rel_errors(got, ref)
+    assert max(err.values()) <= RTOL_PYTHON[1e-6], err
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_modal_form_and_its_fallback_state_and_replay(unpacked, host, version):
+    """The modal decision as the library's: at critical damping (condition number 1.4e8) the native
+    stepper, as MemoryStepper, takes the matrix-exponential path, whose FMU state holds s (ne + 5),
+    theta_r, omega_r against the modal form's z (ne), theta_r, omega_r, delta0 (2): 3 doubles more in
+    a blob of the same variables; the replay after a restore is bit-identical on both paths."""
+    from fracgear.solvers.memory import MemoryStepper
+    assert not MemoryStepper(GearTrain(**CRITICAL)).modal and MemoryStepper(GearTrain(**NEAR_CRITICAL)).modal
+    lib, tok = binary(unpacked[version], version), token(unpacked[version])
+    sizes = {}
+    for name, params in (("modal", NEAR_CRITICAL), ("expm", CRITICAL)):
+        proc = run_host(host, *host_args("state", version, lib, tok, n=100, params=params))
+        assert proc.stdout.startswith("identical"), proc.stdout
+        sizes[name] = int(proc.stdout.split()[1])
+    assert sizes["expm"] - sizes["modal"] == 3 * 8, sizes
