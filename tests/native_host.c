@@ -27,10 +27,10 @@
  * Only when compiled with -DNATIVE_HOST_LINALG and the FMU's sources/gear_linalg.c (the model layer
  * on its own, no FMU): reads n and the n x n matrix A (row by row, whitespace separated) from stdin,
  * balances it (gear_balance_scaling), decomposes the balanced matrix Ab as gear_linear.c does
- * (gear_eigen, gear_inverse, gear_eigen_refine, gear_inverse) and prints, %.17g, the line "d" and
- * the n scaling factors, the lines "wr" and "wi" with the eigenvalues, the line "cond" with the
- * 1-norm condition number of the eigenvectors, then n lines of V (the real form of gear_eigen) and n
- * lines of Ab. Exit status 1 when gear_eigen fails.
+ * (gear_eigen, gear_inverse, twice gear_eigen_refine and gear_inverse) and prints, %.17g, the line
+ * "d" and the n scaling factors, the lines "wr" and "wi" with the eigenvalues, the line "cond" with
+ * the 1-norm condition number of the eigenvectors, then n lines of V (the real form of gear_eigen)
+ * and n lines of Ab. Exit status 1 when gear_eigen fails.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdarg.h>
@@ -375,9 +375,11 @@ static int eigen_mode(void)
         fprintf(stderr, "native_host: gear_eigen returned %d\n", rc);
         return 1;
     }
-    if (gear_inverse(n, V, Vinv) != 0 || gear_eigen_refine(n, Ab, wr, wi, V, Vinv) != 0
-        || gear_inverse(n, V, Vinv) != 0)
-        die("gear_inverse, gear_eigen_refine");
+    if (gear_inverse(n, V, Vinv) != 0)
+        die("gear_inverse");
+    for (i = 0; i < 2; i++)
+        if (gear_eigen_refine(n, Ab, wr, wi, V, Vinv) != 0 || gear_inverse(n, V, Vinv) != 0)
+            die("gear_eigen_refine");
     print_row("d", n, d);
     print_row("wr", n, wr);
     print_row("wi", n, wi);

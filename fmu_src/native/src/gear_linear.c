@@ -342,11 +342,13 @@ static int build_modes(GearLinear *g, const GearCore *core)
     }
     if (rc == 0)
         rc = gear_inverse(ne, Vb, Vbi);
-    if (rc == 0) {
-        /* one Newton step on the decomposition: the QR iteration leaves errors of ~eps |Ab| in every
-         * eigenvalue (the slow kernel modes' |lambda| is down to 1e-13 |Ab|) and eigenvector; without
-         * the step 200 steps of 10 us were off by up to 2e-12 of the outputs' peak against a 34-digit
-         * reference of the same system, with it by 1.5e-14 */
+    /* two Newton steps on the decomposition: the QR iteration leaves errors of ~eps |Ab| in every
+     * eigenvalue (the slow kernel modes' |lambda| is down to 1e-13 |Ab|) and eigenvector. Measured
+     * against 30-digit eigenvalues of 48-state generators: relative errors up to 5e-4 after the QR
+     * iteration (numpy's too), 1e-7 after one step, 1e-14 after two (of 144 states: 2e-8 in the
+     * slowest, 3.6e-7 rad/s). The outputs of 200 steps of 10 us were off by up to 2e-12 of their peak
+     * against a 34-digit reference of the same system without the steps, by 2.6e-14 with them. */
+    for (i = 0; i < 2 && rc == 0; i++) {
         rc = gear_eigen_refine(ne, Ab, wr, wi, Vb, Vbi);
         if (rc == 0)
             rc = gear_inverse(ne, Vb, Vbi);
