@@ -263,9 +263,10 @@ class ContactStepper(MemoryCore):
         return data
 
     def _ladder(self, mode, key, level):
-        """Rows of y ↦ y(t + key/2^level) for e, off and off' in `mode`, kept per (mode, key) for the levels in
-        use (LRU). A level above the bracket level is squared up from the one below it, down to the bracket
-        level's matrix exponential (one per ladder); deeper levels have their own."""
+        """Rows of y ↦ y(t + key/2^level) for e, off, off' and off'' in `mode`, kept per (mode, key) for the
+        levels in use (LRU). A level between the step (level 0, its own matrix exponential: the pieces of
+        most steps, rounded as a single exponential) and the bracket level is squared up from the one
+        below it, down to the bracket level's matrix exponential; deeper levels have their own."""
         mk = (mode, key)
         levels = self._maps.get(mk)
         if levels is None:
@@ -277,7 +278,7 @@ class ContactStepper(MemoryCore):
         E = levels[level]
         if E is None:
             A, bottom, n = self._mode_data(mode).A, self._bottom, self.nprop
-            if level >= bottom:
+            if level >= bottom or level == 0:
                 E = levels[level] = expm(A * math.ldexp(key, -level))[:n]
             else:
                 k = next((j for j in range(level + 1, bottom + 1) if levels[j] is not None), bottom)
@@ -357,11 +358,11 @@ class ContactStepper(MemoryCore):
         return K
 
     def _first_exit(self, data, C, length):
-        """τ in (0, 1] of the first event on the series (C = Q·Kᵀ, the event quantities' coefficients; θ_r
-        in closed form): the end of the root finder's bracket of width event_tolerance/length, and that
-        width (plus 4 ulp) beyond it, where the state is classified into its new mode: events that
-        coincide (the force and the flank at α = 0) change the mode together, a force that starts from 0
-        at a contact has its sign; None: the mode holds over the whole length."""
+        """τ in (0, 1] just after the first event on the series (C = Q·Kᵀ, the event quantities'
+        coefficients; θ_r in closed form): the root found (`events.locate`, to event_tolerance/length)
+        and that width (plus 4 ulp) beyond it, where the state is classified into its new mode: events
+        that coincide (the force and the flank at α = 0) change the mode together, a force that starts
+        from 0 at a contact has its sign; None: the mode holds over the whole length."""
         M1 = C.shape[1]
         window = self.event_tolerance / length + 4.0 * _ULP
         coefficients = C[:, ::-1].tolist()               # highest power first

@@ -92,10 +92,12 @@ def scan(u, ok, e, state, limit: float, tol: float) -> float | None:
 
 
 def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> float:
-    """Illinois on [a, b] (in the mode at a, not at b; ga ≥ 0 ≥ gb the distances to the edge there) down to
-    a width of tol (or adjacent floats), with a bisection when two steps did not halve the bracket: the
-    end b, the first point found at which the mode no longer holds."""
-    ga, gb = max(ga, 0.0), min(gb, 0.0)
+    """The root of one quantity's distance to the edge of the mode on [a, b] (in the mode at a, not at b;
+    ga ≥ 0 ≥ gb the distances there): Illinois down to a bracket of width tol (or adjacent floats), with
+    a bisection when two steps did not halve the bracket, then the chord's root in the last bracket
+    (its error far below tol: the iterations converge superlinearly, so that two implementations that
+    round differently stop at nearly the same point)."""
+    fa, fb = ga, gb = max(ga, 0.0), min(gb, 0.0)
     last, slow, width = 0, 0, b - a
     for _ in range(200):
         mid = 0.5 * (a + b)
@@ -108,12 +110,14 @@ def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> float
                 x = mid
         inside, g = state(x)
         if inside:
-            a, ga = x, max(g, 0.0)
+            a, fa = x, max(g, 0.0)
+            ga = fa
             if last > 0:
                 gb *= 0.5
             last = 1
         else:
-            b, gb = x, min(g, 0.0)
+            b, fb = x, min(g, 0.0)
+            gb = fb
             if last < 0:
                 ga *= 0.5
             last = -1
@@ -121,4 +125,4 @@ def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> float
             width, slow = b - a, 0
         else:
             slow += 1
-    return b
+    return a + (b - a) * (fa / (fa - fb)) if fa > 0.0 > fb else (a if fa == 0.0 else b)

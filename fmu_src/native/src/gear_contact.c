@@ -377,14 +377,15 @@ static int square_up(GearContact *c, Ladder *l, int j)
     return 0;
 }
 
-/* rows of y -> y(t + key/2^level) for e, off and off' in `mode` (ContactStepper._ladder): per (mode,
- * key) the levels in use; a level above the bracket level `bottom` squared up from the next computed
- * one below it (down to bottom's matrix exponential), a deeper level its own; NULL when out of memory */
+/* rows of y -> y(t + key/2^level) for e, off, off' and off'' in `mode` (ContactStepper._ladder): per
+ * (mode, key) the levels in use; level 0 its own matrix exponential, a level between it and the bracket
+ * level `bottom` squared up from the next computed one below it (down to bottom's matrix exponential),
+ * a deeper level its own; NULL when out of memory */
 static const double *ladder_rows(GearContact *c, const Mode *mode, double key, int level, int bottom)
 {
     Ladder *l = ladder(c, mode_code(mode), key);
     if (!l->valid[level]) {
-        if (level >= bottom) {
+        if (level >= bottom || level == 0) {
             if (fill_expm(c, l, mode, key, level) != 0)
                 return NULL;
         } else {
@@ -633,15 +634,17 @@ static int probe_at(const Probe *p, double tau, double *u)
     }
 }
 
-/* Illinois on [a, b] (in the mode at a, not at b) down to event_tolerance/length (ContactStepper._locate):
- * its end b */
+/* the root of one quantity's distance to the edge of the mode on [a, b] (in the mode at a, not at b):
+ * Illinois down to a bracket of event_tolerance/length, then the chord's root in it (events.locate) */
 static double locate(const Probe *p, double a, double b, double ga, double gb)
 {
     const double tol = p->c->event_tolerance / p->length;
-    double width = b - a;
+    double width = b - a, fa, fb;
     int last = 0, slow = 0, it;
     ga = fmax(ga, 0.0);
     gb = fmin(gb, 0.0);
+    fa = ga;
+    fb = gb;
     for (it = 0; it < 200; it++) {
         const double mid = 0.5 * (a + b);
         double x = mid, gx;
@@ -656,13 +659,13 @@ static double locate(const Probe *p, double a, double b, double ga, double gb)
         inside = probe_at(p, x, &gx);
         if (inside) {
             a = x;
-            ga = fmax(gx, 0.0);
+            fa = ga = fmax(gx, 0.0);
             if (last > 0)
                 gb *= 0.5;
             last = 1;
         } else {
             b = x;
-            gb = fmin(gx, 0.0);
+            fb = gb = fmin(gx, 0.0);
             if (last < 0)
                 ga *= 0.5;
             last = -1;
@@ -674,7 +677,9 @@ static double locate(const Probe *p, double a, double b, double ga, double gb)
             slow++;
         }
     }
-    return b;
+    if (fa > 0.0 && fb < 0.0)
+        return a + (b - a) * (fa / (fa - fb));
+    return fa == 0.0 ? a : b;
 }
 
 /* the first exit of one quantity before `limit` (-1: none) from its distances u, flags ok and rates e
@@ -701,8 +706,8 @@ static double scan(const Probe *p, const double *u, const int *ok, const double 
     return -1.0;
 }
 
-/* tau in (0, 1] of the first event on the series of `terms` terms over `length`: the end of the root
- * finder's bracket and its width (plus 4 ulp) beyond, where the new mode is classified; -1: none
+/* tau in (0, 1] just after the first event on the series of `terms` terms over `length`: the root found
+ * and the root finder's tolerance (plus 4 ulp) beyond, where the new mode is classified; -1: none
  * (ContactStepper._first_exit) */
 static double first_exit(const GearCore *g, const GearContact *c, const ModeData *md, int terms, double length,
                          double f)
