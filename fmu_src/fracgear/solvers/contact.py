@@ -33,6 +33,7 @@ from collections import OrderedDict
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse
 
 from ..model.mesh import TWO_PI, excitations
 from .base import HUGE, mesh_values
@@ -52,6 +53,7 @@ class _Mode(NamedTuple):
     """What a mode's pieces need, cached per mode."""
 
     A: np.ndarray           # the generator, d/dt y = A·y
+    sparse: object          # A as a scipy.sparse CSR matrix (the Taylor series of the propagators)
     R: np.ndarray           # (16, na): the event quantities Q·y and their rates Q·A·y
     omega: float            # rad/s: the fastest undamped natural frequency (0 without backlash)
     rate: float             # pieces per second at least: PIECES_PER_PERIOD·ω/2π
@@ -258,15 +260,15 @@ class ContactStepper(MemoryCore):
                     quantities += [(i, -1.0, -b, True), (3 + 2 * i, -1.0 if transmits else 1.0, 0.0, not transmits)]
                 else:               # −b/2 ≤ d ≤ b/2
                     quantities += [(i, -1.0, b, False), (i, 1.0, -b, False)]
-            data = self._modes[mode] = _Mode(A, np.vstack((self.Q, self.Q @ A)), omega,
+            data = self._modes[mode] = _Mode(A, scipy.sparse.csr_matrix(A), np.vstack((self.Q, self.Q @ A)), omega,
                                              PIECES_PER_PERIOD * omega / TWO_PI, tuple(quantities))
         return data
 
     def _ladder(self, mode, key, level):
         """Rows of y ↦ y(t + key/2^level) for e, off, off' and off'' in `mode`, kept per (mode, key) for the
-        levels in use (LRU). A level between the step (level 0, its own matrix exponential: the pieces of
-        most steps, rounded as a single exponential) and the bracket level is squared up from the one
-        below it, down to the bracket level's matrix exponential; deeper levels have their own."""
+        levels in use (LRU): at the bracket level and deeper (ρ·length ≤ 1) the Taylor series of the
+        generator (`_exponential`), above it each level squared up from the one below it, down to the
+        bracket level; with no events possible a level too long for the series has scipy's expm."""
         mk = (mode, key)
         levels = self._maps.get(mk)
         if levels is None:
@@ -277,13 +279,16 @@ class ContactStepper(MemoryCore):
             self._maps.move_to_end(mk)
         E = levels[level]
         if E is None:
-            A, bottom, n = self._mode_data(mode).A, self._bottom, self.nprop
-            if level >= bottom or level == 0:
-                E = levels[level] = expm(A * math.ldexp(key, -level))[:n]
+            data, bottom, n = self._mode_data(mode), self._bottom, self.nprop
+            length = math.ldexp(key, -level)
+            if self.rho * length <= BRACKET_REACH:
+                E = levels[level] = self._exponential(data, length)
+            elif level >= bottom:
+                E = levels[level] = expm(data.A * length)[:n]
             else:
                 k = next((j for j in range(level + 1, bottom + 1) if levels[j] is not None), bottom)
                 if levels[k] is None:
-                    levels[k] = expm(A * math.ldexp(key, -k))[:n]
+                    levels[k] = self._exponential(data, math.ldexp(key, -k))
                 with one_blas_thread():
                     for j in range(k - 1, level - 1, -1):
                         F = levels[j + 1]          # the rows of [[F], [0, I]]²
@@ -292,6 +297,18 @@ class ContactStepper(MemoryCore):
                         levels[j] = S
                 E = levels[level]
         return E
+
+    def _exponential(self, data, length):
+        """Rows [:nprop] of exp(A·length) for ρ·length ≤ 1: the Taylor series of `taylor_terms` terms in
+        Horner's form, S = I + (A·length/m)·S from the last term down (A sparse: O(na²) per term)."""
+        AL = data.sparse * length
+        S = np.eye(self.na)
+        diagonal = np.arange(self.na)
+        for m in range(taylor_terms(self.rho * length), 0, -1):
+            S = AL @ S
+            S /= m
+            S[diagonal, diagonal] += 1.0
+        return S[:self.nprop]
 
     # --- events ----------------------------------------------------------------------------
     def _positions(self, y, theta_r):

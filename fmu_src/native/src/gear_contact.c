@@ -250,6 +250,20 @@ static void apply_generator(const GearContact *c, const Mode *mode, const double
     }
 }
 
+/* the Taylor terms to keep for rho t = x (events.taylor_terms) */
+static int taylor_terms(double x)
+{
+    double term = 1.0;
+    int m = 0;
+    while (m < GEAR_MAX_TERMS) {
+        term *= x / (m + 1);
+        if (term <= GEAR_TAYLOR_REMAINDER)
+            break;
+        m++;
+    }
+    return m > 1 ? m : 1;
+}
+
 /* the fastest undamped natural frequency (rad/s) of the elastic train with mesh stiffnesses k: the
  * largest eigenvalue of H diag(k) in closed form (ContactStepper._frequency) */
 static double frequency(const GearContact *c, const double k[2])
@@ -377,15 +391,50 @@ static int square_up(GearContact *c, Ladder *l, int j)
     return 0;
 }
 
+/* level `level` of ladder l by the Taylor series of the generator, for rho length <= GEAR_BRACKET_REACH:
+ * S = I + (A length / m) S from the last term down, A applied column by column in its structure
+ * (ContactStepper._exponential); 0, or -1 when out of memory */
+static int fill_taylor(GearContact *c, Ladder *l, const Mode *mode, double key, int level)
+{
+    const int na = c->na, rows = PROP(c);
+    const double length = ldexp(key, -level);
+    double *S = c->E, *col = c->z, *out = c->B;   /* S: na x na row-major; B: scratch of na */
+    int m, i, j;
+    if (!l->E[level] && !(l->E[level] = (double *)malloc(sizeof(double) * (size_t)rows * na)))
+        return -1;
+    for (i = 0; i < na; i++)
+        for (j = 0; j < na; j++)
+            S[(size_t)i * na + j] = i == j ? 1.0 : 0.0;
+    for (m = taylor_terms(c->rho * length); m >= 1; m--) {
+        const double s = length / m;
+        for (j = 0; j < na; j++) {   /* column j of S := e_j + (A length / m) S[:, j] */
+            for (i = 0; i < na; i++)
+                col[i] = S[(size_t)i * na + j];
+            apply_generator(c, mode, col, out);
+            for (i = 0; i < na; i++)
+                S[(size_t)i * na + j] = (i == j ? 1.0 : 0.0) + out[i] * s;
+        }
+    }
+    for (i = 0; i < rows; i++)          /* kept transposed: column j of the rows contiguous */
+        for (j = 0; j < na; j++)
+            l->E[level][(size_t)j * rows + i] = S[(size_t)i * na + j];
+    l->valid[level] = 1;
+    return 0;
+}
+
 /* rows of y -> y(t + key/2^level) for e, off, off' and off'' in `mode` (ContactStepper._ladder): per
- * (mode, key) the levels in use; level 0 its own matrix exponential, a level between it and the bracket
- * level `bottom` squared up from the next computed one below it (down to bottom's matrix exponential),
- * a deeper level its own; NULL when out of memory */
+ * (mode, key) the levels in use; at the bracket level and deeper (rho length <= 1) the Taylor series, a
+ * level above it squared up from the next computed one below it, down to the bracket level `bottom`;
+ * with no events possible a level too long for the series its matrix exponential; NULL when out of
+ * memory */
 static const double *ladder_rows(GearContact *c, const Mode *mode, double key, int level, int bottom)
 {
     Ladder *l = ladder(c, mode_code(mode), key);
     if (!l->valid[level]) {
-        if (level >= bottom || level == 0) {
+        if (c->rho * ldexp(key, -level) <= GEAR_BRACKET_REACH) {
+            if (fill_taylor(c, l, mode, key, level) != 0)
+                return NULL;
+        } else if (level >= bottom) {
             if (fill_expm(c, l, mode, key, level) != 0)
                 return NULL;
         } else {
@@ -395,7 +444,7 @@ static const double *ladder_rows(GearContact *c, const Mode *mode, double key, i
                     k = j;
                     break;
                 }
-            if (!l->valid[k] && fill_expm(c, l, mode, key, k) != 0)
+            if (!l->valid[k] && fill_taylor(c, l, mode, key, k) != 0)
                 return NULL;
             for (j = k - 1; j >= level; j--)
                 if (square_up(c, l, j) != 0)
@@ -553,20 +602,6 @@ static double first_of(const double *x, int n)
         if (x[k] < m)
             m = x[k];
     return m;
-}
-
-/* the Taylor terms to keep for rho t = x (contact.taylor_terms) */
-static int taylor_terms(double x)
-{
-    double term = 1.0;
-    int m = 0;
-    while (m < GEAR_MAX_TERMS) {
-        term *= x / (m + 1);
-        if (term <= GEAR_TAYLOR_REMAINDER)
-            break;
-        m++;
-    }
-    return m > 1 ? m : 1;
 }
 
 /* K[m] = (length^m / m!) A^m y, m = 0 .. terms: y(t + tau length) = sum_m K[m] tau^m
