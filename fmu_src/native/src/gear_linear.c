@@ -80,7 +80,9 @@ typedef struct {
     double F0[2];      /* the delta0 part of the forces, -ca spring delta0 */
     /* the dynamic state: the expm path s (N: e, tau, delta0), the modal form z (ne) and delta0 */
     double *s;
-    double *z, *znew;  /* ne: the modal state and scratch */
+    double *zbuf;      /* 2 ne: the one allocation of z and znew, its two halves */
+    double *z, *znew;  /* ne: the modal state and scratch, a half of zbuf each; a step swaps them, so
+                        * after an odd number of steps z is the second half (never free z) */
     double delta0[2];
     double theta_r, omega_r;
 } GearLinear;
@@ -104,14 +106,14 @@ static void map_free(GearMap *mp)
 }
 
 #define N_ARRAYS 4   /* aug, fcoef, s, work */
-#define N_MODAL 6    /* lam, VinvB, OT, gu, cu, z (znew: z + ne) */
+#define N_MODAL 6    /* lam, VinvB, OT, gu, cu, zbuf (z and znew) */
 
 /* the stepper with its caches and arrays (destroy of the interface) */
 static void linear_free(GearStepper *s)
 {
     GearLinear *g = (GearLinear *)s;
     double **const arrays[N_ARRAYS] = {&g->aug, &g->fcoef, &g->s, &g->work};
-    double **const modal[N_MODAL] = {&g->lam, &g->VinvB, &g->OT, &g->gu, &g->cu, &g->z};
+    double **const modal[N_MODAL] = {&g->lam, &g->VinvB, &g->OT, &g->gu, &g->cu, &g->zbuf};
     int i;
     for (i = 0; i < MAP_CACHE_SIZE; i++)
         map_free(&g->cache[i]);
@@ -362,10 +364,12 @@ static int build_modes(GearLinear *g, const GearCore *core)
             rc = 1;
     }
     if (rc == 0) {
-        double **const arrays[N_MODAL] = {&g->lam, &g->VinvB, &g->OT, &g->gu, &g->cu, &g->z};
+        double **const arrays[N_MODAL] = {&g->lam, &g->VinvB, &g->OT, &g->gu, &g->cu, &g->zbuf};
         const size_t n[N_MODAL] = {(size_t)ne, (size_t)ne * 5, (size_t)ne * GEAR_N_OUTPUTS, (size_t)ne, (size_t)ne,
                                    2 * (size_t)ne};
         rc = gear_alloc_arrays(N_MODAL, arrays, n) != 0 ? -1 : 0;
+        g->z = g->zbuf;
+        g->znew = g->zbuf ? g->zbuf + ne : NULL;
     }
     if (rc != 0) {
         free(buf);
@@ -450,7 +454,6 @@ static int build_modes(GearLinear *g, const GearCore *core)
             o[8 + i] = f * acc;
         }
     }
-    g->znew = g->z + ne;
     g->modal = 1;
     free(buf);
     free(col);
