@@ -16,6 +16,30 @@ from .settings import TOLERANCE
 _SPLIT = 134217729.0   # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 
 
+CLUSTER = 1e-8   # eigenvalues closer than this (relative) are one cluster for the Newton step
+
+
+def _newton_step(Ab, lam, Vb):
+    """One Newton step on an eigendecomposition Ab Vb = Vb Λ: with E = Vb⁻¹(Ab Vb − Vb Λ), λ_k += E_kk
+    and v_k += Σ_i v_i E_ik / (λ_k − λ_i) where |E_ik| < 1e-3 |λ_k − λ_i| and the two eigenvalues are
+    not a cluster (|λ_k − λ_i| > CLUSTER·max(|λ_k|, |λ_i|): equal kernels on both meshes give equal
+    rates, whose vectors are any basis of their space and which one step would make merely close);
+    real eigenvalues stay real, each pair (λ, conj λ) side by side stays conjugate, the vectors unit-norm."""
+    real = lam.imag == 0.0
+    E = np.linalg.solve(Vb, Ab @ Vb - Vb * lam)
+    gap = lam[None, :] - lam[:, None]                       # gap[i, k] = λ_k − λ_i
+    size = np.abs(lam)
+    ok = (np.abs(E) < 1e-3 * np.abs(gap)) & (np.abs(gap) > CLUSTER * np.maximum(size[None, :], size[:, None]))
+    np.fill_diagonal(ok, False)
+    lam = lam + np.diag(E)
+    Vb = Vb + Vb @ np.where(ok, E / np.where(ok, gap, 1.0), 0.0)
+    lam[real], Vb[:, real] = lam[real].real, Vb[:, real].real
+    first = np.flatnonzero(lam.imag > 0.0)
+    first = first[(first + 1 < len(lam))]
+    lam[first + 1], Vb[:, first + 1] = lam[first].conj(), Vb[:, first].conj()
+    return lam, Vb / np.linalg.norm(Vb, axis=0)
+
+
 class MemoryCore(Stepper):
     """What the memory solvers of the linear and of the nonlinear mesh share: the sum-of-exponentials
     kernels of both tooth elements, the split into the rigid mode and the elastic subsystem (masses,
@@ -176,6 +200,8 @@ class MemoryStepper(MemoryCore):
         Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
         lam, Vb = np.linalg.eig(Ab)
         Vb = Vb / np.linalg.norm(Vb, axis=0)
+        for _ in range(2):   # the QR iteration leaves ~eps |Ab| in the slow modes (|λ| ~ 1e-13 |Ab|)
+            lam, Vb = _newton_step(Ab, lam, Vb)
         self.modal_condition = float(np.linalg.cond(Vb, 1))   # 1-norm: the native FMU computes the same
         order = np.argsort(lam.imag != 0.0, kind="stable")       # the real eigenvalues first
         lam, Vb = lam[order], Vb[:, order]

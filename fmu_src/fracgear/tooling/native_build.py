@@ -63,7 +63,7 @@ from ..model import mesh
 from ..model.train import MESH_PARAMETERS, PARAMETERS
 from ..solvers import base, contact, events, kernels
 from ..solvers.contact import ContactStepper
-from ..solvers.memory import MemoryCore, MemoryStepper
+from ..solvers.memory import CLUSTER, MemoryCore, MemoryStepper
 
 MODEL_IDENTIFIER = "GearTransmissionNative"
 NATIVE_DIR = Path(__file__).resolve().parents[2] / "native"
@@ -272,6 +272,9 @@ def constants() -> list[tuple[str, int | float, str]]:
         ("GEAR_MODAL_CONDITION_LIMIT", MemoryStepper.MODAL_CONDITION_LIMIT,
          "MemoryStepper.MODAL_CONDITION_LIMIT: the 1-norm condition number of the balanced eigenvectors beyond "
          "which the linear stepper takes the matrix-exponential path instead of the modal form"),
+        ("GEAR_EIGEN_CLUSTER", CLUSTER,
+         "fracgear.solvers.memory.CLUSTER: eigenvalues closer than this (relative) are one cluster for the "
+         "Newton step on the eigendecomposition"),
         ("GEAR_MAX_PIECES", ContactStepper.MAX_PIECES,
          "ContactStepper.MAX_PIECES: internal steps per communication step at most (beyond: refused)"),
         ("GEAR_MAX_LEVEL", contact.MAX_LEVEL,

@@ -5,6 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "gear_constants.h"
 #include "gear_linalg.h"
 
 /* ---- products -------------------------------------------------------------------------------- */
@@ -996,13 +997,15 @@ int gear_eigen_refine(int n, const double *A, double *wr, double *wi, double *V,
             ei[i] = si;
         }
         /* v += sum_i v_i E[i, k] / (lambda_k - lambda_i) over the modes i the first-order
-         * perturbation describes (|E[i, k]| below 1e-3 of the gap: not a cluster of equal
-         * eigenvalues, whose vectors are any basis of their space) */
+         * perturbation describes (|E[i, k]| below 1e-3 of the gap, and the gap above
+         * GEAR_EIGEN_CLUSTER of the larger eigenvalue: not a cluster of equal eigenvalues, whose
+         * vectors are any basis of their space and which one step would make merely close) */
         for (i = 0; i < n; i++) {
             const EigenMode mi = mode[i];
             const double gr = a - wr[i], gi = b - (mi.sign ? mi.sign * wi[mi.j] : 0.0);
             double fr, fi;
-            if (i == k || !(hypot(er[i], ei[i]) < 1e-3 * hypot(gr, gi)))
+            if (i == k || !(hypot(er[i], ei[i]) < 1e-3 * hypot(gr, gi)) ||
+                !(hypot(gr, gi) > GEAR_EIGEN_CLUSTER * fmax(hypot(a, b), hypot(wr[i], mi.sign ? wi[mi.j] : 0.0))))
                 continue;
             cdiv(er[i], ei[i], gr, gi, &fr, &fi);
             for (r = 0; r < n; r++) {
