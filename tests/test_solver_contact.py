@@ -9,8 +9,6 @@ of the physics. Tolerances are relative to the largest |value| of each quantity 
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from exact import train_response
@@ -83,8 +81,9 @@ def test_invalid_mesh_parameters_are_named(name, value):
 def test_elastic_backlash_against_the_piecewise_closed_form():
     """α = 0: 18 impacts in 3 ms; at the default settings the solver follows the modal closed form to
     ~1e-10 (measured 2.8e-10: rounding, grown over the run by the nearly grazing impacts near its end,
-    as in the closed form itself against a 40-digit solution); with a coarse event_tolerance the error of
-    the first impact falls like event_tolerance² (the late switch of a force continuous at α = 0)."""
+    as in the closed form itself against a 40-digit solution); a coarse event_tolerance (1e-8 s) only
+    brackets the event time more loosely: the state is taken at the root found in the bracket, and the
+    first impact is as exact as at the default."""
     gt = GearTrain(alpha_1=0.0, alpha_2=0.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, backlash_1=20e-6)
     tau, h, n = np.array([20.0, 0.0, 0.0]), 1e-5, 300
     times = []
@@ -94,20 +93,17 @@ def test_elastic_backlash_against_the_piecewise_closed_form():
     assert st.events == 18
     assert max(errors(out, ref)) <= 1e-8
     assert set(contact[:, 0]) == {0, 1}
-    first = []
-    for tol in (1e-8, 1e-9):
-        out, _, _ = run(gt, tau, 40, h, event_tolerance=tol)
-        first.append(errors(out, ref[:40])[3])
-    order = math.log10(first[0] / first[1])
-    assert 1.5 <= order <= 2.5, (first, order)
+    out, _, _ = run(gt, tau, 40, h, event_tolerance=1e-8)
+    assert max(errors(out, ref[:40])) <= 1e-12
 
 
 def test_viscous_backlash_with_the_force_limit_and_the_meaning_of_event_tolerance():
     """α = 1: the dashpot makes the force jump at contact and the force limit engage before the
     flanks part; the contact states agree step by step with the piecewise-exact reference (checked
-    against DOP853 first). event_tolerance bounds the root finder's bracket on each event time: the
-    error falls like it (the switch of a jumping force late by up to event_tolerance), down to 1e-10
-    at the default 1e-15 s."""
+    against DOP853 first), within 1e-9 at the default settings (measured 3.8e-11). event_tolerance is
+    the width of the root finder's bracket on each event time: the state is taken at the root found in
+    it and the new mode at its end, so that a loose one (1e-8 s, 1e-10 s) gives the same results to
+    rounding, a jumping force included."""
     gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, backlash_1=20e-6)
     tau, h, n = np.array([20.0, 0.0, 0.0]), 1e-5, 300
     t = np.arange(1, n + 1) * h
@@ -116,15 +112,15 @@ def test_viscous_backlash_with_the_force_limit_and_the_meaning_of_event_toleranc
     assert max(errors(dop[:, :10], ref[:, :10])) <= 1e-7 and np.array_equal(dop[:, 10], ref[:, 10])
     # the run has force-limited stretches: flanks overlapping (δ > b/2) while no force is transmitted
     assert np.any((ref[:, 6] > 10e-6) & (ref[:, 8] == 0.0))
-    errs = []
-    for tol in (1e-8, 1e-10, None):
+    runs = []
+    for tol in (None, 1e-10, 1e-8):
         out, contact, st = run(gt, tau, n, h, **({} if tol is None else {"event_tolerance": tol}))
         assert np.array_equal(contact[:, 0], ref[:, 10])
         assert np.all(out[contact[:, 0] == 0, 8] == 0.0)
-        errs.append(max(errors(out, ref[:, :10])))
-    assert 20 <= errs[0] / errs[1] <= 500, errs      # first order: ×100 per two decades (measured 64)
-    assert errs[1] <= 1e-10 / 1e-15 * 1e-9           # ~event_tolerance × the jump rate
-    assert errs[2] <= 1e-9, errs
+        runs.append(out)
+    assert max(errors(runs[0], ref[:, :10])) <= 1e-9
+    for out in runs[1:]:       # the chord's roots of looser brackets: rounding, grown over 10 events (measured 1.2e-11)
+        assert max(errors(out, runs[0])) <= 1e-10
 
 
 def reversing(t):
@@ -145,7 +141,9 @@ DEFAULT_CASES = {   # name: (mesh parameters, torques, initial speed of the rigi
 def test_default_settings_against_the_piecewise_exact_reference(case, alpha):
     """At the default settings (make_stepper(train) and nothing else) every backlash and stiffness-wave
     case stays within 1e-6 of the peak of θ, ω, δ and F of the piecewise-exact train over 300 steps of
-    10 µs with 18–73 events (measured at most 6.2e-10), with the contact states of each step."""
+    10 µs with 18–74 events, with the contact states of each step (measured at most 1e-10, and 1.1e-8
+    for backlash + stiffness wave at α = 0, where the reference itself moves by 2e-8 with its search
+    grid: rounding grown by nearly grazing impacts)."""
     params, torque, speed = DEFAULT_CASES[case]
     gt = GearTrain(alpha_1=alpha, alpha_2=alpha, c_alpha_1=1.5e4, c_alpha_2=1.5e4, **params)
     h, n = 1e-5, 300

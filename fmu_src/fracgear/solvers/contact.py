@@ -46,7 +46,6 @@ MAX_LEVEL = 52              # the deepest level of an internal piece: h/2^52
 PIECES_PER_PERIOD = 8       # with backlash: internal pieces of at most 1/8 of the mode's fastest natural period
 BRACKET_REACH = 1.0         # a bracket piece: ρ·length ≤ 1 (ρ the spectral bound of the generators)
 MAX_BRACKET_EVENTS = 16     # events located in one bracket piece at most (then it ends in its mode)
-_ULP = 2.0 ** -52
 
 
 class _Mode(NamedTuple):
@@ -375,13 +374,12 @@ class ContactStepper(MemoryCore):
         return K
 
     def _first_exit(self, data, C, length):
-        """τ in (0, 1] just after the first event on the series (C = Q·Kᵀ, the event quantities'
-        coefficients; θ_r in closed form): the root found (`events.locate`, to event_tolerance/length)
-        and that width (plus 4 ulp) beyond it, where the state is classified into its new mode: events
-        that coincide (the force and the flank at α = 0) change the mode together, a force that starts
-        from 0 at a contact has its sign; None: the mode holds over the whole length."""
+        """(root, end) in (0, 1] of the first event on the series (C = Q·Kᵀ, the event quantities'
+        coefficients; θ_r in closed form), by `events.locate` to event_tolerance/length: the state is taken
+        at the root, its new mode classified at the end of the root finder's bracket (events closer than
+        event_tolerance, such as the force and the flank at α = 0, change the mode together; a force that
+        starts from 0 at a contact has its sign there); None: the mode holds over the whole length."""
         M1 = C.shape[1]
-        window = self.event_tolerance / length + 4.0 * _ULP
         coefficients = C[:, ::-1].tolist()               # highest power first
 
         def value(tau, k):
@@ -403,7 +401,7 @@ class ContactStepper(MemoryCore):
             u = [s * (v[k] - c) for v in samples]
             ok = [(x > 0.0 if strict else x >= 0.0) for x in u]
             e = [s * r / SAMPLES for r in rates[k]]
-            exits.append(scan(u, ok, e, state, min(exits, default=2.0) + window, self.event_tolerance / length))
+            exits.append(scan(u, ok, e, state, min(exits, default=(2.0, 2.0))[0], self.event_tolerance / length))
             exits = [t for t in exits if t is not None]
         for i, m in enumerate(self.excitations):
             if not m.varies:
@@ -424,9 +422,9 @@ class ContactStepper(MemoryCore):
                 u.append(max(min(x - lo, hi - x), 0.0) if ok[-1] else min(x - lo, hi - x))
                 rate = g * (uu * length * (om + sg * f) + rates[6 + i][j]) / SAMPLES
                 e.append(rate if x - lo < hi - x else -rate)
-            exits.append(scan(u, ok, e, state, min(exits, default=2.0) + window, self.event_tolerance / length))
+            exits.append(scan(u, ok, e, state, min(exits, default=(2.0, 2.0))[0], self.event_tolerance / length))
             exits = [t for t in exits if t is not None]
-        return min(min(exits) + window, 1.0) if exits else None
+        return min(exits) if exits else None
 
     def _start_level(self, h):
         """Internal steps 2^level per step: a stiffness zone or 1/steps_per_mesh_cycle of a cycle at most."""
@@ -617,7 +615,7 @@ class ContactStepper(MemoryCore):
 
     def _bracket(self, length):
         """A bracket piece of `length` from the current state: each event located on the Taylor series of its
-        mode, the state taken there from the series, the rest of the piece in the new mode."""
+        mode, the state taken at the event from the series, the rest of the piece in the new mode."""
         done = 0.0
         for count in range(MAX_BRACKET_EVENTS + 1):
             rest = length - done
@@ -626,22 +624,23 @@ class ContactStepper(MemoryCore):
             data = self._mode_data(self.mode)
             K = self._series(data.A, self.y, rest)
             C = self.Q @ K.T
-            tau = self._first_exit(data, C, rest) if count < MAX_BRACKET_EVENTS else None
-            s = rest if tau is None else tau * rest
+            hit = self._first_exit(data, C, rest) if count < MAX_BRACKET_EVENTS else None
+            root, end = (1.0, 1.0) if hit is None else hit
+            s, se = root * rest, end * rest
             theta_r = self.theta_r + s * self.omega_r + 0.5 * s * s * self.f
             omega_r = self.omega_r + s * self.f
-            if tau is None:
+            if hit is None:
                 np.dot(np.ones(K.shape[0]), K, out=self.y)
                 mode = self._mode_from((self.Q @ self.y).tolist(), theta_r)
             else:
-                pw = np.power(tau, self._exponents[:K.shape[0]])
-                mode = self._mode_from((C @ pw).tolist(), theta_r)
-                np.dot(pw, K, out=self.y)
+                mode = self._mode_from((C @ np.power(end, self._exponents[:K.shape[0]])).tolist(),
+                                       self.theta_r + se * self.omega_r + 0.5 * se * se * self.f)
+                np.dot(np.power(root, self._exponents[:K.shape[0]]), K, out=self.y)
             if mode != self.mode:
                 self.events += 1
             self.theta_r, self.omega_r, self.mode = theta_r, omega_r, mode
             self._ra = None
-            if tau is None:
+            if hit is None:
                 return
             done += s
 

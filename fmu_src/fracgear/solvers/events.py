@@ -71,10 +71,10 @@ def taylor_terms(x: float) -> int:
 
 
 
-def scan(u, ok, e, state, limit: float, tol: float) -> float | None:
-    """The first exit from the mode of one quantity on [0, 1] before `limit`, located to tol (None: none):
-    u, ok, e its distance to the edge of the mode, whether it is in the mode and its rate (per unit of
-    the sample spacing) at the SAMPLES + 1 samples; state(τ) gives (in the mode, distance) anywhere."""
+def scan(u, ok, e, state, limit: float, tol: float) -> tuple[float, float] | None:
+    """The first exit from the mode of one quantity on [0, 1] before `limit`, as `locate` gives it (None:
+    none): u, ok, e its distance to the edge of the mode, whether it is in the mode and its rate (per unit
+    of the sample spacing) at the SAMPLES + 1 samples; state(τ) gives (in the mode, distance) anywhere."""
     for j in range(1, SAMPLES + 1):
         a, b = (j - 1) / SAMPLES, j / SAMPLES
         if a >= limit:
@@ -91,12 +91,13 @@ def scan(u, ok, e, state, limit: float, tol: float) -> float | None:
     return None
 
 
-def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> float:
-    """The root of one quantity's distance to the edge of the mode on [a, b] (in the mode at a, not at b;
+def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> tuple[float, float]:
+    """(root, end) of one quantity's distance to the edge of the mode on [a, b] (in the mode at a, not at b;
     ga ≥ 0 ≥ gb the distances there): Illinois down to a bracket of width tol (or adjacent floats), with
-    a bisection when two steps did not halve the bracket, then the chord's root in the last bracket
-    (its error far below tol: the iterations converge superlinearly, so that two implementations that
-    round differently stop at nearly the same point)."""
+    a bisection when two steps did not halve the bracket; the root is the chord's root in the last
+    bracket (its error far below tol: the iterations converge superlinearly, so that two
+    implementations that round differently find nearly the same root), the end the bracket's end,
+    where the mode was found to have changed."""
     fa, fb = ga, gb = max(ga, 0.0), min(gb, 0.0)
     last, slow, width = 0, 0, b - a
     for _ in range(200):
@@ -125,4 +126,4 @@ def locate(state, a: float, b: float, ga: float, gb: float, tol: float) -> float
             width, slow = b - a, 0
         else:
             slow += 1
-    return a + (b - a) * (fa / (fa - fb)) if fa > 0.0 > fb else (a if fa == 0.0 else b)
+    return (a + (b - a) * (fa / (fa - fb)) if fa > 0.0 > fb else (a if fa == 0.0 else b)), b

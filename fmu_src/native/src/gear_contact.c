@@ -31,7 +31,6 @@
 
 #define N_MODES 144        /* mode codes 0 .. 143 (mode_code) */
 #define N_TERMS (GEAR_MAX_TERMS + 1)
-#define ULP 2.220446049250313e-16
 
 /* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0/1), stiffness level (0/1) */
 typedef struct {
@@ -670,8 +669,9 @@ static int probe_at(const Probe *p, double tau, double *u)
 }
 
 /* the root of one quantity's distance to the edge of the mode on [a, b] (in the mode at a, not at b):
- * Illinois down to a bracket of event_tolerance/length, then the chord's root in it (events.locate) */
-static double locate(const Probe *p, double a, double b, double ga, double gb)
+ * Illinois down to a bracket of event_tolerance/length, then the chord's root in it; *end: the bracket's
+ * end, where the mode was found to have changed (events.locate) */
+static double locate(const Probe *p, double a, double b, double ga, double gb, double *end)
 {
     const double tol = p->c->event_tolerance / p->length;
     double width = b - a, fa, fb;
@@ -712,14 +712,15 @@ static double locate(const Probe *p, double a, double b, double ga, double gb)
             slow++;
         }
     }
+    *end = b;
     if (fa > 0.0 && fb < 0.0)
         return a + (b - a) * (fa / (fa - fb));
     return fa == 0.0 ? a : b;
 }
 
-/* the first exit of one quantity before `limit` (-1: none) from its distances u, flags ok and rates e
- * at the samples (ContactStepper._scan) */
-static double scan(const Probe *p, const double *u, const int *ok, const double *e, double limit)
+/* the first exit of one quantity before `limit` (-1: none; *end as locate gives it) from its distances u,
+ * flags ok and rates e at the samples (events.scan) */
+static double scan(const Probe *p, const double *u, const int *ok, const double *e, double limit, double *end)
 {
     int j;
     for (j = 1; j <= GEAR_SAMPLES; j++) {
@@ -729,26 +730,24 @@ static double scan(const Probe *p, const double *u, const int *ok, const double 
         if (a >= limit)
             break;
         if (!ok[j])
-            return locate(p, a, b, ua, u[j]);
+            return locate(p, a, b, ua, u[j], end);
         sigma = dip(ua, u[j], e[j - 1], e[j], 0.0);
         if (sigma >= 0.0) {
             const double tc = a + sigma / GEAR_SAMPLES;
             double uc;
             if (!probe_at(p, tc, &uc))
-                return locate(p, a, tc, ua, uc);
+                return locate(p, a, tc, ua, uc, end);
         }
     }
     return -1.0;
 }
 
-/* tau in (0, 1] just after the first event on the series of `terms` terms over `length`: the root found
- * and the root finder's tolerance (plus 4 ulp) beyond, where the new mode is classified; -1: none
- * (ContactStepper._first_exit) */
+/* the root tau in (0, 1] of the first event on the series of `terms` terms over `length` (-1: none) and
+ * *end, the end of its root finder's bracket, where its new mode is classified (ContactStepper._first_exit) */
 static double first_exit(const GearCore *g, const GearContact *c, const ModeData *md, int terms, double length,
-                         double f)
+                         double f, double *end)
 {
-    const double window = c->event_tolerance / length + 4.0 * ULP;
-    double samples[GEAR_SAMPLES + 1][8], rates[GEAR_SAMPLES + 1][8], exits[6];
+    double samples[GEAR_SAMPLES + 1][8], rates[GEAR_SAMPLES + 1][8], exits[6], ends[6], exit_end = 0.0;
     double u[GEAR_SAMPLES + 1], e[GEAR_SAMPLES + 1];
     int ok[GEAR_SAMPLES + 1], n = 0, j, k, i, t;
     Probe p;
@@ -771,7 +770,7 @@ static double first_exit(const GearCore *g, const GearContact *c, const ModeData
             rates[j][i] = s;
         }
     }
-#define LIMIT() (n ? first_of(exits, n) + window : 2.0 + window)
+#define LIMIT() (n ? first_of(exits, n) : 2.0)
     for (k = 0; k < md->nq; k++) {
         const Quantity *q = &md->q[k];
         double exit_at;
@@ -782,9 +781,11 @@ static double first_exit(const GearCore *g, const GearContact *c, const ModeData
             ok[j] = q->strict ? u[j] > 0.0 : u[j] >= 0.0;
             e[j] = q->s * rates[j][q->row] / GEAR_SAMPLES;
         }
-        exit_at = scan(&p, u, ok, e, LIMIT());
-        if (exit_at >= 0.0)
+        exit_at = scan(&p, u, ok, e, LIMIT(), &exit_end);
+        if (exit_at >= 0.0) {
+            ends[n] = exit_end;
             exits[n++] = exit_at;
+        }
     }
     for (i = 0; i < 2; i++) {
         const GearExcitation *m = &c->ex[i];
@@ -805,17 +806,28 @@ static double first_exit(const GearCore *g, const GearContact *c, const ModeData
             u[j] = ok[j] ? fmax(dist, 0.0) : dist;
             e[j] = x - p.lo < p.hi - x ? rate : -rate;
         }
-        exit_at = scan(&p, u, ok, e, LIMIT());
-        if (exit_at >= 0.0)
+        exit_at = scan(&p, u, ok, e, LIMIT(), &exit_end);
+        if (exit_at >= 0.0) {
+            ends[n] = exit_end;
             exits[n++] = exit_at;
+        }
     }
 #undef LIMIT
-    return n ? fmin(first_of(exits, n) + window, 1.0) : -1.0;
+    if (!n)
+        return -1.0;
+    {   /* the earliest root (the first of equal ones), with its bracket's end */
+        int first = 0;
+        for (k = 1; k < n; k++)
+            if (exits[k] < exits[first])
+                first = k;
+        *end = ends[first];
+        return exits[first];
+    }
 }
 
 /* a bracket piece of `length` from the current state: each event located on the Taylor series of its
- * mode, the state taken there, the rest of the piece in the new mode (ContactStepper._bracket); 0, or
- * -1 when out of memory */
+ * mode, the state taken at the event, the rest of the piece in the new mode (ContactStepper._bracket);
+ * 0, or -1 when out of memory */
 static int bracket(const GearCore *g, GearContact *c, double length, double f)
 {
     const int na = c->na;
@@ -824,7 +836,7 @@ static int bracket(const GearCore *g, GearContact *c, double length, double f)
     for (count = 0; count <= GEAR_MAX_BRACKET_EVENTS; count++) {
         const double rest = length - done;
         const ModeData *md = mode_data(c, &c->mode);
-        double tau, s, theta_r, omega_r, q[8], pw[N_TERMS];
+        double tau, end = 1.0, s, theta_r, omega_r, q[8], pw[N_TERMS];
         int terms, m, i;
         Mode mode;
         if (!(rest > 0.0))   /* the last event at the end of the piece */
@@ -832,7 +844,7 @@ static int bracket(const GearCore *g, GearContact *c, double length, double f)
         if (!md)
             return -1;
         terms = series(c, &c->mode, rest);
-        tau = count < GEAR_MAX_BRACKET_EVENTS ? first_exit(g, c, md, terms, rest, f) : -1.0;
+        tau = count < GEAR_MAX_BRACKET_EVENTS ? first_exit(g, c, md, terms, rest, f, &end) : -1.0;
         s = tau < 0.0 ? rest : tau * rest;
         theta_r = c->theta_r + s * c->omega_r + 0.5 * s * s * f;
         omega_r = c->omega_r + s * f;
@@ -845,11 +857,14 @@ static int bracket(const GearCore *g, GearContact *c, double length, double f)
                 v += pw[m] * c->K[(size_t)m * na + i];
             c->y[i] = v;
         }
-        if (tau < 0.0)
+        if (tau < 0.0) {
             event_values(c, c->y, q);
-        else
-            values_at(c, terms, tau, q);
-        mode_from(g, c, q, theta_r, &mode);
+            mode_from(g, c, q, theta_r, &mode);
+        } else {   /* the new mode as at the end of the root finder's bracket */
+            const double se = end * rest;
+            values_at(c, terms, end, q);
+            mode_from(g, c, q, c->theta_r + se * c->omega_r + 0.5 * se * se * f, &mode);
+        }
         c->theta_r = theta_r;
         c->omega_r = omega_r;
         c->mode = mode;
