@@ -14,7 +14,7 @@ from conftest import load_module
 from fracgear import PARAMETERS
 from fracgear.fmi.gear import GEAR, MESH_SETTINGS
 from fracgear.fmi.variables import BASE_UNITS
-from fracgear.model.train import MESH_PARAMETERS
+from fracgear.model.train import MESH_PARAMETERS, MESH_SWITCHES
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUTS = ("tau_in", "tau_mid", "tau_out")
@@ -249,7 +249,8 @@ def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_aft
         t = el if fmi3 else el[0]
         variables[el.get("name")] = (int(el.get("valueReference")), el, t, t.tag)
     offset = 1 if fmi3 else 0                       # FMI 3.0: time at value reference 0
-    order = (*CORE_VARIABLES, *MESH_OUTPUTS, *(p.name for p in MESH_PARAMETERS), *MESH_SETTING_RANGES)
+    order = (*CORE_VARIABLES, *MESH_OUTPUTS, *(p.name for p in MESH_PARAMETERS), *MESH_SETTING_RANGES,
+             *(p.name for p in MESH_SWITCHES))
     assert [n for n, _ in sorted(variables.items(), key=lambda kv: kv[1][0]) if n != "time"] == list(order)
     assert [variables[n][0] for n in order] == list(range(offset, offset + len(order)))
     for name in MESH_OUTPUTS:
@@ -265,6 +266,10 @@ def test_value_references_keep_the_core_variables_and_put_the_mesh_variables_aft
         assert (tag, el.get("causality"), el.get("variability")) == (real, "parameter", "fixed"), p.name
         assert (t.get("unit"), float(t.get("start")), float(t.get("min")), float(t.get("max"))) == \
             (p.unit, p.default, p.minimum, p.maximum), p.name
+    for p in MESH_SWITCHES:                     # Booleans, default false
+        vr, el, t, tag = variables[p.name]
+        assert (tag, el.get("causality"), el.get("variability"), t.get("start")) == \
+            ("Boolean", "parameter", "fixed", "false"), p.name
     for name, (unit, start, lo, hi) in MESH_SETTING_RANGES.items():
         vr, el, t, tag = variables[name]
         assert (tag, t.get("unit"), float(t.get("start")), float(t.get("min")), float(t.get("max"))) == \

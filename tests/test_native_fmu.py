@@ -285,9 +285,9 @@ def test_generated_parameters_and_structural_key_cover_the_table(unpacked, tmp_p
     """gear_parameters.h/.c, generated from the Python table: GearParameters holds every number among
     the table's parameters and the torque inputs (their values at initialisation), each read from its
     own variable, once, and nothing else; the structural key is what the system depends on, the
-    Python FMU's model settings (PARAMETERS, MESH_PARAMETERS, tolerance, event_tolerance,
-    steps_per_mesh_cycle), GEAR_N_STRUCT of them."""
-    from fracgear.model.train import MESH_PARAMETERS, PARAMETERS
+    Python FMU's model settings (TRAIN_PARAMETERS: PARAMETERS, MESH_PARAMETERS, MESH_SWITCHES; tolerance,
+    event_tolerance, steps_per_mesh_cycle), GEAR_N_STRUCT of them."""
+    from fracgear.model.train import TRAIN_PARAMETERS
     from fracgear.solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
     src = unpacked["2.0"] / "sources"
     for name in (*native_build.GENERATED_HEADERS, *native_build.GENERATED_SOURCES):
@@ -312,7 +312,7 @@ def test_generated_parameters_and_structural_key_cover_the_table(unpacked, tmp_p
     want = [v.name for v in native_build.variables()
             if v.role == "input" or (v.role == "parameter" and v.kind != "string")]
     assert len(got) == len(set(got)) and sorted(got) == sorted(want)
-    want_key = [p.name for p in (*PARAMETERS, *MESH_PARAMETERS, TOLERANCE, EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE)]
+    want_key = [p.name for p in (*TRAIN_PARAMETERS, TOLERANCE, EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE)]
     assert read(key) == want_key and int(head.split()[1]) == len(want_key)
 
 

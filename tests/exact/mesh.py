@@ -6,19 +6,27 @@ train in its own coordinates θ, ω (3 shafts), the rigid rotation included.
   (which meshes touch which flank) the train is M θ'' + K θ = f, solved in its modes (cos/sin, and
   t² for the rigid ones); the phase ends where a mesh deflection reaches a flank, found on the
   closed form by bracketing and Brent's method.
-- `piecewise_mesh`: α ∈ {0, 1} per mesh with backlash, force limit and rectangular stiffness wave
-  (no transmission error) under piecewise-constant torques. In each phase (per mesh: flank, force
-  transmitted or limited, stiffness level) the train is linear with constant coefficients and is
+- `piecewise_mesh`: α ∈ {0, 1} per mesh with backlash, force limit, damping bound and rectangular
+  stiffness wave (no transmission error) under piecewise-constant torques. In each phase (per mesh:
+  flank, force transmitted, limited or bounded, stiffness level) the train is linear with constant
+  coefficients and is
   solved exactly by the matrix exponential of the phase; each phase ends at the first event
-  (flank reached or left, force limit, stiffness level change, torque switch), located by Brent's
+  (flank reached or left, force limit, damping bound, stiffness level change, torque switch), located
+  by Brent's
   method on that exact solution after a search on a grid of 1/64 of the phase's fastest time scale
   with a cubic Hermite check for dips between the grid points. Accurate to rounding (about 1e-15 of
   the peak per event; nearly grazing impacts amplify it over a run).
-- `ode_mesh`: α ∈ {0, 1} (elastic or viscous element, no memory) with backlash, force limit,
-  rectangular stiffness wave and transmission error, by scipy's DOP853 at tight tolerances with
-  every discontinuity (flank reached, force limit, stiffness level change) located as an event
+- `ode_mesh`: α ∈ {0, 1} (elastic or viscous element, no memory) with backlash, force limit, damping
+  bound, rectangular stiffness wave and transmission error, by scipy's DOP853 at tight tolerances with
+  every discontinuity (flank reached, force limit, damping bound, stiffness level change) located as an
+  event
   (about 1e-8 of the peak; each event is stepped over by an Euler step of 1e-13 s, whose error
   grows over a run with many events: the reference for the transmission error).
+
+The element of mesh i on a flank is F_el = c·g + f_d with f_d = cα·g (α = 0, relaxed at g = 0) or
+cα·g' (α = 1), g the contact deflection; the tooth force is s·F_el, 0 where that pulls (force limit),
+and with the damping bound of mesh i (`Train(damping_bound=...)`, only with backlash)
+s·(c·g + clip(f_d, −|c·g|, |c·g|)): the bounded phase, where σ·(f_d − c·g) > 0 on flank σ, has F = 2·s·c·g.
 """
 from __future__ import annotations
 
@@ -32,10 +40,11 @@ import scipy.optimize
 
 class Train:
     """The train's data: M (3), G (3×2), per mesh c, cα, backlash b, driver (shaft, teeth), phase,
-    contact ratio ε, stiffness ratio, STE amplitudes (3)."""
+    contact ratio ε, stiffness ratio, STE amplitudes (3), damping bound (with backlash only)."""
 
     def __init__(self, J, r, c, c_alpha, backlash=(0.0, 0.0), teeth=(51, 19), phase=(0.0, 0.257),
-                 contact_ratio=(1.7, 1.7), stiffness_ratio=(1.0, 1.0), ste=((0, 0, 0), (0, 0, 0))):
+                 contact_ratio=(1.7, 1.7), stiffness_ratio=(1.0, 1.0), ste=((0, 0, 0), (0, 0, 0)),
+                 damping_bound=(False, False)):
         self.M = np.array([J[0], J[1] + J[2], J[3]], float)
         self.G = np.array([[r[0], 0.0], [-r[1], r[2]], [0.0, -r[3]]])
         self.c, self.ca = np.asarray(c, float), np.asarray(c_alpha, float)
@@ -46,6 +55,7 @@ class Train:
             s1 = 1.0 / (1.0 + (eps - 1.0) * (ratio - 1.0))
             self.levels.append((eps - 1.0, s1, ratio * s1))   # (double-pair fraction, s one pair, s two pairs)
         self.ste = [np.asarray(a, float) for a in ste]
+        self.bound = [bool(on) and b > 0 for on, b in zip(damping_bound, self.b)]
 
     def roll(self, i, theta, omega):
         """Roll position x (cycles) and its rate of mesh i."""
@@ -159,7 +169,7 @@ def ode_mesh(train: Train, alpha, tau, t_out, theta0, omega0, rtol=1e-12):
     tau = np.asarray(tau, float)
 
     def mesh(i, th, om):
-        """(d, g, g', F_el, side) of mesh i."""
+        """(d, g, g', F_el, side, the bounded s·(c·g + clip(f_d)), s·(f_d − c·g)) of mesh i."""
         x, xd = train.roll(i, th, om)
         e, de = train.error(i, x)
         d = G[:, i] @ th - e
@@ -173,15 +183,15 @@ def ode_mesh(train: Train, alpha, tau, t_out, theta0, omega0, rtol=1e-12):
         elif d < -b2[i]:
             side, g = -1, d + b2[i]
         else:
-            return d, 0.0, 0.0, 0.0, 0
-        fel = s * (train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else v))
-        return d, g, v, fel, side
+            return d, 0.0, 0.0, 0.0, 0, 0.0, 0.0
+        el, fd = train.c[i] * g, train.ca[i] * (g if alpha[i] == 0 else v)
+        return d, g, v, s * (el + fd), side, s * (el + min(max(fd, -abs(el)), abs(el))), s * (fd - el)
 
     def force(i, th, om):
-        d, g, v, fel, side = mesh(i, th, om)
+        d, g, v, fel, side, bounded, _ = mesh(i, th, om)
         if side == 0 or (b2[i] > 0 and side * fel < 0):
             return 0.0
-        return fel
+        return bounded if train.bound[i] else fel
 
     def rhs(t, y):
         th, om = y[:3], y[3:]
@@ -196,6 +206,9 @@ def ode_mesh(train: Train, alpha, tau, t_out, theta0, omega0, rtol=1e-12):
                     evs.append(lambda t, y, i=i, edge=edge: mesh(i, y[:3], y[3:])[0] - edge)
                 # the force limit: the element's force against its flank changes sign (gap: +1)
                 evs.append(lambda t, y, i=i: (lambda m: m[4] * m[3] if m[4] else 1.0)(mesh(i, y[:3], y[3:])))
+            if train.bound[i]:
+                # the damping bound: f_d − c·g changes sign (gap: −1)
+                evs.append(lambda t, y, i=i: (lambda m: m[4] * m[6] if m[4] else -1.0)(mesh(i, y[:3], y[3:])))
             frac, s1, s2 = train.levels[i]
             if s1 != s2:
                 evs.append(lambda t, y, i=i, frac=frac: math.sin(math.pi * train.roll(i, y[:3], y[3:])[0])
@@ -249,7 +262,8 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
         return out
 
     def phase_of(z):
-        """Per mesh (side, transmits, stiffness factor) of the state z = (θ, ω, 1)."""
+        """Per mesh (side, state, stiffness factor) of the state z = (θ, ω, 1); state 0 the force limited
+        to 0 (or apart), 1 transmitting F_el, 2 bounded (F = 2·s·c·g)."""
         out = []
         for i in range(2):
             d, v = G[:, i] @ z[:3], G[:, i] @ z[3:6]
@@ -263,8 +277,14 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
                 out.append((0, False, s))
                 continue
             g = d - side * b2[i]
-            fel = train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else v)
-            out.append((side, bool(b2[i] == 0 or side * fel >= 0), s))
+            el, fd = train.c[i] * g, train.ca[i] * (g if alpha[i] == 0 else v)
+            if b2[i] > 0 and side * (el + fd) < 0:
+                state = 0
+            elif train.bound[i] and side * (fd - el) > 0:
+                state = 2
+            else:
+                state = 1
+            out.append((side, state, s))
         return tuple(out)
 
     def generator(phase, tau):
@@ -272,12 +292,15 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
         A = np.zeros((7, 7))
         A[0:3, 3:6] = np.eye(3)
         A[3:6, 6] = tau / M
-        for i, (side, transmits, s) in enumerate(phase):
-            if not transmits:
+        for i, (side, state, s) in enumerate(phase):
+            if not state:
                 continue
             gi = G[:, i]
-            k = s * (train.c[i] + (train.ca[i] if alpha[i] == 0 else 0.0))
-            dash = s * train.ca[i] if alpha[i] == 1 else 0.0
+            if state == 2:          # bounded: F = 2 s c g
+                k, dash = 2.0 * s * train.c[i], 0.0
+            else:
+                k = s * (train.c[i] + (train.ca[i] if alpha[i] == 0 else 0.0))
+                dash = s * train.ca[i] if alpha[i] == 1 else 0.0
             # F = k (gᵀθ − side b/2) + dash gᵀω
             A[3:6, 0:3] -= np.outer(gi, gi) * k / M[:, None]
             A[3:6, 3:6] -= np.outer(gi, gi) * dash / M[:, None]
@@ -286,7 +309,8 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
 
     def quantities(phase, z0):
         """Rows r (linear in z) and edges: the phase holds while r·z stays on the side of the edge it has at
-        the start; the stiffness level through the roll position, the force limit through F_el."""
+        the start; the stiffness level through the roll position, the force limit through F_el, the
+        damping bound through f_d − c·g."""
         rows = []
         for i, (side, _, _) in enumerate(phase):
             gi = np.concatenate((G[:, i], np.zeros(4)))
@@ -298,6 +322,10 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
                     fel = fel.copy()
                     fel[6] = -(train.c[i] + (train.ca[i] if alpha[i] == 0 else 0.0)) * side * b2[i]
                     rows.append((fel, 0.0))
+                    if train.bound[i]:
+                        el = train.c[i] * gi
+                        el[6] = -train.c[i] * side * b2[i]
+                        rows.append((fel - 2.0 * el, 0.0))     # f_d − c·g = F_el − 2·c·g
             frac, s1, s2 = train.levels[i]
             if s1 != s2:
                 sh, z = (0, 1)[i], train.teeth[i]
@@ -370,13 +398,15 @@ def piecewise_mesh(train: Train, alpha, torque_steps, t_out, theta0, omega0, max
             zz = scipy.linalg.expm(A * (t_out[j] - t0)) @ z
             th, om = zz[:3], zz[3:6]
             F, contact = [], []
-            for i, (side, transmits, sfac) in enumerate(phase):
-                if transmits:
-                    g = G[:, i] @ th - side * b2[i]
+            for i, (side, state, sfac) in enumerate(phase):
+                g = G[:, i] @ th - side * b2[i]
+                if state == 2:
+                    F.append(2.0 * sfac * train.c[i] * g)
+                elif state:
                     F.append(sfac * (train.c[i] * g + train.ca[i] * (g if alpha[i] == 0 else G[:, i] @ om)))
                 else:
                     F.append(0.0)
-                contact.append(side if transmits else 0)
+                contact.append(side if state else 0)
             rows_out[j] = [*th, *om, *(G.T @ th), *F, *contact]
             j += 1
         if t_event is None:

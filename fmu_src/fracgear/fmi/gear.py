@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..model.train import MESH_PARAMETERS, PARAMETERS, GearTrain
+from ..model.train import MESH_PARAMETERS, MESH_SWITCHES, PARAMETERS, TRAIN_PARAMETERS, GearTrain
 from ..parameters import Choice, Parameter, Switch
 from ..solvers import SOLVERS, make_stepper
 from ..solvers.base import MESH_OUTPUT_NAMES, OUTPUT_NAMES
@@ -73,7 +73,7 @@ _GEAR_OUTPUTS = {
                          "of the torques of the last step (0 when that is 0)", "1", None),
 }
 _INTEGER_OUTPUTS = ("contact_1", "contact_2")
-MESH_SETTINGS = (*MESH_PARAMETERS, EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE)
+MESH_SETTINGS = (*MESH_PARAMETERS, EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, *MESH_SWITCHES)
 
 
 def solver_choice(solvers=SOLVERS) -> Choice:
@@ -89,8 +89,8 @@ def solver_choice(solvers=SOLVERS) -> Choice:
 def gear_variables(solvers=SOLVERS) -> tuple[Var, ...]:
     """The gear's variable table, in value-reference order: the gear parameters, the settings
     (solver, tolerance, initial angles and speeds, quasi-static start), the torque inputs, the
-    outputs, then the mesh-nonlinearity parameters and settings (added after the seed's
-    variables, whose value references stay as they were)."""
+    outputs, then the mesh-nonlinearity parameters and settings and the Boolean mesh parameters
+    (each group added after the variables before it, whose value references stay as they were)."""
     settings = (*PARAMETERS, solver_choice(solvers), TOLERANCE, *INITIAL_ANGLES, *INITIAL_SPEEDS, QUASI_STATIC)
     outputs = tuple(Var(name, "integer" if name in _INTEGER_OUTPUTS else "real", "output", d, unit=unit,
                         display_unit=du, index=i)
@@ -103,7 +103,7 @@ def gear_variables(solvers=SOLVERS) -> tuple[Var, ...]:
 def _gear_settings(values: dict) -> Settings:
     inputs = values["inputs"]
     qs = bool(values["start_quasi_static"])
-    model = (tuple(values[p.name] for p in PARAMETERS + MESH_PARAMETERS), values["solver"], values["tolerance"],
+    model = (tuple(values[p.name] for p in TRAIN_PARAMETERS), values["solver"], values["tolerance"],
              values["event_tolerance"], values["steps_per_mesh_cycle"])
     initial = (tuple(values[p.name] for p in INITIAL_ANGLES), tuple(values[p.name] for p in INITIAL_SPEEDS),
                tuple(inputs) if qs else None)
@@ -117,7 +117,7 @@ def _gear_start(settings: Settings, t0: float):
         raise ValueError("start_quasi_static = true needs finite initial torques; got "
                          + ", ".join(f"{v.name} = {float(t)!r}" for v, t in zip(TORQUES, qs_tau)))
     try:   # every value is in range (checked before): a failure here is numerical
-        train = GearTrain(**dict(zip((p.name for p in PARAMETERS + MESH_PARAMETERS), gear)))
+        train = GearTrain(**dict(zip((p.name for p in TRAIN_PARAMETERS), gear)))
     except ValueError as e:
         raise ValueError(f"the parameter set is numerically unusable ({e}); check the magnitudes "
                          "of J_*, m_*, c_* and c_alpha_*") from None

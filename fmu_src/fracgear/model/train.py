@@ -17,7 +17,7 @@ from typing import ClassVar
 import numpy as np
 import scipy.linalg
 
-from ..parameters import Parameter, ParameterRecord, with_parameter_fields
+from ..parameters import Parameter, ParameterRecord, Switch, with_parameter_fields
 
 _pos = dict(minimum=0.0, min_inclusive=False)
 PARAMETERS: tuple[Parameter, ...] = (
@@ -76,16 +76,34 @@ def _mesh_parameters(i: int, driver: str, phase: float) -> tuple[Parameter, ...]
 # mesh 1 is driven by the pinion, mesh 2 by gear 3; Table 1's mesh phasing 0.257 is mesh 2's phase
 MESH_PARAMETERS: tuple[Parameter, ...] = (*_mesh_parameters(1, "the pinion (z_1 * theta_in)", 0.0),
                                           *_mesh_parameters(2, "gear 3 (z_3 * theta_mid)", 0.257))
-PARAMETER_BY_NAME = {p.name: p for p in PARAMETERS + MESH_PARAMETERS}
+
+
+def _damping_bound(i: int) -> Switch:
+    """Stage i's bound of the fractional (damping) part of the tooth force (docs/model.md, "Mesh
+    nonlinearity", "Damping bound")."""
+    return Switch(f"damping_bound_{i}", False, f"bound the fractional (damping) part of stage {i}'s tooth force, "
+                  f"c_alpha_{i}*D^alpha_{i} g, by its elastic part c_{i}*g in magnitude while the flanks touch (g the "
+                  "contact deflection), as Modelica's ElastoBacklash: the force starts from 0 at each contact and is "
+                  f"at most 2*c_{i}*g (times the stiffness factor); the element's memory follows g as without the "
+                  f"bound. Only with backlash_{i} > 0 (a mesh without clearance keeps the unbounded element). "
+                  "Default false: the unbounded element", unit="1")
+
+
+# the Boolean mesh parameters, apart from MESH_PARAMETERS: their FMU variables come after the mesh settings
+# (appended to the variable table, the value references before them unchanged)
+MESH_SWITCHES: tuple[Switch, ...] = (_damping_bound(1), _damping_bound(2))
+TRAIN_PARAMETERS = PARAMETERS + MESH_PARAMETERS + MESH_SWITCHES   # GearTrain's fields, in order
+PARAMETER_BY_NAME = {p.name: p for p in TRAIN_PARAMETERS}
 
 
 @dataclass(frozen=True)
-@with_parameter_fields(PARAMETERS + MESH_PARAMETERS)
+@with_parameter_fields(TRAIN_PARAMETERS)
 class GearTrain(ParameterRecord):
     """Two-stage gear train with fractional Kelvin–Voigt meshes; Table 1 of the seed paper by default.
 
-    One field per entry of :data:`PARAMETERS` and then of :data:`MESH_PARAMETERS` (name, default),
-    in that order; the mesh parameters at their defaults give the seed's linear mesh. Every argument is
+    One field per entry of :data:`PARAMETERS`, :data:`MESH_PARAMETERS` and :data:`MESH_SWITCHES` (name,
+    default), in that order (:data:`TRAIN_PARAMETERS`); the mesh parameters at their defaults give the
+    seed's linear mesh. Every argument is
     validated against its range; invalid input raises ValueError naming the parameter, the value
     and the valid range. Instances are immutable.
     """

@@ -12,7 +12,7 @@ and their one-way dependency direction; docs/fmu.md, "The native FMU"). This mod
   units and the range texts of the messages, from the package's one variable table,
   ``fracgear.fmi.gear.gear_variables(solvers=("memory",))``;
   ``gear_parameters.h`` / ``gear_parameters.c``: the parameter struct ``GearParameters`` (one field
-  per number of that table: PARAMETERS, MESH_PARAMETERS and the settings), the code that fills it
+  per number of that table: the train's TRAIN_PARAMETERS and the settings), the code that fills it
   from the variable values and the structural key (what the system depends on, as the Python FMU's
   ``Settings.model``: ``parameter_fields``, ``structure_names``);
   ``gear_constants.h``: the constants shared with the package, each read from the Python object that
@@ -60,7 +60,7 @@ from ..fmi.bindings import FMI2, FMI3
 from ..fmi.gear import GEAR, INITIAL_ANGLES, INITIAL_SPEEDS, gear_variables
 from ..fmi.model_description import model_description, to_bytes
 from ..model import mesh
-from ..model.train import MESH_PARAMETERS, PARAMETERS
+from ..model.train import TRAIN_PARAMETERS
 from ..solvers import base, contact, events, kernels
 from ..solvers.contact import ContactStepper
 from ..solvers.memory import CLUSTER, MemoryCore, MemoryStepper
@@ -320,15 +320,15 @@ def constants_header() -> str:
 
 
 def parameter_fields() -> list[tuple[str, tuple[str, ...]]]:
-    """The fields of the C struct GearParameters as (field, variable names): every number among the
-    parameters of the variable table, the train's (PARAMETERS, MESH_PARAMETERS) first, then the
-    settings in table order, and the inputs at initialisation (``tau0``: the quasi-static start).
+    """The fields of the C struct GearParameters as (field, variable names): every number or Boolean
+    among the parameters of the variable table, the train's (TRAIN_PARAMETERS) first, then the settings
+    in table order, and the inputs at initialisation (``tau0``: the quasi-static start).
     A numbered family ``name_1 .. name_n`` is the array ``name[n]`` (mesh i is index i - 1), the
     initial angles and speeds are ``theta0[3]`` and ``omega0[3]``. Every field is a double: the
     variable's value as the instance holds it."""
     table = variables()
     numbers = [v.name for v in table if v.role == "parameter" and v.kind != "string"]
-    train = [p.name for p in PARAMETERS + MESH_PARAMETERS]
+    train = [p.name for p in TRAIN_PARAMETERS]
     if not set(train) <= set(numbers):
         raise NativeBuildError(f"train parameters missing in the variable table: {sorted(set(train) - set(numbers))}")
     ordered = train + [n for n in numbers if n not in train]
@@ -417,8 +417,8 @@ def parameter_sources() -> tuple[str, str]:
                              "Settings.model (fracgear.fmi.gear.GEAR.settings): " + ", ".join(key))
     header = f"""/* {GENERATED} from fracgear.fmi.gear.gear_variables(solvers={SOLVERS!r})
  * (fracgear {__version__}); do not edit.
- * GearParameters: every number among the parameters of the variable table (fracgear.model.train
- * PARAMETERS and MESH_PARAMETERS, then the settings) and the torques at initialisation; a numbered
+ * GearParameters: every number or Boolean among the parameters of the variable table
+ * (fracgear.model.train TRAIN_PARAMETERS, then the settings) and the torques at initialisation; a numbered
  * family name_1 .. name_n is the array name[n] (mesh i: index i - 1). */
 #ifndef GEAR_PARAMETERS_H
 #define GEAR_PARAMETERS_H
