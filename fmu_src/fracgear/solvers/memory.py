@@ -1,6 +1,7 @@
 """The memory solver: exact stepping of the sum-of-exponentials system of the linear mesh."""
 from __future__ import annotations
 
+import cmath
 import math
 from collections import OrderedDict
 from fractions import Fraction
@@ -126,7 +127,8 @@ class MemoryStepper(MemoryCore):
     """
 
     solver = "memory"
-    CACHE_SIZE = 16   # step sizes whose propagators (modal factors or matrix exponentials) are kept (oldest dropped)
+    CACHE_SIZE = 16   # step sizes whose matrix-exponential propagators are kept (oldest dropped)
+    MODAL_CACHE_SIZE = 64   # step sizes whose modal factors are kept (all dropped when full; ~3 kB each)
     MODAL_CONDITION_LIMIT = 1e6   # balanced eigenvector condition number beyond which the modal form is not used
 
     def __init__(self, train, *, tolerance: float = TOLERANCE.default, theta0=(0, 0, 0), omega0=(0, 0, 0),
@@ -142,17 +144,21 @@ class MemoryStepper(MemoryCore):
         self.s[ne + 1] = self.rigid_mode @ (self.mass * self.omega_initial) / self.rigid_mass
         self.s[ne + 6:] = self.delta_initial
         self._h = None                  # step size of the propagator at hand (hot path of _advance)
-        self._cache = OrderedDict()     # exact h -> propagator (oldest first)
         self._build_modes()
         if self.modal:
-            # zx = (z (ne), θ_r, ω_r, 1); the outputs are Re(LVx · zx) = LR · (zx as interleaved real and
-            # imaginary parts): one real product straight into the outputs
-            self.zx = np.zeros(ne + 3, dtype=complex)
-            self.zx[:ne] = self.Vinv @ self.s[:ne]
-            self.zx[ne:] = self.s[ne], self.s[ne + 1], 1.0
-            self._z, self._zf = self.zx[:ne], self.zx.view(float)
+            # b = (one z of each complex pair as (re, im), the real modes' z, θ_r, ω_r, 1), all real: the
+            # outputs are LR · b, one product straight into the outputs
+            z = self.Vinv @ self.s[:ne]
+            npr, nr = len(self._pairs), self._n_real
+            self.b = np.zeros(2 * npr + nr + 3)
+            self._zp, self._zr = self.b[:2 * npr].view(complex), self.b[2 * npr:2 * npr + nr]
+            self._zp[:], self._zr[:] = z[nr::2], z[:nr].real
+            self._rigid_at = 2 * npr + nr            # b[_rigid_at] = θ_r, b[_rigid_at + 1] = ω_r
+            self.b[-1] = 1.0
             self._theta_r, self._omega_r = float(self.s[ne]), float(self.s[ne + 1])   # the rigid state, floats
+            self._modal_cache = {}      # exact h -> (e^{λh}, expm1(λh)) of the real modes and of the pairs
         else:
+            self._cache = OrderedDict()     # exact h -> propagator (oldest first)
             self._snew = self.s.copy()
             self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
@@ -214,8 +220,8 @@ class MemoryStepper(MemoryCore):
         Vb_inv = np.linalg.inv(Vb)
         self.lam = lam
         self._n_real = nr
-        self._rates = np.concatenate((lam[:nr].real, lam[nr::2].real))
-        self._pair_frequencies = lam[nr::2].imag.tolist()
+        self._rates = lam[:nr].real.copy()
+        self._pairs = lam[nr::2].tolist()
         self.Vinv = Vb_inv / scale[None, :]                   # V⁻¹ = Vb⁻¹ D⁻¹
         V = Vb * scale[:, None]                                # V = D Vb
         # Λ⁻¹V⁻¹B: the inputs (τ, δ0) in modal coordinates, over λ (the forcing of a step is expm1(λh)·Λ⁻¹V⁻¹B u)
@@ -225,39 +231,33 @@ class MemoryStepper(MemoryCore):
         LVx[:, ne:ne + 2] = self.L[:, ne:ne + 2]
         LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]   # the δ0 part of the forces
         self.LVx = LVx
-        self.LR = np.empty((10, 2 * (ne + 3)))
-        self.LR[:, 0::2], self.LR[:, 1::2] = LVx.real, -LVx.imag
+        # the output map on b: a pair (λ, conj λ) gives 2 Re(LV_k z_k), a real mode Re(LV_j) z_j
+        npr = len(self._pairs)
+        self.LR = np.empty((10, 2 * npr + nr + 3))
+        self.LR[:, 0:2 * npr:2], self.LR[:, 1:2 * npr:2] = 2.0 * LVx[:, nr:ne:2].real, -2.0 * LVx[:, nr:ne:2].imag
+        self.LR[:, 2 * npr:2 * npr + nr], self.LR[:, 2 * npr + nr:] = LVx[:, :nr].real, LVx[:, ne:].real
         self._g = None                                         # Λ⁻¹V⁻¹B u of the torques at hand
 
     def _modal_factors(self, h):
-        """(e^{λh}, expm1(λh)) per mode for step size h, cached per exact h (oldest dropped first);
-        expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
-        e^{λh} − 1 would keep none: numpy's real expm1 and exp for the real eigenvalues (all but a
-        few) and the real parts of the complex pairs."""
-        P = self._cache.get(h)
+        """(e^{λh}, expm1(λh)) of the real modes (real arrays) and of one λ of each complex pair (complex),
+        for step size h, cached per exact h. expm1 keeps full relative accuracy for the slow kernel
+        modes (|λh| down to ~1e-11), where e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is
+        within an ulp of exp. The pairs (two or so) in scalar complex arithmetic, e^{λh} = (e^{λh/2})²,
+        expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy calls on two elements would cost more."""
+        P = self._modal_cache.get(h)
         if P is not None:
             return P
-        nr = self._n_real
-        P = np.zeros((2, self.ne), dtype=complex)
-        parts = P.view(float)           # (real, imaginary) interleaved: real modes without casting
-        em1 = np.expm1(self._rates * h)   # the real eigenvalues, then the real parts of the pairs
-        parts[1, 0:2 * nr:2] = em1[:nr]
-        np.add(em1[:nr], 1.0, out=parts[0, 0:2 * nr:2])   # e^{λh} = 1 + expm1(λh), within an ulp of exp
-        if nr < self.ne:
-            # a pair λ = a ± ib: e^{λh} = e^{ah}(cos bh ± i sin bh), expm1(λh) = expm1(ah) cos bh − 2 sin²(bh/2)
-            # ± i e^{ah} sin bh, in scalar arithmetic (numpy calls on 2 elements cost more than the rest)
-            mc, pc = [], []
-            for a1, b in zip(em1[nr:].tolist(), self._pair_frequencies):
-                cb, sb, sh = math.cos(b * h), math.sin(b * h), math.sin(0.5 * b * h)
-                ea = a1 + 1.0
-                re, im = ea * cb, ea * sb
-                re1 = a1 * cb - 2.0 * sh * sh
-                mc += (complex(re, im), complex(re, -im))
-                pc += (complex(re1, im), complex(re1, -im))
-            P[:, nr:] = mc, pc
-        self._cache[h] = P = (P[0], P[1])
-        if len(self._cache) > self.CACHE_SIZE:
-            self._cache.popitem(last=False)   # the oldest entry
+        m1 = np.expm1(self._rates * h)
+        mc, pc = [], []
+        half_h = 0.5 * h
+        for lam in self._pairs:
+            x = lam * half_h
+            e = cmath.exp(x)
+            mc.append(e * e)
+            pc.append(2.0 * e * cmath.sinh(x))
+        if len(self._modal_cache) >= self.MODAL_CACHE_SIZE:
+            self._modal_cache.clear()   # (cheaper per new h than keeping an order: a dict insert and nothing else)
+        self._modal_cache[h] = P = (m1 + 1.0, m1, np.array(mc, dtype=complex), np.array(pc, dtype=complex))
         return P
 
     def _elastic_maps(self, key):
@@ -306,7 +306,8 @@ class MemoryStepper(MemoryCore):
         self.s[ne + 2:ne + 6] = [self._f] + t
         self._huge_load = not sum(map(abs, t)) < HUGE
         if self.modal:
-            self._g = self.VinvB @ self.s[ne + 3:]
+            g = self.VinvB @ self.s[ne + 3:]
+            self._g = (g[:self._n_real].real.copy(), g[self._n_real::2].copy())   # real modes, pairs
             self._h = None              # the forcing term of the step is rebuilt
         else:
             self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
@@ -337,19 +338,27 @@ class MemoryStepper(MemoryCore):
             np.dot(self.L, snew, out=self.outputs)
             self.s, self._snew = snew, s
             return
-        # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay), the rigid mode in
-        # closed form, one complex product for the outputs
+        # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay) for the real
+        # modes and the pairs, the rigid mode in closed form, one real product for the outputs
         if h != self._h:
-            self._mu, m1 = self._modal_factors(h)
-            self._c = m1 * self._g
-            self._h = h
-        z, zf, ne2 = self._z, self._zf, 2 * self.ne
-        z *= self._mu
-        z += self._c
-        f, omega_r = self._f, self._omega_r
-        zf[ne2] = self._theta_r = self._theta_r + h * omega_r + 0.5 * h * h * f
-        zf[ne2 + 2] = self._omega_r = omega_r + h * f
-        np.dot(self.LR, zf, out=self.outputs)
+            self._set_factors(h)
+        zr, zp = self._zr, self._zp
+        zr *= self._mu_r
+        zr += self._c_r
+        if self._pairs:
+            zp *= self._mu_p
+            zp += self._c_p
+        b, i, f, omega_r = self.b, self._rigid_at, self._f, self._omega_r
+        b[i] = self._theta_r = self._theta_r + h * omega_r + 0.5 * h * h * f
+        b[i + 1] = self._omega_r = omega_r + h * f
+        np.dot(self.LR, b, out=self.outputs)
+
+    def _set_factors(self, h):
+        """The factors and forcing terms of step size h for the torques at hand."""
+        self._mu_r, m1_r, self._mu_p, m1_p = self._modal_factors(h)
+        g_r, g_p = self._g
+        self._c_r, self._c_p = m1_r * g_r, m1_p * g_p
+        self._h = h
 
     def run(self, h, torques) -> tuple[np.ndarray, np.ndarray]:
         """`Stepper.run` with the modal form's step inlined: the same operations as `step`, so the
@@ -359,28 +368,29 @@ class MemoryStepper(MemoryCore):
                 or self._huge_state:
             return super().run(h, torques)
         h, _ = self._check_step(h, torques[0])
-        z, zf, ne2, LR = self._z, self._zf, 2 * self.ne, self.LR
-        dot, multiply = np.dot, np.multiply
+        zr, zp, b, i, LR, pairs = self._zr, self._zp, self.b, self._rigid_at, self.LR, bool(self._pairs)
+        dot, multiply, add = np.dot, np.multiply, np.add
         out = np.empty((len(torques), 10))
         rows = torques.tolist()
         half_h2 = 0.5 * h * h
         time = self.time
         theta_r, omega_r = self._theta_r, self._omega_r
-        mu = c = f = None
+        f = None
         for k, t in enumerate(rows):
-            if t != self._tau or h != self._h or mu is None:
+            if t != self._tau or h != self._h or f is None:
                 if t != self._tau:
                     self._new_torques(t)
                 if h != self._h:
-                    self._mu, m1 = self._modal_factors(h)
-                    self._c = m1 * self._g
-                    self._h = h
-                mu, c, f = self._mu, self._c, self._f
-            multiply(z, mu, out=z)
-            z += c
-            zf[ne2] = theta_r = theta_r + h * omega_r + half_h2 * f
-            zf[ne2 + 2] = omega_r = omega_r + h * f
-            dot(LR, zf, out=out[k])
+                    self._set_factors(h)
+                mu_r, c_r, mu_p, c_p, f = self._mu_r, self._c_r, self._mu_p, self._c_p, self._f
+            multiply(zr, mu_r, out=zr)
+            add(zr, c_r, out=zr)
+            if pairs:
+                multiply(zp, mu_p, out=zp)
+                add(zp, c_p, out=zp)
+            b[i] = theta_r = theta_r + h * omega_r + half_h2 * f
+            b[i + 1] = omega_r = omega_r + h * f
+            dot(LR, b, out=out[k])
             time += h
         self._theta_r, self._omega_r = theta_r, omega_r
         self.time = time
@@ -391,18 +401,20 @@ class MemoryStepper(MemoryCore):
     def _memory(self):
         ne = self.ne
         if self.modal:
-            return {"z": self._z, "rigid": np.array([self._theta_r, self._omega_r]), "delta0": self.s[ne + 6:]}
+            return {"z": self.b[:self._rigid_at], "rigid": np.array([self._theta_r, self._omega_r]),
+                    "delta0": self.s[ne + 6:]}
         return {"s": self.s[:ne + 2], "delta0": self.s[ne + 6:]}
 
     def _restore(self, m):
         ne = self.ne
         if self.modal:
-            self._z[:] = m["z"]
+            i = self._rigid_at
+            self.b[:i] = m["z"]
             self._theta_r, self._omega_r = (float(v) for v in m["rigid"])
-            self.zx[ne:ne + 2] = self._theta_r, self._omega_r
+            self.b[i:i + 2] = self._theta_r, self._omega_r
             self.s[ne + 6:] = m["delta0"]
             self.LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
-            self.LR[:, 2 * ne + 4], self.LR[:, 2 * ne + 5] = self.LVx[:, ne + 2].real, -self.LVx[:, ne + 2].imag
+            self.LR[:, i + 2] = self.LVx[:, ne + 2].real
             self._tau = None            # the modal inputs V⁻¹B u (with δ0) are rebuilt at the next step
         else:
             self.s[:ne + 2] = m["s"]
