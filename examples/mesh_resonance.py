@@ -25,10 +25,9 @@ mesh: no jumps) only the way up. The fractional coefficient is scaled with α as
 (`fracgear.tooling.paper.figure_train`, "matched": κ·ω_1^α = 0.136 for every α). The memory solver
 (`fracgear.make_stepper`) advances the train in steps of `--step` (2 µs: at least 38 per mesh cycle, so
 that the solver needs no internal steps for the stiffness wave) with the torques held over each step; the
-mesh events (contact lost and regained, stiffness level changes) are located to `--event-tolerance`
-(1e-7 s, 0.13 % of the shortest mesh cycle: the --quick peaks agree with those at 1e-8 s and 1e-9 s
-within 0.4 %; the solver's default 1e-9 s needs 6 more bisection levels, whose propagators exceed the
-solver's cache: 3.2 s against 1.9 s of stepping for --quick on an idle machine, far more on a loaded one).
+mesh events (contact lost and regained, stiffness level changes) are located by the solver's root finder
+to `--event-tolerance` (default the solver's, 1e-15 s: round-off; a looser value changes the results only
+by rounding and saves nothing).
 
 Reported per mesh cycle of stage 1 (from one roll of the pinion by 2π/z_1 to the next): the peak of
 `dynamic_factor_1` (F_mesh_1 / F_static_1), its least value, the share of the cycle in which mesh 1 did
@@ -52,6 +51,7 @@ import numpy as np
 from _common import pyplot, save_figure
 
 import fracgear
+from fracgear.solvers.settings import EVENT_TOLERANCE
 from fracgear.tooling.paper import figure_train, modal_coefficients
 
 BANDWIDTH = 300.0     # rad/s: speed controller gain K over the reduced inertia J_r
@@ -183,8 +183,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hold", type=float, default=0.02,
                     help="time at the first speed before the ramp [s] (default 0.02)")
     ap.add_argument("--step", type=float, default=2e-6, help="communication step [s] (default 2e-6)")
-    ap.add_argument("--event-tolerance", type=float, default=1e-7,
-                    help="event_tolerance of the memory solver [s] (default 1e-7, see the module docstring)")
+    ap.add_argument("--event-tolerance", type=float, default=EVENT_TOLERANCE.default,
+                    help=f"event_tolerance of the memory solver [s] (default {EVENT_TOLERANCE.default:g})")
     ap.add_argument("--quick", action="store_true", help="short ramps over 9-12 kHz, one α (for the tests)")
     ap.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
     args = ap.parse_args(argv)

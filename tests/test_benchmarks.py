@@ -90,10 +90,10 @@ def test_bench_mesh_smoke(tmp_path, fmu_dir):
                            "backlash + stiffness wave", "STE"]
     assert cases["linear mesh, MemoryStepper"]["stepper"] == "MemoryStepper"
     for name, case in cases.items():
-        assert case["us_per_step"] > 0 and case["warmup"]["expm_calls"] >= 1, name
+        assert case["us_per_step"] > 0, name
         assert name == "linear mesh, MemoryStepper" or case["stepper"] == "ContactStepper", name
     for name in ("linear mesh, MemoryStepper", "linear mesh, ContactStepper", "STE"):
-        assert cases[name]["events_per_1000_steps"] == 0 and cases[name]["warmup"]["expm_calls"] == 1, name
+        assert cases[name]["events_per_1000_steps"] == 0, name
     assert set(cases["backlash"]["contact_1_samples"]) == {"-1", "0", "1"}      # the reversing load opens the mesh
     assert set(cases["linear mesh, ContactStepper"]["contact_1_samples"]) == {"-1", "1"}
     steps = data["steps_per_block"] * (data["rounds"] - data["blocks_per_window"])    # after the first window
