@@ -872,8 +872,9 @@ def test_host_build_reports_each_binary(native_build_log):
 # the nonlinear mesh: the same numbers as fracgear's ContactStepper
 # =================================================================================================
 # Measured max relative differences native vs Python over these runs: 2.1e-13 (backlash), 3.7e-14
-# (stiffness wave), 1.4e-12 (transmission error), 1.0e-12 (all of them): the same algorithm, the
-# products rounding differently; the events fall in the same pieces, so the contact states are equal.
+# (stiffness wave), 1.4e-12 (transmission error), 1.0e-12 (all of them), 4.6e-13 (damping bound): the
+# same algorithm, the products rounding differently; the events fall in the same pieces, so the contact
+# states are equal.
 RTOL_MESH = 1e-9
 MESH_GROUPS = {**GROUPS, "mesh_frequency": slice(12, 14), "dynamic_factor": slice(14, 16)}
 
@@ -900,6 +901,10 @@ MESH_CASES = {   # name: (start values, torques of t, steps of DT)
                                      **_rigid_speed(300.0)},
                                     lambda t: (100.0 if t < 5e-4 else -80.0, 0.0, -300.0), 120),
     "linear mesh (defaults)": ({"alpha_2": 0.7}, lambda t: (100.0 + 1e5 * t, 10.0, -300.0), 100),
+    # the damping bound on both meshes: mesh 1 a Table 1 dashpot (α = 1, bounded over each approach), mesh 2
+    # fractional (bounded for ~1 µs at each contact); the bounded mode on both flanks of both
+    "backlash with the damping bound": ({"backlash_1": 20e-6, "backlash_2": 10e-6, "alpha_1": 1.0,
+                                         "damping_bound_1": True, "damping_bound_2": True}, _reversing, 300),
 }
 _SETTINGS = ("event_tolerance", "steps_per_mesh_cycle")
 
@@ -926,7 +931,10 @@ def _native_mesh_run(native_dir, version: str, start: dict, torque, n: int) -> n
     set_real, get_real = (s.setFloat64, s.getFloat64) if three else (s.setReal, s.getReal)
     set_int, get_int = (s.setInt32, s.getInt32) if three else (s.setInteger, s.getInteger)
     for name, x in start.items():
-        (set_real if kinds[name] in ("Real", "Float64") else set_int)([vrs[name]], [x])
+        if kinds[name] == "Boolean":
+            s.setBoolean([vrs[name]], [x])
+        else:
+            (set_real if kinds[name] in ("Real", "Float64") else set_int)([vrs[name]], [x])
     tau = [vrs[k] for k in ("tau_in", "tau_mid", "tau_out")]
     set_real(tau, list(torque(0.0)))
     s.exitInitializationMode()
@@ -979,6 +987,50 @@ def test_nonlinear_mesh_as_the_python_solver(native_dir, mesh_references, case, 
     S = np.linalg.pinv(train.mesh_vectors) @ (np.eye(3) - np.outer(M @ u0, u0) / (u0 @ M @ u0))
     static = np.array([S @ torque(k * DT) for k in range(n)])
     assert np.allclose(got[:, 14:16], got[:, 8:10] / static, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_state_in_the_bounded_mode_replays_bit_for_bit(native_dir, version):
+    """The FMU state saved while mesh 1 is in the damping bound's mode (after 15 steps of the bound case:
+    the library's mode there has transmits = 2) restores into a fresh instance with the same parameters
+    (serialised and deserialised) and the next 100 steps are bit for bit those of the first instance."""
+    three = version == "3.0"
+    start, torque, _ = MESH_CASES["backlash with the damping bound"]
+    gt = GearTrain(**start)
+    st = make_stepper(gt)
+    for k in range(15):
+        st.step(DT, np.array(torque(k * DT)))
+    assert st.mode[0][1] == 2
+
+    def instance(name):
+        s, vrs = _slave(native_dir, version, name)
+        for key, x in start.items():
+            (s.setBoolean if isinstance(x, bool) else s.setFloat64 if three else s.setReal)([vrs[key]], [x])
+        (s.setFloat64 if three else s.setReal)([vrs[k] for k in ("tau_in", "tau_mid", "tau_out")], list(torque(0.0)))
+        s.exitInitializationMode()
+        return s, vrs
+
+    def run(s, vrs, k0, n):
+        out = []
+        for k in range(k0, k0 + n):
+            (s.setFloat64 if three else s.setReal)([vrs[x] for x in ("tau_in", "tau_mid", "tau_out")],
+                                                   list(torque(k * DT)))
+            s.doStep(k * DT, DT)
+            out.append((s.getFloat64 if three else s.getReal)([vrs[x] for x in OUTPUT_NAMES]))
+        return out
+
+    a, vrs = instance("a")
+    run(a, vrs, 0, 15)
+    state = a.getFMUState() if three else a.getFMUstate()
+    blob = bytes(a.serializeFMUState(state) if three else a.serializeFMUstate(state))
+    first = run(a, vrs, 15, 100)
+    b, _ = instance("b")
+    restored = b.deserializeFMUState(blob) if three else b.deSerializeFMUstate(blob)
+    b.setFMUState(restored) if three else b.setFMUstate(restored)
+    assert run(b, vrs, 15, 100) == first
+    for s in (a, b):
+        s.terminate()
+        s.freeInstance()
 
 
 @pytest.mark.parametrize("version", VERSIONS)

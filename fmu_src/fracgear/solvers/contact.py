@@ -3,27 +3,30 @@
 Mesh i's element acts on the contact deflection g_i, the dead zone of d_i = δ_i − e_i(x_i) (e the
 static transmission error at roll position x_i) with the half-clearance b_i/2:
     g = d − b/2 (front flank, d > b/2),  0 (separated),  d + b/2 (back flank, d < −b/2),
-and the tooth force is F_i = s_i(x_i)·F_el,i with F_el = c·g + cα·D^α g (the kernel of
-`kernels.soe_kernel` on g: φ' = −z φ + g'), limited so that it never pulls the flanks together:
-F = 0 when F_el has the wrong sign for the flank (the element relaxing faster than the teeth
-separate, as in Modelica's ElastoBacklash). The element's memory (φ) keeps evolving with g' = 0
-while the teeth are apart: it relaxes with its own rates, and a new contact meets what is left of
-it (docs/model.md, "Mesh nonlinearity"). A mesh with backlash 0 is the linear two-sided mesh.
+and the tooth force is F_i = s_i(x_i)·F_el,i with F_el = c·g + f_d, f_d = cα·D^α g (the kernel of
+`kernels.soe_kernel` on g: φ' = −z φ + g', its spring part included), limited so that it never pulls the
+flanks together: F = 0 when F_el has the wrong sign for the flank (the element relaxing faster than the
+teeth separate, as in Modelica's ElastoBacklash). With `damping_bound_i` (backlash only) f_d is bounded
+by c·g in magnitude, F_el = c·g + clip(f_d, −|c·g|, |c·g|), as ElastoBacklash bounds its damper: the
+lower clip is the force limit, the upper one the bounded mode (F = 2·s·c·g, left where f_d − c·g changes
+sign); φ follows g' as without the bound. The element's memory (φ) keeps evolving with g' = 0 while the
+teeth are apart: it relaxes with its own rates, and a new contact meets what is left of it
+(docs/model.md, "Mesh nonlinearity"). A mesh with backlash 0 is the linear two-sided mesh, unbounded.
 
-Between events (a flank opens or closes, the force limit engages or releases, a stiffness level
-changes) the system is linear with constant coefficients: a mode, advanced exactly with the matrix
-exponential of its generator over internal pieces of h/2^level (a ladder of propagators per mode and
-step size, the deeper levels squared up from the deepest). A piece is checked through the event
-quantities, which are linear in the state (the rows `Q`): a change of sign at its end, or a dip of
-their cubic Hermite interpolant (values and rates at both ends) towards zero inside, splits it in
-halves, down to a bracket piece short enough for the Taylor series of its generator; there each
-event is located by a bracketing root finder (Illinois) on the series to `event_tolerance`, the
-state is taken there from the series and the rest of the piece goes on in the new mode. With
-backlash the pieces are at most 1/`PIECES_PER_PERIOD` of the fastest natural period of the mode, so
-that a separation and a new strike within one communication step are seen. The transmission error
-enters as a known displacement, cubic in time over each internal step (its value and rate at the
-start, the value and rate of e at the roll position predicted for the end), which is third order in the
-internal step for the force (its viscous part sees the rate).
+Between events (a flank opens or closes, the force limit or the damping bound engages or releases, a
+stiffness level changes) the system is linear with constant coefficients: a mode, advanced exactly with
+the matrix exponential of its generator over internal pieces of h/2^level (a ladder of propagators per
+mode and step size, the deeper levels squared up from the deepest). A piece is checked through the event
+quantities, which are linear in the state (the rows `Q`): a change of sign at its end, or a dip of their
+cubic Hermite interpolant (values and rates at both ends) towards zero inside, splits it in halves, down
+to a bracket piece short enough for the Taylor series of its generator; there each event is located by a
+bracketing root finder (Illinois) on the series to `event_tolerance`, the state is taken there from the
+series and the rest of the piece goes on in the new mode. With backlash the pieces are at most
+1/`PIECES_PER_PERIOD` of the fastest natural period of the mode, so that a separation and a new strike
+within one communication step are seen. The transmission error enters as a known displacement, cubic in
+time over each internal step (its value and rate at the start, the value and rate of e at the roll
+position predicted for the end), which is third order in the internal step for the force (its viscous
+part sees the rate).
 """
 from __future__ import annotations
 
@@ -37,7 +40,7 @@ import scipy.sparse
 
 from ..model.mesh import TWO_PI, excitations
 from .base import HUGE, mesh_values
-from .events import MAX_TERMS, SAMPLES, cubic_root, dip, scan, taylor_terms
+from .events import MAX_TERMS, SAMPLES, cubic_root, dip, flank_state, mesh_quantities, scan, taylor_terms
 from .linalg import expm, one_blas_thread
 from .memory import MemoryCore
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
@@ -53,7 +56,7 @@ class _Mode(NamedTuple):
 
     A: np.ndarray           # the generator, d/dt y = A·y
     sparse: object          # A as a scipy.sparse CSR matrix (the Taylor series of the propagators)
-    R: np.ndarray           # (16, na): the event quantities Q·y and their rates Q·A·y
+    R: np.ndarray           # (2·nq, na): the event quantities Q·y and their rates Q·A·y
     omega: float            # rad/s: the fastest undamped natural frequency (0 without backlash)
     rate: float             # pieces per second at least: PIECES_PER_PERIOD·ω/2π
     quantities: tuple       # (row of Q, sign s, offset c, strict): in the mode while s·(q − c) > 0 (≥ 0)
@@ -68,7 +71,8 @@ class ContactStepper(MemoryCore):
     as in `MemoryStepper`, off the transmission error, off' off'' its derivatives, off''' (held) its third
     derivative over the internal step, g0 the
     contact deflection at t = 0 (where the kernel's slow part is measured from). A mode is
-    (side, transmits, stiffness level) per mesh; the propagators are cached per (mode, level k,
+    (side, transmits, stiffness level) per mesh, transmits 0 (apart or force limited), 1 (F = s·F_el)
+    or 2 (damping bound: F = 2·s·c·g); the propagators are cached per (mode, level k,
     step size), with the 9-digit rounding rule of `MemoryStepper._propagator`.
     """
 
@@ -83,6 +87,8 @@ class ContactStepper(MemoryCore):
         self.excitations = excitations(train)
         self.half_gap = np.array([train.backlash_1, train.backlash_2]) / 2
         self.two_sided = self.half_gap == 0.0
+        # the damping bound acts on a mesh with backlash only (as ElastoBacklash's for b = 0)
+        self.bound = [bool(getattr(train, f"damping_bound_{i + 1}")) and not self.two_sided[i] for i in range(2)]
         super().__init__(train, tolerance=tolerance, theta0=theta0, omega0=omega0, quasi_static_tau=quasi_static_tau)
         self.event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
         self.steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
@@ -113,7 +119,7 @@ class ContactStepper(MemoryCore):
         # the element is relaxed at t = 0: its force is the spring part c·g0, so the flank with g0 ≠ 0 transmits
         g0 = y[self.G0:self.G0 + 2]
         self.mode = tuple((1 if self.two_sided[i] or g0[i] > 0 else (-1 if g0[i] < 0 else 0),
-                           bool(self.two_sided[i] or g0[i] != 0), m.level(x[i]))
+                           int(self.two_sided[i] or g0[i] != 0), m.level(x[i]))
                           for i, m in enumerate(self.excitations))
         self.events = 0                # mesh events located so far (diagnostics)
         self._write_outputs([m.factors[level] * c * g if transmits else 0.0 for m, c, g, (_, transmits, level)
@@ -154,7 +160,17 @@ class ContactStepper(MemoryCore):
         Q[2:6] = self.fel.reshape(4, self.na)
         for i, m in enumerate(self.excitations):
             Q[6 + i, 0:2] = self.W[m.shaft]
+        # doubled[i][side]: 2·c·g of mesh i against that flank, the force of the bounded mode (unit factor);
+        # with a damping bound the rows 8–11 of Q: F_el − 2·c·g = f_d − c·g, mesh 1 front/back, mesh 2
+        self.doubled = np.zeros((2, 2, self.na))
+        for i in range(2):
+            for j, side in enumerate((1, -1)):
+                row = self.doubled[i, j]
+                row[i], row[self.OFF + i], row[-1] = 2.0 * c[i], -2.0 * c[i], -2.0 * c[i] * side * self.half_gap[i]
+        if any(self.bound):
+            Q = np.vstack((Q, (self.fel - self.doubled).reshape(4, self.na)))
         self.Q = Q
+        self.nq = len(Q)                # event quantities; their rates are the rows nq.. of R
 
     def _force_rows(self, mode):
         """F = rows·y (2 × na) in `mode` (cached per mode)."""
@@ -163,7 +179,8 @@ class ContactStepper(MemoryCore):
             rows = np.zeros((2, self.na))
             for i, (side, transmits, level) in enumerate(mode):
                 if transmits:
-                    rows[i] = self.excitations[i].factors[level] * self.fel[i, 0 if side > 0 else 1]
+                    rows[i] = self.excitations[i].factors[level] * (self.doubled if transmits == 2 else
+                                                                    self.fel)[i, 0 if side > 0 else 1]
             self._rows[mode] = rows
         return rows
 
@@ -190,7 +207,8 @@ class ContactStepper(MemoryCore):
         at the stiffer level, b the ∞-norm of its damping H·diag(s·cα·dashpot)), for the Taylor series of the
         bracket pieces; with backlash the fewest pieces per second, PIECES_PER_PERIOD·ω/2π with ω the
         natural frequency of the train with every flank transmitting at the stiffer level (`_natural`),
-        the fastest of any mode."""
+        the fastest of any mode. A mesh with a damping bound counts with the stiffer of its element and
+        of the bounded mode's 2·c."""
         self._H = self.H.tolist()
         self._u0 = self.rigid_mode.tolist()
         self._W = self.W.tolist()
@@ -203,13 +221,16 @@ class ContactStepper(MemoryCore):
         self.backlash = not all(self._sides)
         self.events_possible = self.backlash or any(m.varies for m in self.excitations)
         top = [max(m.factors) for m in self.excitations]
-        w = self._frequency([s * k for s, k in zip(top, self._stiff_hf)])
+        w = self._frequency([s * (max(k, 2.0 * c) if on else k) for s, k, c, on in
+                             zip(top, self._stiff_hf, self.train.stiffnesses.tolist(), self.bound)])
         damping = [s * a * k.dashpot for s, a, k in zip(top, ca, self.kernels)]
         (h00, h01), (h10, h11) = self._H
         b = max(abs(h00 * damping[0]) + abs(h01 * damping[1]), abs(h10 * damping[0]) + abs(h11 * damping[1]))
         self.rho = max([0.5 * (b + math.sqrt(b * b + 4.0 * w * w))] + [float(k.rates.max()) for k in self.kernels
                                                                       if len(k.rates)])
-        self._worst_rate = PIECES_PER_PERIOD * self._natural(top) / TWO_PI if self.backlash else 0.0
+        doubled = {(a and self.bound[0], b and self.bound[1]) for a in (False, True) for b in (False, True)}
+        self._worst_rate = (PIECES_PER_PERIOD * max(self._natural(top, d) for d in sorted(doubled)) / TWO_PI
+                            if self.backlash else 0.0)
         self._exponents = np.arange(MAX_TERMS + 1, dtype=float)
         nodes = np.arange(SAMPLES + 1) / SAMPLES
         m = self._exponents[:, None]
@@ -227,16 +248,18 @@ class ContactStepper(MemoryCore):
         lam = 0.5 * (a + d) + math.sqrt(half * half + (h01 * k[1]) * (h10 * k[0]))
         return math.sqrt(lam) if lam > 0.0 else 0.0
 
-    def _natural(self, factors) -> float:
+    def _natural(self, factors, doubled=(False, False)) -> float:
         """ω (rad/s) of the elastic train whose meshes have the stiffness factors s (0: not transmitting),
         each element with its storage stiffness at ω, c + cα·(spring + Σ w ω²/(ω² + z²)): four fixed-point
-        steps from the static stiffness c + cα·spring."""
+        steps from the static stiffness c + cα·spring; a mesh in the bounded mode (`doubled`) 2·c."""
         ca = self.train.c_alphas.tolist()
         c = self.train.stiffnesses.tolist()
-        w = self._frequency([s * (c[i] + ca[i] * k.spring) for i, (s, k) in enumerate(zip(factors, self.kernels))])
+        w = self._frequency([s * (2.0 * c[i]) if doubled[i] else s * (c[i] + ca[i] * k.spring)
+                             for i, (s, k) in enumerate(zip(factors, self.kernels))])
         for _ in range(4):
             w2 = w * w
-            w = self._frequency([s * (c[i] + ca[i] * (k.spring + sum(a * w2 / (w2 + z * z) for a, z in
+            w = self._frequency([s * (2.0 * c[i]) if doubled[i] else
+                                 s * (c[i] + ca[i] * (k.spring + sum(a * w2 / (w2 + z * z) for a, z in
                                                                      zip(k.weights.tolist(), k.rates.tolist()))))
                                  for i, (s, k) in enumerate(zip(factors, self.kernels))])
         return w
@@ -247,18 +270,10 @@ class ContactStepper(MemoryCore):
         if data is None:
             A = self._generator(mode)
             omega = self._natural([self.excitations[i].factors[level] if transmits else 0.0
-                                   for i, (_, transmits, level) in enumerate(mode)]) if self.backlash else 0.0
-            quantities = []
-            for i, (side, transmits, _) in enumerate(mode):
-                if self._sides[i]:
-                    continue
-                b = self._gaps[i]
-                if side == 1:       # d > b/2; F_el ≥ 0 transmitting, < 0 limited
-                    quantities += [(i, 1.0, b, True), (2 + 2 * i, 1.0 if transmits else -1.0, 0.0, not transmits)]
-                elif side == -1:    # d < −b/2; F_el ≤ 0 transmitting, > 0 limited
-                    quantities += [(i, -1.0, -b, True), (3 + 2 * i, -1.0 if transmits else 1.0, 0.0, not transmits)]
-                else:               # −b/2 ≤ d ≤ b/2
-                    quantities += [(i, -1.0, b, False), (i, 1.0, -b, False)]
+                                   for i, (_, transmits, level) in enumerate(mode)],
+                                  [transmits == 2 for _, transmits, _ in mode]) if self.backlash else 0.0
+            quantities = [q for i, (side, transmits, _) in enumerate(mode) if not self._sides[i]
+                          for q in mesh_quantities(i, side, transmits, self._gaps[i], self.bound[i])]
             data = self._modes[mode] = _Mode(A, scipy.sparse.csr_matrix(A), np.vstack((self.Q, self.Q @ A)), omega,
                                              PIECES_PER_PERIOD * omega / TWO_PI, tuple(quantities))
         return data
@@ -319,16 +334,9 @@ class ContactStepper(MemoryCore):
         transmits, stiffness level)."""
         out = []
         for i, m in enumerate(self.excitations):
-            if self._sides[i]:
-                side, transmits = 1, True
-            elif q[i] > self._gaps[i]:
-                side, transmits = 1, q[2 + 2 * i] >= 0.0
-            elif q[i] < -self._gaps[i]:
-                side, transmits = -1, q[3 + 2 * i] <= 0.0
-            else:
-                side, transmits = 0, False
+            side, transmits = (1, 1) if self._sides[i] else flank_state(q, i, self._gaps[i], self.bound[i])
             level = m.level(m.position(self._u0[m.shaft] * theta_r + q[6 + i])) if m.varies else 0
-            out.append((side, bool(transmits), level))
+            out.append((side, transmits, level))
         return tuple(out)
 
     @staticmethod
@@ -343,9 +351,10 @@ class ContactStepper(MemoryCore):
         piece (about the interpolant's error for oscillations of the mode's frequency ω)."""
         wl = data.omega * dt
         scale = wl * wl / 32.0
+        nq = self.nq
         for k, s, c, _ in data.quantities:
             u0, u1 = max(s * (ra[k] - c), 0.0), s * (rb[k] - c)
-            e0, e1 = s * dt * ra[8 + k], s * dt * rb[8 + k]
+            e0, e1 = s * dt * ra[nq + k], s * dt * rb[nq + k]
             if dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
                 return True
         for i, m in enumerate(self.excitations):
@@ -353,7 +362,7 @@ class ContactStepper(MemoryCore):
                 u, g = self._u0[m.shaft], m.teeth / TWO_PI
                 xa = m.position(u * self.theta_r + ra[6 + i])
                 xb = m.position(u * theta_r + rb[6 + i])
-                ea, eb = dt * g * (u * self.omega_r + ra[14 + i]), dt * g * (u * omega_r + rb[14 + i])
+                ea, eb = dt * g * (u * self.omega_r + ra[nq + 6 + i]), dt * g * (u * omega_r + rb[nq + 6 + i])
                 lo, hi = self._zone(m, xa, self.mode[i][2])
                 for u0, u1, e0, e1 in ((xa - lo, xb - lo, ea, eb), (hi - xa, hi - xb, -ea, -eb)):
                     u0, u1 = max(u0, 0.0), max(u1, 0.0)
@@ -578,17 +587,17 @@ class ContactStepper(MemoryCore):
     def _crossing(self, data, ra, rb, theta_r, omega_r, dt):
         """σ in [0, 1]: where, on their cubic Hermite interpolants, the first of the event quantities that
         have left the mode by the end of the piece leaves it."""
-        best = 1.0
+        best, nq = 1.0, self.nq
         for k, s, c, strict in data.quantities:
             u1 = s * (rb[k] - c)
             if u1 < 0.0 or (strict and u1 == 0.0):
-                best = min(best, cubic_root(max(s * (ra[k] - c), 0.0), u1, s * dt * ra[8 + k], s * dt * rb[8 + k]))
+                best = min(best, cubic_root(max(s * (ra[k] - c), 0.0), u1, s * dt * ra[nq + k], s * dt * rb[nq + k]))
         for i, m in enumerate(self.excitations):
             if m.varies:
                 u, g = self._u0[m.shaft], m.teeth / TWO_PI
                 xa = m.position(u * self.theta_r + ra[6 + i])
                 xb = m.position(u * theta_r + rb[6 + i])
-                ea, eb = dt * g * (u * self.omega_r + ra[14 + i]), dt * g * (u * omega_r + rb[14 + i])
+                ea, eb = dt * g * (u * self.omega_r + ra[nq + 6 + i]), dt * g * (u * omega_r + rb[nq + 6 + i])
                 lo, hi = self._zone(m, xa, self.mode[i][2])
                 if xb >= hi:
                     best = min(best, cubic_root(max(hi - xa, 0.0), hi - xb, -ea, -eb))
@@ -651,7 +660,7 @@ class ContactStepper(MemoryCore):
         self._set_outputs(theta_in, omega, y[0:2], force)
 
     def _contacts(self, force: list[float]) -> list[int]:
-        """Per mesh: 1 front flank transmitting, 0 separated (or force limited to 0), −1 back flank."""
+        """Per mesh: 1 front flank transmitting (bounded or not), 0 separated (or force limited), −1 back flank."""
         return [(1 if f >= 0 else -1) if two else (side if transmits else 0)
                 for two, f, (side, transmits, _) in zip(self.two_sided, force, self.mode)]
 
@@ -682,7 +691,7 @@ class ContactStepper(MemoryCore):
         self.y[self.G0:self.G0 + 2] = m["g0"]
         self.theta_r, self.omega_r = (float(v) for v in m["rigid"])
         v = [int(x) for x in m["mode"]]
-        self.mode = tuple((v[3 * i], bool(v[3 * i + 1]), v[3 * i + 2]) for i in range(2))
+        self.mode = tuple((v[3 * i], v[3 * i + 1], v[3 * i + 2]) for i in range(2))
         self.events = int(m["events"])
         self._ra = None
         self._huge_state = not np.abs(self.y).max() < HUGE

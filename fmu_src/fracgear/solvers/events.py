@@ -1,7 +1,7 @@
-"""Locating the mesh events of `fracgear.solvers.contact` on its event quantities: how many Taylor terms
-a bracket piece needs, the dips and roots of a cubic Hermite interpolant, the scan of a bracket piece's
-samples and a bracketing root finder (Illinois). Pure functions of floats; the native FMU's
-gear_contact.c follows them step for step.
+"""Locating the mesh events of `fracgear.solvers.contact` on its event quantities: which quantities a mode
+has, how many Taylor terms a bracket piece needs, the dips and roots of a cubic Hermite interpolant, the
+scan of a bracket piece's samples and a bracketing root finder (Illinois). Pure functions of floats; the
+native FMU's gear_contact.c follows them step for step.
 """
 from __future__ import annotations
 
@@ -10,6 +10,37 @@ import math
 TAYLOR_REMAINDER = 2.0 ** -60   # the first omitted Taylor term x^(m+1)/(m+1)! (x = ρ·length) at most this
 MAX_TERMS = 40                  # Taylor terms at most
 SAMPLES = 4                     # sub-intervals of a bracket piece checked for a change of sign or a dip
+
+
+def mesh_quantities(i: int, side: int, transmits: int, gap: float, bound: bool) -> list[tuple]:
+    """The event quantities of mesh i (with backlash, half-clearance `gap`) in its part (side, transmits) of
+    a mode, as (row of Q, sign s, offset c, strict): in the mode while s·(q − c) > 0 (strict) or ≥ 0. Rows
+    of Q: d_i (i); F_el against the front (2 + 2i) and back (3 + 2i) flank; with the damping bound
+    (`bound`) f_d − c·g against them (8 + 2i, 9 + 2i). On flank σ: σ·(d − σ·gap) > 0; transmitting
+    σ·F_el ≥ 0 (and with the bound σ·(f_d − c·g) ≤ 0), limited σ·F_el < 0, bounded σ·(f_d − c·g) > 0."""
+    if side == 0:                   # −gap ≤ d ≤ gap
+        return [(i, -1.0, gap, False), (i, 1.0, -gap, False)]
+    sign, j = float(side), 0 if side > 0 else 1
+    flank = (i, sign, sign * gap, True)
+    if transmits == 2:
+        return [flank, (8 + 2 * i + j, sign, 0.0, True)]
+    out = [flank, (2 + 2 * i + j, sign if transmits else -sign, 0.0, not transmits)]
+    if transmits and bound:
+        out.append((8 + 2 * i + j, -sign, 0.0, False))
+    return out
+
+
+def flank_state(q, i: int, gap: float, bound: bool) -> tuple[int, int]:
+    """(side, transmits) of mesh i (with backlash) from its event quantities q (the rows of Q as in
+    `mesh_quantities`): the flank d_i is beyond (0: none), and whether F_el pushes on it (1), would pull
+    (0: limited) or, with the bound, f_d − c·g has the flank's sign (2: bounded)."""
+    if q[i] > gap:
+        transmits = int(q[2 + 2 * i] >= 0.0)
+        return 1, (2 if transmits and bound and q[8 + 2 * i] > 0.0 else transmits)
+    if q[i] < -gap:
+        transmits = int(q[3 + 2 * i] <= 0.0)
+        return -1, (2 if transmits and bound and q[9 + 2 * i] < 0.0 else transmits)
+    return 0, 0
 
 
 def dip(u0: float, u1: float, e0: float, e1: float, margin: float) -> float | None:

@@ -8,7 +8,8 @@
  * v, phi_1, phi_2) as in gear_linear.c, off the transmission error, off', off'' its derivatives, off'''
  * (held) its third derivative over the internal step (a cubic aimed at the value and rate of the
  * transmission error at the predicted end), g0 the contact
- * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh; within a mode the
+ * deflection at t = 0. A mode is (side, transmits, stiffness level) per mesh, transmits 0 (apart or the
+ * force limited), 1 (F = s F_el) or 2 (the damping bound: F = 2 s c g); within a mode the
  * system is linear, d/dt y = A(mode) y, and a piece of h/2^level advances exactly with
  * expm(A key/2^level) (key = h rounded to 9 digits; off the grid the piece is corrected to first
  * order, E (y + (h - key)/2^level A y)), kept per (mode, key) for the levels in use (GEAR_LADDERS,
@@ -29,10 +30,12 @@
 #include "gear_contact.h"
 #include "gear_linalg.h"
 
-#define N_MODES 144        /* mode codes 0 .. 143 (mode_code) */
+#define N_MODES 324        /* mode codes 0 .. 323 (mode_code) */
 #define N_TERMS (GEAR_MAX_TERMS + 1)
+#define NQ_MAX 12          /* event quantities at most: 8, and 4 more with a damping bound */
 
-/* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0/1), stiffness level (0/1) */
+/* per mesh: side (1 front flank, 0 apart, -1 back flank), transmits (0 limited or apart, 1, 2 bounded),
+ * stiffness level (0/1) */
 typedef struct {
     int v[2][3];
 } Mode;
@@ -55,12 +58,12 @@ typedef struct {
 } Quantity;
 
 typedef struct {       /* what a mode's pieces need (ContactStepper._mode_data) */
-    double *RT;        /* na x 16: Q and Q A (the event quantities and their rates), transposed for
+    double *RT;        /* na x 2 nq: Q and Q A (the event quantities and their rates), transposed for
                         * gear_axpy_matvec; NULL: not yet made */
     double omega;      /* rad/s: the fastest undamped natural frequency (0 without backlash) */
     double rate;       /* pieces per second at least */
     int nq;
-    Quantity q[4];
+    Quantity q[6];
 } ModeData;
 
 typedef struct {
@@ -68,6 +71,8 @@ typedef struct {
     GearExcitation ex[2];
     double half_gap[2];
     int two_sided[2];  /* backlash 0: the linear two-sided mesh */
+    int bound[2];      /* the damping bound (damping_bound_i with backlash) */
+    int nq;            /* event quantities, the rows of Q: 8, 12 with a damping bound */
     int any_ste, backlash, events_possible;
     int ne, na;        /* na = ne + 14 */
     double event_tolerance;
@@ -82,11 +87,13 @@ typedef struct {
     double *rates;     /* the kernel rates, in the order of y[4 .. ne - 1] */
     double *weights;   /* the kernel weights, in the same order */
     double *fel;       /* 4 x na: F_el of mesh i against the front (row 2 i) or back (2 i + 1) flank */
-    double *Q;         /* 8 x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers */
-    double *QT;        /* na x 8: Q transposed */
+    double *dbl;       /* 4 x na: 2 c g likewise, the force of the bounded mode */
+    double *Q;         /* nq x na: event quantities d_1, d_2, F_el (the rows of fel), W delta of the drivers,
+                        * with a damping bound F_el - 2 c g = f_d - c g (the rows of fel - dbl) */
+    double *QT;        /* na x nq: Q transposed */
     double *A, *B, *E; /* na x na scratch: a generator, a scaled copy, its exponential */
     double *K;         /* N_TERMS x na: the Taylor series of a bracket piece */
-    double *Cq;        /* 8 x N_TERMS: its event quantities' coefficients */
+    double *Cq;        /* NQ_MAX x N_TERMS: its event quantities' coefficients */
     double *z;         /* na: scratch */
     Ladder ladders[GEAR_LADDERS];
     ModeData modes[N_MODES];
@@ -95,7 +102,7 @@ typedef struct {
     double *y, *ynew, *backup;
     double theta_r, omega_r;
     Mode mode;
-    double ra[16];     /* R y of the current mode and state when ra_valid */
+    double ra[2 * NQ_MAX];   /* R y of the current mode and state when ra_valid */
     int ra_valid;
     int huge_state;    /* the outputs reached GEAR_HUGE: one piece per step, no events */
 } GearContact;
@@ -109,14 +116,14 @@ typedef struct {
 #define PROP(c) ((c)->ne + 6)   /* the propagated rows: e, off, off', off'' */
 
 /* ---- memory ---------------------------------------------------------------------------------- */
-#define N_ARRAYS 14   /* rates, weights, fel, Q, QT, A, B, E, K, Cq, z, y, ynew, backup */
+#define N_ARRAYS 15   /* rates, weights, fel, dbl, Q, QT, A, B, E, K, Cq, z, y, ynew, backup */
 
 /* the stepper with its caches and arrays (destroy of the interface) */
 static void contact_free(GearStepper *s)
 {
     GearContact *c = (GearContact *)s;
-    double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->QT, &c->A, &c->B, &c->E, &c->K,
-                                       &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
+    double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->dbl, &c->Q, &c->QT, &c->A, &c->B, &c->E,
+                                       &c->K, &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
     int i, k;
     for (i = 0; i < GEAR_LADDERS; i++)
         for (k = 0; k <= GEAR_MAX_LEVEL; k++)
@@ -134,12 +141,19 @@ static double driver(const GearCore *g, int shaft, double x0, double x1)
     return g->W[shaft][0] * x0 + g->W[shaft][1] * x1;
 }
 
-/* the transmitted forces F = s F_el of the flank in `mode` (0 where the mesh does not transmit) */
+/* the force row of mesh i in `mode` (unit stiffness factor): F_el of its flank, 2 c g when bounded */
+static const double *force_row(const GearContact *c, const Mode *mode, int i)
+{
+    return (mode->v[i][1] == 2 ? c->dbl : c->fel) + (size_t)(2 * i + (mode->v[i][0] > 0 ? 0 : 1)) * c->na;
+}
+
+/* the transmitted forces F = s F_el (2 s c g bounded) of the flank in `mode` (0 where the mesh does not
+ * transmit) */
 static void forces(const GearContact *c, const Mode *mode, const double *y, double F[2])
 {
     int i;
     for (i = 0; i < 2; i++) {
-        const double *row = c->fel + (size_t)(2 * i + (mode->v[i][0] > 0 ? 0 : 1)) * c->na;
+        const double *row = force_row(c, mode, i);
         const double s = c->ex[i].factors[mode->v[i][2]];
         double sum = 0.0;
         int k;
@@ -161,7 +175,7 @@ static void generator(const GearContact *c, const Mode *mode, double *A)
         if (!mode->v[i][1])
             continue;
         {
-            const double *row = c->fel + (size_t)(2 * i + (mode->v[i][0] > 0 ? 0 : 1)) * na;
+            const double *row = force_row(c, mode, i);
             const double s = c->ex[i].factors[mode->v[i][2]];
             for (j = 0; j < 2; j++)   /* v' = -H F + (M^-1 G)' tau */
                 for (k = 0; k < na; k++)
@@ -189,7 +203,7 @@ static void generator(const GearContact *c, const Mode *mode, double *A)
 static int mode_code(const Mode *mode)
 {
     const int (*v)[3] = mode->v;
-    return ((v[0][0] + 1) * 4 + v[0][1] * 2 + v[0][2]) + 12 * ((v[1][0] + 1) * 4 + v[1][1] * 2 + v[1][2]);
+    return ((v[0][0] + 1) * 6 + v[0][1] * 2 + v[0][2]) + 18 * ((v[1][0] + 1) * 6 + v[1][1] * 2 + v[1][2]);
 }
 
 /* the ladder of (code, key), made (reusing the least recently used one) when missing */
@@ -213,18 +227,18 @@ static Ladder *ladder(GearContact *c, int code, double key)
     return victim;
 }
 
-/* q = Q x (8 values) */
-static void event_values(const GearContact *c, const double *x, double q[8])
+/* q = Q x (nq values) */
+static void event_values(const GearContact *c, const double *x, double q[NQ_MAX])
 {
-    memset(q, 0, sizeof(double) * 8);
-    gear_axpy_matvec(8, c->na, c->QT, x, q);
+    memset(q, 0, sizeof(double) * (size_t)c->nq);
+    gear_axpy_matvec(c->nq, c->na, c->QT, x, q);
 }
 
-/* r = R x (16 values: the event quantities and their rates in the mode of md) */
-static void event_rows(const GearContact *c, const ModeData *md, const double *x, double r[16])
+/* r = R x (2 nq values: the event quantities and their rates in the mode of md) */
+static void event_rows(const GearContact *c, const ModeData *md, const double *x, double r[2 * NQ_MAX])
 {
-    memset(r, 0, sizeof(double) * 16);
-    gear_axpy_matvec(16, c->na, md->RT, x, r);
+    memset(r, 0, sizeof(double) * (size_t)(2 * c->nq));
+    gear_axpy_matvec(2 * c->nq, c->na, md->RT, x, r);
 }
 
 /* out = A(mode) x (the generator's structure, O(na)) */
@@ -274,18 +288,23 @@ static double frequency(const GearContact *c, const double k[2])
 
 /* the natural frequency (rad/s) of the elastic train whose meshes have the stiffness factors s (0: not
  * transmitting), each element with its storage stiffness at it, c + ca (spring + sum w w^2/(w^2 + z^2)):
- * four fixed-point steps from the static stiffness (ContactStepper._natural) */
-static double natural(const GearContact *c, const double s[2])
+ * four fixed-point steps from the static stiffness; a mesh in the bounded mode (doubled) 2 c
+ * (ContactStepper._natural) */
+static double natural(const GearContact *c, const double s[2], const int doubled[2])
 {
     double k[2], w;
     int it, i, j;
     for (i = 0; i < 2; i++)
-        k[i] = s[i] * (c->c_el[i] + c->ca_el[i] * c->spring[i]);
+        k[i] = doubled[i] ? s[i] * (2.0 * c->c_el[i]) : s[i] * (c->c_el[i] + c->ca_el[i] * c->spring[i]);
     w = frequency(c, k);
     for (it = 0; it < 4; it++) {
         const double w2 = w * w;
         for (i = 0; i < 2; i++) {
             double sum = 0.0;
+            if (doubled[i]) {
+                k[i] = s[i] * (2.0 * c->c_el[i]);
+                continue;
+            }
             for (j = c->phi0[i]; j < c->phi0[i] + c->nphi[i]; j++)
                 sum += c->weights[j - 4] * w2 / (w2 + c->rates[j - 4] * c->rates[j - 4]);
             k[i] = s[i] * (c->c_el[i] + c->ca_el[i] * (c->spring[i] + sum));
@@ -295,53 +314,68 @@ static double natural(const GearContact *c, const double s[2])
     return w;
 }
 
+/* the event quantities of mesh i (with backlash) in its part (side, transmits) of a mode, into q (2 or 3;
+ * their number): rows of Q d_i (i), F_el against the front (2 + 2 i) and back (3 + 2 i) flank, with the
+ * damping bound f_d - c g against them (8 + 2 i, 9 + 2 i); on flank sigma: sigma (d - sigma b/2) > 0,
+ * transmitting sigma F_el >= 0 (with the bound also sigma (f_d - c g) <= 0), limited sigma F_el < 0,
+ * bounded sigma (f_d - c g) > 0 (events.mesh_quantities) */
+static int mesh_quantities(int i, int side, int transmits, double gap, int bound, Quantity *q)
+{
+    const double sign = side;
+    const int j = side > 0 ? 0 : 1;
+    if (side == 0) {   /* -b/2 <= d <= b/2 */
+        q[0] = (Quantity){i, -1.0, gap, 0};
+        q[1] = (Quantity){i, 1.0, -gap, 0};
+        return 2;
+    }
+    q[0] = (Quantity){i, sign, sign * gap, 1};
+    if (transmits == 2) {
+        q[1] = (Quantity){8 + 2 * i + j, sign, 0.0, 1};
+        return 2;
+    }
+    q[1] = (Quantity){2 + 2 * i + j, transmits ? sign : -sign, 0.0, !transmits};
+    if (transmits && bound) {
+        q[2] = (Quantity){8 + 2 * i + j, -sign, 0.0, 0};
+        return 3;
+    }
+    return 2;
+}
+
 /* the event rows, natural frequency and event quantities of `mode` (ContactStepper._mode_data); NULL
  * when out of memory */
 static ModeData *mode_data(GearContact *c, const Mode *mode)
 {
     ModeData *md = &c->modes[mode_code(mode)];
-    const int na = c->na;
+    const int na = c->na, nq = c->nq;
     int i, j, k;
     if (md->RT)
         return md;
-    if (!(md->RT = (double *)malloc(sizeof(double) * (size_t)16 * na)))
+    if (!(md->RT = (double *)malloc(sizeof(double) * (size_t)(2 * nq) * na)))
         return NULL;
     generator(c, mode, c->A);
     for (j = 0; j < na; j++)    /* column j: Q[:, j], then (Q A)[:, j], each sum over the rows of A in order */
-        for (i = 0; i < 8; i++) {
+        for (i = 0; i < nq; i++) {
             double s = 0.0;
             for (k = 0; k < na; k++)
                 s += c->Q[(size_t)i * na + k] * c->A[(size_t)k * na + j];
-            md->RT[(size_t)j * 16 + i] = c->Q[(size_t)i * na + j];
-            md->RT[(size_t)j * 16 + 8 + i] = s;
+            md->RT[(size_t)j * (2 * nq) + i] = c->Q[(size_t)i * na + j];
+            md->RT[(size_t)j * (2 * nq) + nq + i] = s;
         }
     md->omega = 0.0;
     if (c->backlash) {
         double factor[2];
-        for (i = 0; i < 2; i++)
+        int doubled[2];
+        for (i = 0; i < 2; i++) {
             factor[i] = mode->v[i][1] ? c->ex[i].factors[mode->v[i][2]] : 0.0;
-        md->omega = natural(c, factor);
+            doubled[i] = mode->v[i][1] == 2;
+        }
+        md->omega = natural(c, factor, doubled);
     }
     md->rate = GEAR_PIECES_PER_PERIOD * md->omega / GEAR_TWO_PI;
     md->nq = 0;
-    for (i = 0; i < 2; i++) {
-        const int side = mode->v[i][0], transmits = mode->v[i][1];
-        const double b = c->half_gap[i];
-        Quantity *q = md->q + md->nq;
-        if (c->two_sided[i])
-            continue;
-        if (side == 1) {          /* d > b/2; F_el >= 0 transmitting, < 0 limited */
-            q[0] = (Quantity){i, 1.0, b, 1};
-            q[1] = (Quantity){2 + 2 * i, transmits ? 1.0 : -1.0, 0.0, !transmits};
-        } else if (side == -1) {  /* d < -b/2; F_el <= 0 transmitting, > 0 limited */
-            q[0] = (Quantity){i, -1.0, -b, 1};
-            q[1] = (Quantity){3 + 2 * i, transmits ? -1.0 : 1.0, 0.0, !transmits};
-        } else {                  /* -b/2 <= d <= b/2 */
-            q[0] = (Quantity){i, -1.0, b, 0};
-            q[1] = (Quantity){i, 1.0, -b, 0};
-        }
-        md->nq += 2;
-    }
+    for (i = 0; i < 2; i++)
+        if (!c->two_sided[i])
+            md->nq += mesh_quantities(i, mode->v[i][0], mode->v[i][1], c->half_gap[i], c->bound[i], md->q + md->nq);
     return md;
 }
 
@@ -464,12 +498,16 @@ static void mode_from(const GearCore *g, const GearContact *c, const double *q, 
         if (c->two_sided[i]) {
             side = 1;
             transmits = 1;
-        } else if (q[i] > c->half_gap[i]) {
+        } else if (q[i] > c->half_gap[i]) {   /* F_el pushes (1), pulls (0) or is bounded (2) (events.flank_state) */
             side = 1;
             transmits = q[2 + 2 * i] >= 0.0;
+            if (transmits && c->bound[i] && q[8 + 2 * i] > 0.0)
+                transmits = 2;
         } else if (q[i] < -c->half_gap[i]) {
             side = -1;
             transmits = q[3 + 2 * i] <= 0.0;
+            if (transmits && c->bound[i] && q[9 + 2 * i] < 0.0)
+                transmits = 2;
         } else {
             side = 0;
             transmits = 0;
@@ -566,7 +604,7 @@ static int suspect(const GearCore *g, const GearContact *c, const ModeData *md, 
     for (k = 0; k < md->nq; k++) {
         const Quantity *q = &md->q[k];
         const double u0 = fmax(q->s * (ra[q->row] - q->c), 0.0), u1 = q->s * (rb[q->row] - q->c);
-        const double e0 = q->s * dt * ra[8 + q->row], e1 = q->s * dt * rb[8 + q->row];
+        const double e0 = q->s * dt * ra[c->nq + q->row], e1 = q->s * dt * rb[c->nq + q->row];
         if (dip(u0, u1, e0, e1, scale * (fabs(u1 - u0) + fabs(e0) + fabs(e1))) >= 0.0)
             return 1;
     }
@@ -576,7 +614,8 @@ static int suspect(const GearCore *g, const GearContact *c, const ModeData *md, 
             const double u = g->u0[m->shaft], gg = m->teeth / GEAR_TWO_PI;
             const double xa = gear_position(m, u * c->theta_r + ra[6 + i]);
             const double xb = gear_position(m, u * theta_r + rb[6 + i]);
-            const double ea = dt * gg * (u * c->omega_r + ra[14 + i]), eb = dt * gg * (u * omega_r + rb[14 + i]);
+            const double ea = dt * gg * (u * c->omega_r + ra[c->nq + 6 + i]);
+            const double eb = dt * gg * (u * omega_r + rb[c->nq + 6 + i]);
             double lo, hi, v[2][4];
             int s;
             zone(m, xa, c->mode.v[i][2], &lo, &hi);
@@ -618,23 +657,23 @@ static int series(GearContact *c, const Mode *mode, double length)
             k[i] *= s;
     }
     for (m = 0; m <= terms; m++) {   /* Cq = Q K' */
-        double q[8];
+        double q[NQ_MAX];
         event_values(c, c->K + (size_t)m * na, q);
-        for (i = 0; i < 8; i++)
+        for (i = 0; i < c->nq; i++)
             c->Cq[(size_t)i * N_TERMS + m] = q[i];
     }
     return terms;
 }
 
-/* the 8 event quantities at tau on the series (terms + 1 coefficients each) */
-static void values_at(const GearContact *c, int terms, double tau, double q[8])
+/* the nq event quantities at tau on the series (terms + 1 coefficients each) */
+static void values_at(const GearContact *c, int terms, double tau, double q[NQ_MAX])
 {
     double pw[N_TERMS];
     int i, m;
     pw[0] = 1.0;
     for (m = 1; m <= terms; m++)
         pw[m] = pw[m - 1] * tau;
-    for (i = 0; i < 8; i++)
+    for (i = 0; i < c->nq; i++)
         q[i] = gear_dot(terms + 1, c->Cq + (size_t)i * N_TERMS, pw);
 }
 
@@ -653,7 +692,7 @@ typedef struct {
 /* whether the mode holds at tau for the quantity, and its distance to the edge there (*u) */
 static int probe_at(const Probe *p, double tau, double *u)
 {
-    double q[8];
+    double q[NQ_MAX];
     values_at(p->c, p->terms, tau, q);
     if (p->kind == 0) {
         *u = p->q.s * (q[p->q.row] - p->q.c);
@@ -747,7 +786,7 @@ static double scan(const Probe *p, const double *u, const int *ok, const double 
 static double first_exit(const GearCore *g, const GearContact *c, const ModeData *md, int terms, double length,
                          double f, double *end)
 {
-    double samples[GEAR_SAMPLES + 1][8], rates[GEAR_SAMPLES + 1][8], exits[6], ends[6], exit_end = 0.0;
+    double samples[GEAR_SAMPLES + 1][NQ_MAX], rates[GEAR_SAMPLES + 1][NQ_MAX], exits[8], ends[8], exit_end = 0.0;
     double u[GEAR_SAMPLES + 1], e[GEAR_SAMPLES + 1];
     int ok[GEAR_SAMPLES + 1], n = 0, j, k, i, t;
     Probe p;
@@ -761,7 +800,7 @@ static double first_exit(const GearCore *g, const GearContact *c, const ModeData
     for (j = 0; j <= GEAR_SAMPLES; j++) {
         const double tau = (double)j / GEAR_SAMPLES;
         values_at(c, terms, tau, samples[j]);
-        for (i = 0; i < 8; i++) {   /* d q / d tau = sum_m m tau^(m-1) coefficient m */
+        for (i = 0; i < c->nq; i++) {   /* d q / d tau = sum_m m tau^(m-1) coefficient m */
             double s = 0.0, pw = 1.0;
             for (t = 1; t <= terms; t++) {
                 s += t * pw * c->Cq[(size_t)i * N_TERMS + t];
@@ -836,7 +875,7 @@ static int bracket(const GearCore *g, GearContact *c, double length, double f)
     for (count = 0; count <= GEAR_MAX_BRACKET_EVENTS; count++) {
         const double rest = length - done;
         const ModeData *md = mode_data(c, &c->mode);
-        double tau, end = 1.0, s, theta_r, omega_r, q[8], pw[N_TERMS];
+        double tau, end = 1.0, s, theta_r, omega_r, q[NQ_MAX], pw[N_TERMS];
         int terms, m, i;
         Mode mode;
         if (!(rest > 0.0))   /* the last event at the end of the piece */
@@ -984,7 +1023,7 @@ static void accept(GearContact *c, double theta_r, double omega_r, const Mode *m
 static int plain_piece(const GearCore *g, GearContact *c, double h, double key, int bottom, double f)
 {
     const double *E;
-    double q[8];
+    double q[NQ_MAX];
     Mode mode;
     if (!(E = ladder_rows(c, &c->mode, key, 0, bottom)))
         return -1;
@@ -1012,8 +1051,8 @@ static double crossing(const GearCore *g, const GearContact *c, const ModeData *
         const Quantity *q = &md->q[k];
         const double u1 = q->s * (rb[q->row] - q->c);
         if (u1 < 0.0 || (q->strict && u1 == 0.0))
-            best = fmin(best, cubic_root(fmax(q->s * (ra[q->row] - q->c), 0.0), u1, q->s * dt * ra[8 + q->row],
-                                         q->s * dt * rb[8 + q->row]));
+            best = fmin(best, cubic_root(fmax(q->s * (ra[q->row] - q->c), 0.0), u1, q->s * dt * ra[c->nq + q->row],
+                                         q->s * dt * rb[c->nq + q->row]));
     }
     for (i = 0; i < 2; i++) {
         const GearExcitation *m = &c->ex[i];
@@ -1021,7 +1060,8 @@ static double crossing(const GearCore *g, const GearContact *c, const ModeData *
             const double u = g->u0[m->shaft], gg = m->teeth / GEAR_TWO_PI;
             const double xa = gear_position(m, u * c->theta_r + ra[6 + i]);
             const double xb = gear_position(m, u * theta_r + rb[6 + i]);
-            const double ea = dt * gg * (u * c->omega_r + ra[14 + i]), eb = dt * gg * (u * omega_r + rb[14 + i]);
+            const double ea = dt * gg * (u * c->omega_r + ra[c->nq + 6 + i]);
+            const double eb = dt * gg * (u * omega_r + rb[c->nq + 6 + i]);
             double lo, hi;
             zone(m, xa, c->mode.v[i][2], &lo, &hi);
             if (xb >= hi)
@@ -1072,7 +1112,7 @@ static int piece(const GearCore *g, GearContact *c, double h, double key, int le
     const ModeData *md = mode_data(c, &c->mode);
     const double dt = ldexp(h, -level);
     const double *E;
-    double ra[16], rb[16], theta_r, omega_r;
+    double ra[2 * NQ_MAX], rb[2 * NQ_MAX], theta_r, omega_r;
     Mode mode;
     if (!md)
         return -1;
@@ -1219,9 +1259,9 @@ static int contact_load(GearStepper *s, const double *in)
     const double *rest = in + c->na;
     Mode mode;
     int i;
-    for (i = 0; i < 6; i++) {   /* side in {-1, 0, 1}, transmits and level in {0, 1} */
+    for (i = 0; i < 6; i++) {   /* side in {-1, 0, 1}, transmits in {0, 1} (2 with a bound), level in {0, 1} */
         const double v = rest[2 + i];
-        if (!(v == 0.0 || v == 1.0 || (i % 3 == 0 && v == -1.0)))
+        if (!(v == 0.0 || v == 1.0 || (i % 3 == 0 && v == -1.0) || (i % 3 == 1 && v == 2.0 && c->bound[i / 3])))
             return -1;
         mode.v[i / 3][i % 3] = (int)v;
     }
@@ -1273,15 +1313,17 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
     for (i = 0; i < 2; i++) {
         c->half_gap[i] = p->backlash[i] / 2;
         c->two_sided[i] = c->half_gap[i] == 0.0;
+        c->bound[i] = p->damping_bound[i] != 0.0 && !c->two_sided[i];   /* with backlash only */
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
+    c->nq = c->bound[0] || c->bound[1] ? 12 : 8;
     {
-        double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->Q, &c->QT, &c->A, &c->B, &c->E,
-                                           &c->K, &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
+        double **const arrays[N_ARRAYS] = {&c->rates, &c->weights, &c->fel, &c->dbl, &c->Q, &c->QT, &c->A, &c->B,
+                                           &c->E, &c->K, &c->Cq, &c->z, &c->y, &c->ynew, &c->backup};
         const size_t n[N_ARRAYS] = {(size_t)(ne - 4 > 0 ? ne - 4 : 1), (size_t)(ne - 4 > 0 ? ne - 4 : 1),
-                                    (size_t)4 * na, (size_t)8 * na, (size_t)8 * na, nn, nn, nn,
-                                    (size_t)N_TERMS * na, (size_t)8 * N_TERMS, (size_t)na, (size_t)na, (size_t)na,
-                                    (size_t)na};
+                                    (size_t)4 * na, (size_t)4 * na, (size_t)NQ_MAX * na, (size_t)NQ_MAX * na, nn, nn,
+                                    nn, (size_t)N_TERMS * na, (size_t)NQ_MAX * N_TERMS, (size_t)na, (size_t)na,
+                                    (size_t)na, (size_t)na};
         if (gear_alloc_arrays(N_ARRAYS, arrays, n) != 0) {
             contact_free(&c->base);
             return NULL;
@@ -1314,6 +1356,10 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
             row[RATE(c) + i] = -ca * kern[i].dashpot;
             for (k = 0; k < kern[i].n; k++)
                 row[start + k] = ca * kern[i].weights[k];
+            row = c->dbl + (size_t)(2 * i + j) * na;   /* 2 c g */
+            row[i] = 2.0 * p->c[i];
+            row[OFF(c) + i] = -2.0 * p->c[i];
+            row[na - 1] = -2.0 * p->c[i] * side * c->half_gap[i];
         }
         for (k = 0; k < kern[i].n; k++) {
             c->rates[start - 4 + k] = kern[i].rates[k];
@@ -1334,7 +1380,8 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
                 sum += kern[i].weights[k];
             c->stiff_hf[i] = p->c[i] + p->c_alpha[i] * (kern[i].spring + sum);
             top[i] = fmax(c->ex[i].factors[0], c->ex[i].factors[1]);
-            kk[i] = top[i] * c->stiff_hf[i];
+            /* a mesh with a damping bound: the stiffer of its element and the bounded mode's 2 c */
+            kk[i] = top[i] * (c->bound[i] ? fmax(c->stiff_hf[i], 2.0 * p->c[i]) : c->stiff_hf[i]);
             damping[i] = top[i] * p->c_alpha[i] * kern[i].dashpot;
         }
         w = frequency(c, kk);
@@ -1344,18 +1391,33 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->rho = mech;
         for (k = 0; k < ne - 4; k++)
             c->rho = fmax(c->rho, c->rates[k]);
-        c->worst_rate = c->backlash ? GEAR_PIECES_PER_PERIOD * natural(c, top) / GEAR_TWO_PI : 0.0;
+        c->worst_rate = 0.0;
+        if (c->backlash) {   /* the fastest mode: every flank transmitting, bounded or not where it can be */
+            double fastest = 0.0;
+            int a, d;
+            for (a = 0; a <= c->bound[0]; a++)
+                for (d = 0; d <= c->bound[1]; d++) {
+                    const int doubled[2] = {a, d};
+                    fastest = fmax(fastest, natural(c, top, doubled));
+                }
+            c->worst_rate = GEAR_PIECES_PER_PERIOD * fastest / GEAR_TWO_PI;
+        }
     }
-    for (i = 0; i < 2; i++) {   /* Q: d_i, F_el of both flanks, W delta of the driver (QT: transposed below) */
+    /* Q: d_i, F_el of both flanks, W delta of the driver; with a damping bound F_el - 2 c g of both flanks
+     * (QT: transposed below) */
+    for (i = 0; i < 2; i++) {
         c->Q[(size_t)i * na + i] = 1.0;
         c->Q[(size_t)i * na + OFF(c) + i] = -1.0;
         memcpy(c->Q + (size_t)(2 + 2 * i) * na, c->fel + (size_t)(2 * i) * na, sizeof(double) * (size_t)2 * na);
         c->Q[(size_t)(6 + i) * na] = g->W[c->ex[i].shaft][0];
         c->Q[(size_t)(6 + i) * na + 1] = g->W[c->ex[i].shaft][1];
     }
-    for (i = 0; i < 8; i++)
+    if (c->nq > 8)
+        for (k = 0; k < 4 * na; k++)
+            c->Q[(size_t)8 * na + k] = c->fel[k] - c->dbl[k];
+    for (i = 0; i < c->nq; i++)
         for (k = 0; k < na; k++)
-            c->QT[(size_t)k * 8 + i] = c->Q[(size_t)i * na + k];
+            c->QT[(size_t)k * c->nq + i] = c->Q[(size_t)i * na + k];
     /* the initial state: the relaxed element, F(0) = s c g0, the flank with g0 != 0 transmits */
     gear_initial(p, &init);
     c->y[0] = init.delta0[0];
