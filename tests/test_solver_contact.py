@@ -9,6 +9,8 @@ of the physics. Tolerances are relative to the largest |value| of each quantity 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from exact import train_response
@@ -29,7 +31,8 @@ def reference_train(gt: GearTrain) -> Train:
                  contact_ratio=(gt.contact_ratio_1, gt.contact_ratio_2),
                  stiffness_ratio=(gt.stiffness_ratio_1, gt.stiffness_ratio_2),
                  ste=((gt.ste_amplitude_1, gt.ste_second_1, gt.ste_third_1),
-                      (gt.ste_amplitude_2, gt.ste_second_2, gt.ste_third_2)))
+                      (gt.ste_amplitude_2, gt.ste_second_2, gt.ste_third_2)),
+                 damping_bound=(gt.damping_bound_1, gt.damping_bound_2))
 
 
 def run(gt, tau, n, h, **kw):
@@ -332,6 +335,139 @@ def test_elastic_rattle_conserves_energy(n):
         worst = max(worst, abs(energy() - e0))
     assert st.events > n // 10
     assert worst <= 1e-6 * e0
+
+
+# --- the damping bound (damping_bound_i) ----------------------------------------------------------------------
+BOUND_CASES = {   # name: (α, c_α) on both meshes
+    "dashpot, bounded for ~4 µs of each contact": (1.0, 1.5e4),      # c_α g' > c g while t ≲ c_α/c
+    "dashpot, bounded over each approach": (1.0, 2e5),
+    "elastic with c_alpha > c": (0.0, 5e9),   # f_d = c_α g > c g throughout: F = 2 c g, not (c + c_α) g
+}
+
+
+@pytest.mark.parametrize("case", BOUND_CASES)
+def test_damping_bound_against_the_piecewise_exact_reference(case):
+    """damping_bound_1 and _2 with backlash on both meshes under the reversing torque: at the default
+    settings the solver follows the piecewise-exact train with the bound (its bounded phases F = 2·s·c·g,
+    entered and left where f_d − c·g changes sign) within 1e-6 of the peak of θ, ω, δ and F over 300
+    steps of 10 µs (measured 2.4e-13 and 4.8e-13 at α = 1, 1.8e-9 at α = 0: rounding grown by grazing
+    impacts), with the contact states of each step; |F| ≤ 2·c·|g| at every step, and the bound changes
+    the response (the unbounded reference differs by more than 1e-3 of the peak force)."""
+    alpha, ca = BOUND_CASES[case]
+    params = dict(alpha_1=alpha, alpha_2=alpha, c_alpha_1=ca, c_alpha_2=ca, backlash_1=20e-6, backlash_2=10e-6)
+    gt = GearTrain(**params, damping_bound_1=True, damping_bound_2=True)
+    h, n = 1e-5, 300
+    t, steps = np.arange(1, n + 1) * h, [(0.0, reversing(0.0)), (1.5e-3, reversing(1.5e-3))]
+    ref = piecewise_mesh(reference_train(gt), (alpha, alpha), steps, t, np.zeros(3), np.zeros(3))
+    unbounded = piecewise_mesh(reference_train(GearTrain(**params)), (alpha, alpha), steps, t, np.zeros(3),
+                               np.zeros(3))
+    assert errors(unbounded[:, :10], ref[:, :10])[3] > 1e-3
+    st = make_stepper(gt)
+    out, contact, bounded = np.empty((n, 10)), np.empty((n, 2), int), set()
+    for k in range(n):
+        st.step(h, reversing(k * h))
+        out[k], contact[k] = st.outputs, st.contact_state()
+        bounded |= {(i, side) for i, (side, transmits, _) in enumerate(st.mode) if transmits == 2}
+    assert max(errors(out, ref[:, :10])) <= 1e-6, errors(out, ref[:, :10])
+    assert np.array_equal(contact, ref[:, 10:12])
+    gap = np.array([gt.backlash_1, gt.backlash_2]) / 2
+    g = np.sign(out[:, 6:8]) * np.maximum(np.abs(out[:, 6:8]) - gap, 0.0)
+    assert np.all(np.abs(out[:, 8:10]) <= 2 * gt.stiffnesses * np.abs(g) * (1 + 1e-12))
+    if ca > 1.5e4:                     # long bounded stretches: seen at step ends on both meshes
+        assert {i for i, _ in bounded} == {0, 1}, bounded
+
+
+def test_damping_bound_at_the_first_contact_with_table_1_damping():
+    """Table 1's c_α as a dashpot (α = 1), 20 µm of backlash on mesh 1, 100 N·m on the pinion against the
+    balancing load from rest, sampled every 1 µs. Without the bound the teeth strike with the dashpot's
+    c_α·v (~0.27 m/s: 6.7e5 N for well under 1 µs) and the first sample after contact is 16.5× the static
+    force. With damping_bound_1 the force starts from 0 (|F| ≤ 2·c·g at every sample; the first sample
+    after contact 0.57× the static force), but its peak is 7.8× the static force, not less than 3×: the
+    bound takes the dashpot out of the approach (bounded while c_α·g' > c·g, here until close to the
+    largest deflection), so the impact is that of an undamped spring 2·c, whose peak from the energy of
+    closing the gap under the static force F_s (c·g² = F_s·(b/2 + g), F = 2·c·g) is 7.9× F_s. At
+    Table 1's α = 0.5 the bound acts for under 1 µs per contact and leaves the peak (6.2×) as it is."""
+    peaks = {}
+    for alpha in (1.0, 0.5):
+        for bound in (False, True):
+            gt = GearTrain(alpha_1=alpha, alpha_2=alpha, backlash_1=20e-6, damping_bound_1=bound)
+            tau = np.array([100.0, 0.0, -100.0 * gt.ratios[2]])
+            st = make_stepper(gt)
+            static = (st.static_map @ tau)[0]
+            F, g = np.empty(2000), np.empty(2000)
+            for k in range(2000):
+                st.step(1e-6, tau)
+                F[k], g[k] = st.force[0], max(st.delta[0] - 10e-6, 0.0)
+            first = np.argmax(F > 0)
+            peaks[alpha, bound] = F.max() / static, F[first] / static
+            if bound:
+                assert np.all(2 * gt.c_1 * g * (1 + 1e-12) >= F)
+    c, b2 = GearTrain().c_1, 10e-6
+    estimate = (static + math.sqrt(static ** 2 + 4 * c * static * b2)) / static    # 2·c·g / F_s
+    assert peaks[1.0, False][1] > 10.0 and peaks[1.0, False][0] > 10.0        # measured 16.5
+    assert peaks[1.0, True][1] < 1.0                                           # measured 0.57
+    assert 0.9 * estimate <= peaks[1.0, True][0] <= 1.02 * estimate, (peaks, estimate)   # 7.8 against 7.9
+    assert abs(peaks[0.5, True][0] / peaks[0.5, False][0] - 1.0) <= 1e-2      # 6.18 both
+
+
+def test_damping_bound_keeps_a_dashpot_dissipative():
+    """α = 1, both meshes with backlash and the bound, no torque, the train started with relative speeds:
+    the bounded damping force has the sign of g' and at most the dashpot's magnitude, so kinetic + elastic
+    energy (½ωᵀMω + Σ½c·g²) never grows from one step to the next (to 1e-12 of its start) over 3000 steps
+    of 10 µs with some 70 mesh events, and falls less than without the bound."""
+    energies = {}
+    for bound in (False, True):
+        gt = GearTrain(alpha_1=1.0, alpha_2=1.0, c_alpha_1=1.5e4, c_alpha_2=1.5e4, backlash_1=20e-6,
+                       backlash_2=15e-6, damping_bound_1=bound, damping_bound_2=bound)
+        st = make_stepper(gt, omega0=(3.0, 0.0, -1.0))
+        M, k, b2 = np.diag(gt.mass_matrix), gt.stiffnesses, np.array([gt.backlash_1, gt.backlash_2]) / 2
+
+        def energy(st=st, M=M, k=k, b2=b2):
+            g = np.sign(st.delta) * np.maximum(np.abs(st.delta) - b2, 0.0)
+            return 0.5 * st.omega @ (M * st.omega) + 0.5 * k @ (g * g)
+
+        e = [energy()]
+        for _ in range(3000):
+            st.step(1e-5, np.zeros(3))
+            e.append(energy())
+        e = np.array(e)
+        assert np.diff(e).max() <= 1e-12 * e[0]
+        assert st.events >= 50
+        energies[bound] = e
+    assert energies[True][-1] > energies[False][-1]
+
+
+def test_the_damping_bound_needs_backlash():
+    """Without backlash (the two-sided mesh, always closed) the bound does not apply, as Modelica's
+    ElastoBacklash's for b = 0: the linear memory solver, results bit for bit those without it."""
+    tau = np.array([100.0, 0.0, -258.4])
+    a, b = make_stepper(GearTrain()), make_stepper(GearTrain(damping_bound_1=True, damping_bound_2=True))
+    assert type(b) is MemoryStepper
+    c = ContactStepper(GearTrain(stiffness_ratio_1=1.5, damping_bound_1=True))
+    d = ContactStepper(GearTrain(stiffness_ratio_1=1.5))
+    for _ in range(200):
+        for st in (a, b, c, d):
+            st.step(1e-5, tau)
+        assert np.array_equal(a.outputs, b.outputs) and np.array_equal(c.outputs, d.outputs)
+
+
+def test_state_in_the_bounded_mode_replays_bit_for_bit():
+    """A state saved while mesh 1 is bounded (transmits = 2) restored into a fresh stepper: the same steps."""
+    gt = GearTrain(backlash_1=20e-6, backlash_2=10e-6, alpha_1=1.0, damping_bound_1=True, damping_bound_2=True)
+    tau = np.array([50.0, 0.0, 0.0])
+    st = make_stepper(gt)
+    for _ in range(15):
+        st.step(1e-5, tau)
+    assert st.mode[0][1] == 2
+    saved, first = st.get_state(), []
+    for _ in range(100):
+        st.step(1e-5, -tau)
+        first.append(st.outputs.copy())
+    other = make_stepper(gt)
+    other.set_state(saved)
+    for k in range(100):
+        other.step(1e-5, -tau)
+        assert np.array_equal(other.outputs, first[k])
 
 
 def test_state_replay_is_bit_identical():
