@@ -380,7 +380,7 @@ def test_damping_bound_against_the_piecewise_exact_reference(case):
 def test_damping_bound_at_the_first_contact_with_table_1_damping():
     """Table 1's c_α as a dashpot (α = 1), 20 µm of backlash on mesh 1, 100 N·m on the pinion against the
     balancing load from rest, sampled every 1 µs. Without the bound the teeth strike with the dashpot's
-    c_α·v (~0.27 m/s: 6.7e5 N for well under 1 µs) and the first sample after contact is 16.5× the static
+    c_α·v (v ≈ 0.25 m/s: 6.3e5 N for well under 1 µs) and the first sample after contact is 16.5× the static
     force. With damping_bound_1 the force starts from 0 (|F| ≤ 2·c·g at every sample; the first sample
     after contact 0.57× the static force), but its peak is 7.8× the static force, not less than 3×: the
     bound takes the dashpot out of the approach (bounded while c_α·g' > c·g, here until close to the
