@@ -146,14 +146,13 @@ class MemoryStepper(MemoryCore):
         self._h = None                  # step size of the propagator at hand (hot path of _advance)
         self._build_modes()
         if self.modal:
-            # b = (one z of each complex pair as (re, im), the real modes' z, θ_r, ω_r, 1), all real: the
+            # b = (w: one z of each complex pair as (re, im), the real modes' z; θ_r, ω_r, 1), all real: the
             # outputs are LR · b, one product straight into the outputs
-            z = self.Vinv @ self.s[:ne]
-            npr, nr = len(self._pairs), self._n_real
-            self.b = np.zeros(2 * npr + nr + 3)
-            self._zp, self._zr = self.b[:2 * npr].view(complex), self.b[2 * npr:2 * npr + nr]
-            self._zp[:], self._zr[:] = z[nr::2], z[:nr].real
-            self._rigid_at = 2 * npr + nr            # b[_rigid_at] = θ_r, b[_rigid_at + 1] = ω_r
+            npr = len(self._pairs)
+            self.b = np.zeros(ne + 3)
+            self.b[:ne] = self.Winv @ self.s[:ne]
+            self._zp, self._zr = self.b[:2 * npr].view(complex), self.b[2 * npr:ne]
+            self._rigid_at = ne                      # b[ne] = θ_r, b[ne + 1] = ω_r
             self.b[-1] = 1.0
             self._theta_r, self._omega_r = float(self.s[ne]), float(self.s[ne + 1])   # the rigid state, floats
             self._modal_cache = {}      # exact h -> (e^{λh}, expm1(λh)) of the real modes and of the pairs
@@ -217,25 +216,27 @@ class MemoryStepper(MemoryCore):
         self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0) and paired)
         if not self.modal:
             return
-        Vb_inv = np.linalg.inv(Vb)
         self.lam = lam
         self._n_real = nr
         self._rates = lam[:nr].real.copy()
         self._pairs = lam[nr::2].tolist()
-        self.Vinv = Vb_inv / scale[None, :]                   # V⁻¹ = Vb⁻¹ D⁻¹
         V = Vb * scale[:, None]                                # V = D Vb
-        # Λ⁻¹V⁻¹B: the inputs (τ, δ0) in modal coordinates, over λ (the forcing of a step is expm1(λh)·Λ⁻¹V⁻¹B u)
-        self.VinvB = (self.Vinv @ self.aug[:ne, ne:]) / lam[:, None]
-        LVx = np.zeros((10, ne + 3), dtype=complex)
-        LVx[:, :ne] = self.L[:, :ne] @ V
-        LVx[:, ne:ne + 2] = self.L[:, ne:ne + 2]
-        LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]   # the δ0 part of the forces
-        self.LVx = LVx
-        # the output map on b: a pair (λ, conj λ) gives 2 Re(LV_k z_k), a real mode Re(LV_j) z_j
+        # the real basis of the modal coordinates: e = Σ_pairs 2 Re(v_k z_k) + Σ_real v_j z_j = Vr·w with
+        # w = (x_k, y_k of each pair's z_k = x_k + i y_k, then the real modes' z_j): inverted in real
+        # arithmetic, so the real modes' coordinates are real by construction (a complex V⁻¹ leaves
+        # imaginary parts of ~eps·condition there, which near critical damping reach 1e-9 of the outputs)
         npr = len(self._pairs)
-        self.LR = np.empty((10, 2 * npr + nr + 3))
-        self.LR[:, 0:2 * npr:2], self.LR[:, 1:2 * npr:2] = 2.0 * LVx[:, nr:ne:2].real, -2.0 * LVx[:, nr:ne:2].imag
-        self.LR[:, 2 * npr:2 * npr + nr], self.LR[:, 2 * npr + nr:] = LVx[:, :nr].real, LVx[:, ne:].real
+        Vr = np.empty((ne, ne))
+        Vr[:, 0:2 * npr:2], Vr[:, 1:2 * npr:2] = 2.0 * V[:, nr::2].real, -2.0 * V[:, nr::2].imag
+        Vr[:, 2 * npr:] = V[:, :nr].real
+        self.Winv = np.linalg.inv(Vr)
+        self.WB = self.Winv @ self.aug[:ne, ne:]            # the inputs (τ, δ0) in the coordinates w
+        self._inv_rates = 1.0 / self._rates
+        self._inv_pairs = 1.0 / lam[nr::2]
+        # the output map on b = (w, θ_r, ω_r, 1): L·Vr, the rigid columns, the δ0 part of the forces
+        self.LR = np.empty((10, ne + 3))
+        self.LR[:, :ne], self.LR[:, ne:ne + 2] = self.L[:, :ne] @ Vr, self.L[:, ne:ne + 2]
+        self.LR[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
         self._g = None                                         # Λ⁻¹V⁻¹B u of the torques at hand
 
     def _modal_factors(self, h):
@@ -306,8 +307,9 @@ class MemoryStepper(MemoryCore):
         self.s[ne + 2:ne + 6] = [self._f] + t
         self._huge_load = not sum(map(abs, t)) < HUGE
         if self.modal:
-            g = self.VinvB @ self.s[ne + 3:]
-            self._g = (g[:self._n_real].real.copy(), g[self._n_real::2].copy())   # real modes, pairs
+            w = self.WB @ self.s[ne + 3:]
+            npr = len(self._pairs)
+            self._g = (w[2 * npr:] * self._inv_rates, w[:2 * npr].view(complex) * self._inv_pairs)   # Λ⁻¹V⁻¹B u
             self._h = None              # the forcing term of the step is rebuilt
         else:
             self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
@@ -413,8 +415,7 @@ class MemoryStepper(MemoryCore):
             self._theta_r, self._omega_r = (float(v) for v in m["rigid"])
             self.b[i:i + 2] = self._theta_r, self._omega_r
             self.s[ne + 6:] = m["delta0"]
-            self.LVx[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
-            self.LR[:, i + 2] = self.LVx[:, ne + 2].real
+            self.LR[:, i + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
             self._tau = None            # the modal inputs V⁻¹B u (with δ0) are rebuilt at the next step
         else:
             self.s[:ne + 2] = m["s"]
