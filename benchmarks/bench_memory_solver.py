@@ -98,9 +98,11 @@ def cost(mode):
     for k, (name, kw, tol) in enumerate(cases):
         st = make_stepper(GearTrain(**kw), tolerance=tol)
         st.step(1e-5, tau)
-        # the two matrices of a step's matrix-vector products: the propagator P(h) and the output map L
+        # the matrix entries a step multiplies: the modal form's output map LR (its state advances
+        # elementwise), or the propagator P(h) and the output map L of the matrix-exponential path
+        entries = st.LR.size if st.modal else st._P.size + st.L.size
         row = {"case": name, "tolerance": tol, "us_per_step": statistics.median(times[k]), "runs_us": times[k],
-               "state_size": int(st.ne + 2), "matrix_entries": int(st._P.size + st.L.size)}
+               "state_size": int(st.ne + 2), "matrix_entries": int(entries), "modal": bool(st.modal)}
         rows.append(row)
         log(f"  {name:22s} tol {tol:.0e}: {row['us_per_step']:.2f} µs/step (state {row['state_size']}, "
             f"{row['matrix_entries']} matrix entries)")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 from fmu_runs import torque
+from test_fmi_contract import expected_status
 
 from fracgear.fmi.state_codec import state_from_bytes, state_to_bytes
 
@@ -138,7 +139,8 @@ def test_a_state_that_does_not_fit_is_refused(fmu_path, fmu2, fmu3, open_fmu, ba
     for _ in range(2):
         with pytest.raises(FMICallException) as e:
             g.step(1e-5)
-        assert e.value.status == (3 if g.fmi3 else 2)
+        # the error state (a failed setFMUstate), as the contract suite has it for both FMI versions
+        assert e.value.status == expected_status("gear3" if g.fmi3 else "gear2", "fixed_parameter", "step")
     assert np.array_equal(g.outputs(), before)
     g.restore(saved, time=t_saved)
     assert np.array_equal(g.run([1e-5] * 3), twin.run([1e-5] * 3))

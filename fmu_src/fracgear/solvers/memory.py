@@ -230,21 +230,33 @@ class MemoryStepper(MemoryCore):
         Vr[:, 0:2 * npr:2], Vr[:, 1:2 * npr:2] = 2.0 * V[:, nr::2].real, -2.0 * V[:, nr::2].imag
         Vr[:, 2 * npr:] = V[:, :nr].real
         self.Winv = np.linalg.inv(Vr)
-        self.WB = self.Winv @ self.aug[:ne, ne:]            # the inputs (τ, δ0) in the coordinates w
-        self._inv_rates = 1.0 / self._rates
-        self._inv_pairs = 1.0 / lam[nr::2]
+        # Λ⁻¹V⁻¹B, the inputs (τ, δ0) in modal coordinates over λ: real for the real modes, complex for
+        # the pairs; a step's forcing is expm1(λh)·Λ⁻¹V⁻¹B u
+        WB = self.Winv @ self.aug[:ne, ne:]
+        G = np.empty((5, ne))           # u ↦ Λ⁻¹V⁻¹B u in the coordinates w (pairs as (re, im), real modes)
+        pairs = (WB[0:2 * npr:2] + 1j * WB[1:2 * npr:2]) / lam[nr::2][:, None]
+        G[:, :2 * npr] = np.ascontiguousarray(pairs.T).view(float)
+        G[:, 2 * npr:] = (WB[2 * npr:] / self._rates[:, None]).T
+        self._G = G
         # the output map on b = (w, θ_r, ω_r, 1): L·Vr, the rigid columns, the δ0 part of the forces
         self.LR = np.empty((10, ne + 3))
         self.LR[:, :ne], self.LR[:, ne:ne + 2] = self.L[:, :ne] @ Vr, self.L[:, ne:ne + 2]
         self.LR[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
-        self._g = None                                         # Λ⁻¹V⁻¹B u of the torques at hand
+        self._u = self.s[ne + 3:]                              # (τ, δ0) of the torques at hand
+        self._forcing_stale = True                             # the forcing of (h, u) is to be rebuilt
+        # Λ⁻¹V⁻¹B u of the torques at hand (one product u·G) and the forcing expm1(λh)·Λ⁻¹V⁻¹B u of a step
+        # (elementwise), in buffers whose views for the pairs and the real modes the step uses
+        self._gw, self._cw = np.empty(ne), np.empty(ne)
+        self._g_p, self._g_r = self._gw[:2 * npr].view(complex), self._gw[2 * npr:]
+        self._c_p, self._c_r = self._cw[:2 * npr].view(complex), self._cw[2 * npr:]
 
     def _modal_factors(self, h):
-        """(e^{λh}, expm1(λh)) of the real modes (real arrays) and of one λ of each complex pair (complex),
-        for step size h, cached per exact h. expm1 keeps full relative accuracy for the slow kernel
-        modes (|λh| down to ~1e-11), where e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is
-        within an ulp of exp. The pairs (two or so) in scalar complex arithmetic, e^{λh} = (e^{λh/2})²,
-        expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy calls on two elements would cost more."""
+        """(e^{λh}, expm1(λh)) of the real modes (real) and of one λ of each complex pair (complex), for
+        step size h, cached per exact h.
+        expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
+        e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is within an ulp of exp. The pairs (two or
+        so) in scalar complex arithmetic, e^{λh} = (e^{λh/2})², expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy
+        calls on two elements would cost more."""
         P = self._modal_cache.get(h)
         if P is not None:
             return P
@@ -307,10 +319,7 @@ class MemoryStepper(MemoryCore):
         self.s[ne + 2:ne + 6] = [self._f] + t
         self._huge_load = not sum(map(abs, t)) < HUGE
         if self.modal:
-            w = self.WB @ self.s[ne + 3:]
-            npr = len(self._pairs)
-            self._g = (w[2 * npr:] * self._inv_rates, w[:2 * npr].view(complex) * self._inv_pairs)   # Λ⁻¹V⁻¹B u
-            self._h = None              # the forcing term of the step is rebuilt
+            self._forcing_stale = True
         else:
             self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
 
@@ -342,8 +351,8 @@ class MemoryStepper(MemoryCore):
             return
         # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay) for the real
         # modes and the pairs, the rigid mode in closed form, one real product for the outputs
-        if h != self._h:
-            self._set_factors(h)
+        if h != self._h or self._forcing_stale:
+            self._set_factors(h, self._forcing_stale)
         zr, zp = self._zr, self._zp
         zr *= self._mu_r
         zr += self._c_r
@@ -355,12 +364,17 @@ class MemoryStepper(MemoryCore):
         b[i + 1] = self._omega_r = omega_r + h * f
         np.dot(self.LR, b, out=self.outputs)
 
-    def _set_factors(self, h):
-        """The factors and forcing terms of step size h for the torques at hand."""
-        self._mu_r, m1_r, self._mu_p, m1_p = self._modal_factors(h)
-        g_r, g_p = self._g
-        self._c_r, self._c_p = m1_r * g_r, m1_p * g_p
-        self._h = h
+    def _set_factors(self, h, new_torques: bool):
+        """The factors of step size h and the forcing of the torques at hand: u·G for new torques, then
+        expm1(λh) times it elementwise."""
+        if h != self._h:
+            self._mu_r, self._m1_r, self._mu_p, self._m1_p = self._modal_factors(h)
+            self._h = h
+        if new_torques:
+            np.dot(self._u, self._G, out=self._gw)
+        np.multiply(self._m1_r, self._g_r, out=self._c_r)
+        np.multiply(self._m1_p, self._g_p, out=self._c_p)
+        self._forcing_stale = False
 
     def run(self, h, torques) -> tuple[np.ndarray, np.ndarray]:
         """`Stepper.run` with the modal form's step inlined: the same operations as `step`, so the
@@ -382,8 +396,8 @@ class MemoryStepper(MemoryCore):
             if t != self._tau or h != self._h or f is None:
                 if t != self._tau:
                     self._new_torques(t)
-                if h != self._h:
-                    self._set_factors(h)
+                if h != self._h or self._forcing_stale:
+                    self._set_factors(h, self._forcing_stale)
                 mu_r, c_r, mu_p, c_p, f = self._mu_r, self._c_r, self._mu_p, self._c_p, self._f
             multiply(zr, mu_r, out=zr)
             add(zr, c_r, out=zr)
