@@ -95,7 +95,7 @@ def quasi_static(input_file: Path, start_values: list[str]):
     params = {}
     for name, value in zip(start_values[::2], start_values[1::2], strict=False):
         if name in PARAMETER_BY_NAME:
-            params[name] = int(value) if PARAMETER_BY_NAME[name].integer else float(value)
+            params[name] = PARAMETER_BY_NAME[name].check(value)   # a number, a teeth count or a Boolean
     train = GearTrain(**params)
     inp = read_csv(input_file)
     tau = np.array([inp.get(k, np.zeros(1))[-1] for k in ("tau_in", "tau_mid", "tau_out")])

@@ -7,26 +7,28 @@ from .. import __version__
 
 
 # ------------------------------------------------------------------------------------------
-# gear-train parameters as options (generated from train.PARAMETERS and MESH_PARAMETERS, same
-# names as the library)
+# gear-train parameters as options (generated from train.PARAMETERS, MESH_PARAMETERS and
+# MESH_SWITCHES, same names as the library)
 # ------------------------------------------------------------------------------------------
 def add_train_options(parser, mesh_note: str = ""):
     """Add one option per GearTrain parameter (`--J_1`, `--c_alpha_1`, …, `--backlash_1`, …;
     dashes also accepted), the mesh-nonlinearity parameters in a group of their own titled with
     `mesh_note` (what the command does with them)."""
-    from ..model.train import MESH_PARAMETERS, PARAMETERS
+    from ..model.train import MESH_PARAMETERS, MESH_SWITCHES, PARAMETERS
 
     groups = (("gear-train parameters (defaults: Table 1 of the seed paper)", PARAMETERS),
               ("mesh-nonlinearity parameters (defaults: the seed's linear mesh of constant stiffness, "
-               f"docs/model.md){mesh_note}", MESH_PARAMETERS))
+               f"docs/model.md){mesh_note}", MESH_PARAMETERS + MESH_SWITCHES))
     for title, parameters in groups:
         group = parser.add_argument_group(title)
         for p in parameters:
             flags = [f"--{p.name}"]
             if "_" in p.name:
                 flags.append(f"--{p.name.replace('_', '-')}")
+            default = str(p.default).lower() if p.kind == "boolean" else f"{p.default:g}"
+            unit = f" [{p.unit}]" if p.unit else ""
             group.add_argument(*flags, dest=p.name, metavar="X", type=str, default=None,
-                               help=f"{p.description} [{p.unit}], default {p.default:g}, range {p.range_text()}")
+                               help=f"{p.description}{unit}, default {default}, range {p.range_text()}")
 
 
 def train_from_args(parser, args):
