@@ -502,9 +502,10 @@ GearStatus gear_do_step(GearInstance *inst, double current_time, double step_siz
         return GEAR_ERROR;
     }
     if (rc == 2) {
-        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: at this speed the "
-                 "stiffness wave or transmission error would need more than %d internal steps (steps_per_mesh_cycle "
-                 "per mesh cycle); take shorter communication steps", t, h, GEAR_MAX_PIECES);
+        gear_log(inst, GEAR_ERROR, "doStep(t = %s, h = %s) rejected, state unchanged: the step would need more "
+                 "than %d internal steps (with backlash at most 1/8 of the fastest natural period each; at this "
+                 "speed the stiffness wave or transmission error steps_per_mesh_cycle per mesh cycle); take shorter "
+                 "communication steps", t, h, GEAR_MAX_PIECES);
         return GEAR_ERROR;
     }
     if (rc != 0) {
