@@ -210,7 +210,7 @@ class Stepper(ABC):
         for k, tau in enumerate(torques):
             self.step(h, tau)
             out[k] = self.outputs
-            contact[k] = self._contacts(self.force.tolist())
+            contact[k] = self.contact_state()
         return out, contact
 
     # --- state ----------------------------------------------------------------------------

@@ -216,8 +216,6 @@ class MemoryStepper(MemoryCore):
         self.modal = bool(self.modal_condition <= self.MODAL_CONDITION_LIMIT and np.all(lam != 0) and paired)
         if not self.modal:
             return
-        self.lam = lam
-        self._n_real = nr
         self._rates = lam[:nr].real.copy()
         self._pairs = lam[nr::2].tolist()
         V = Vb * scale[:, None]                                # V = D Vb
