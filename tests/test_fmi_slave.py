@@ -182,6 +182,35 @@ def test_a_step_that_breaks_the_solver_keeps_the_last_good_outputs(kind, monkeyp
 
 
 @pytest.mark.parametrize("kind", sorted(SLAVES))
+def test_deferred_outputs_are_computed_when_read_group_by_group(kind, monkeypatch):
+    """The mesh outputs and the energy outputs are computed from the model only when an importer reads
+    one of their group, once per communication point, and then equal the stepper's own values."""
+    s = Slave(kind)
+    st_ = s.g.model_state
+    calls = {"mesh_outputs": 0, "energy": 0}
+    own = {name: getattr(st_, name) for name in calls}
+    for name in calls:
+        def counted(*args, _name=name):
+            calls[_name] += 1
+            return own[_name](*args)
+        monkeypatch.setattr(st_, name, counted)
+    for _ in range(5):
+        assert s.step(1e-5, (100.0, 0.0, -258.4))
+        s.outputs()
+    assert calls == {"mesh_outputs": 0, "energy": 0}
+    mesh = s.g.values(("contact_1", "dynamic_factor_2"))
+    s.g.values(("mesh_frequency_1",))
+    assert calls == {"mesh_outputs": 1, "energy": 0}
+    heat = s.g.values(("heat_flow", "energy_stored", "contact_2"))
+    assert calls == {"mesh_outputs": 1, "energy": 1}
+    want_mesh, want_energy = own["mesh_outputs"](), own["energy"]()
+    assert mesh == [want_mesh[0], want_mesh[5]] and heat == [want_energy[0], want_energy[2], want_mesh[1]]
+    assert s.step(1e-5)
+    s.g.values(("dynamic_factor_1", "energy_dissipated"))
+    assert calls == {"mesh_outputs": 2, "energy": 2}
+
+
+@pytest.mark.parametrize("kind", sorted(SLAVES))
 def test_a_library_refusal_at_start_takes_the_invalid_parameter_path(kind, monkeypatch):
     """A ValueError the library raises when the stepper is built (e.g. an initial state the linear
     model cannot mean) is reported like an invalid parameter, its message passed through whole."""

@@ -74,7 +74,8 @@ class StepResult:
         return self.status == OK
 
 
-FMI2_STEP_RESULTS = tuple(StepResult(level) for level in (OK, WARNING, DISCARD, ERROR, FATAL))
+# OK is True: both binaries take it for OK without an attribute lookup (a per-step cost)
+FMI2_STEP_RESULTS = (True, *(StepResult(level) for level in (WARNING, DISCARD, ERROR, FATAL)))
 
 
 # FMI 2.0 through pythonfmu 0.7.0. Its wrapper as build_fmu.py builds it for Linux

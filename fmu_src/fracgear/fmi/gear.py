@@ -16,7 +16,7 @@ from ..solvers import SOLVERS, make_stepper
 from ..solvers.base import ENERGY_OUTPUT_NAMES, MESH_OUTPUT_NAMES, OUTPUT_NAMES
 from ..solvers.linalg import one_blas_thread
 from ..solvers.settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
-from .spec import ModelSpec, Settings
+from .spec import Deferred, ModelSpec, Settings
 from .variables import Var, check_table, parameter_variable
 
 GEAR_DESCRIPTION = ("Two-stage spur gear transmission with fractional Kelvin-Voigt tooth coupling "
@@ -159,11 +159,14 @@ def _gear_step(stepper, t: float, h: float, inputs: list) -> None:
 
 
 def _gear_outputs(stepper, inputs: list) -> list:
-    outputs = stepper.outputs.tolist()
-    return outputs + stepper.mesh_outputs(inputs, outputs)
+    return stepper.outputs.tolist()
 
 
-def _gear_energy(stepper) -> list:
+def _gear_mesh_outputs(stepper, inputs: list) -> list:
+    return stepper.mesh_outputs(inputs)
+
+
+def _gear_energy(stepper, inputs: list) -> list:
     return stepper.energy()
 
 
@@ -174,7 +177,8 @@ GEAR = ModelSpec(
     feedthrough=False,                 # the outputs are states of the train
     stop_time=0.01,                    # s: a load step at 1 ms has rung out (modes at 5.6 and 10.5 kHz)
     step_size=1e-5,                    # s: ~10 samples per period of the fastest mode
-    # the energy outputs, computed when read (a quadratic form of the whole state: ~3x the linear step's
-    # cost); NaN under the modal and reference solvers (no element energies)
-    deferred=ENERGY_OUTPUT_NAMES, deferred_outputs=_gear_energy,
+    # computed when read: the mesh outputs (a co-simulation reads the angles and speeds every step, these
+    # seldom), and the energy outputs (a quadratic form of the whole state: ~3x the linear step's cost;
+    # NaN under the modal and reference solvers, which have no element energies)
+    deferred=(Deferred(MESH_OUTPUT_NAMES, _gear_mesh_outputs), Deferred(ENERGY_OUTPUT_NAMES, _gear_energy)),
 )

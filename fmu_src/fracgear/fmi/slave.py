@@ -38,7 +38,7 @@ from .state_codec import fmu_state_from_bytes, fmu_state_to_bytes
 STATE_FORMAT = "fracgear-fmu-state"
 STATE_VERSION = 3    # 3: one format for all models (model, FMI version, lifecycle, reason)
 
-# A step whose inputs or outputs sum (in absolute value) above this is "large": the slave then keeps
+# A step whose inputs or outputs have a magnitude (2-norm) above this is "large": the slave then keeps
 # a rollback copy of the model state before stepping, so that a step that would overflow is rejected
 # with the state unchanged. Far above anything physical, far below overflow (1.8e308).
 LARGE = 1e100
@@ -48,7 +48,7 @@ STEP_START_RELATIVE = 1e-6
 STEP_START_ULPS = 16.0
 _CAST = {"real": float, "integer": int, "boolean": bool, "string": str}
 _DEFAULT = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
-_isfinite = math.isfinite
+_isfinite, _hypot = math.isfinite, math.hypot
 _RAISED: list = []        # instances whose exitInitializationMode raised (see exit_initialization_mode)
 
 
@@ -74,6 +74,21 @@ class Lifecycle(enum.Enum):
 
 class InvalidParameters(RuntimeError):
     """Raised out of exitInitializationMode where the binding reports an invalid set there."""
+
+
+class _Group:
+    """One group of deferred outputs in a slave: its spec, where its values go, their casts, the output
+    generation its values belong to (older than the slave's: to be computed from the model), and whether
+    the started model computes it (checked: not NaN, so the large steps check it)."""
+
+    __slots__ = ("spec", "runs", "casts", "vrs", "generation", "checked")
+
+    def __init__(self, spec, runs, casts, vrs):
+        self.spec, self.runs, self.casts, self.vrs = spec, runs, casts, vrs
+        self.generation, self.checked = 0, False
+
+    def evaluate(self, model, inputs) -> list:
+        return [cast(y) for cast, y in zip(self.casts, self.spec.values(model, inputs))]
 
 
 class Slave:
@@ -107,18 +122,25 @@ class Slave:
         self._input_slot = {k + off: v.index for k, v in enumerate(table) if v.role == "input"}
         self._inputs = [float(v.start) for v in table if v.role == "input"]
         outs = [k + off for k, v in enumerate(table) if v.role == "output"]
-        n_eager = len(outs) - len(spec.deferred)
-        if [self._var[vr].name for vr in outs[n_eager:]] != list(spec.deferred):
-            raise ValueError(f"{spec.name}: the deferred outputs {spec.deferred!r} must be the last outputs")
+        deferred = [name for group in spec.deferred for name in group.names]
+        n_eager = len(outs) - len(deferred)
+        if [self._var[vr].name for vr in outs[n_eager:]] != deferred:
+            raise ValueError(f"{spec.name}: the deferred outputs {deferred!r} must be the last outputs, in order")
+        cast = [int if self._kinds[vr] == "integer" else float for vr in outs]
         # (slice of the values, slice of the output list) per run of consecutive value references: a
-        # group of outputs appended to a table comes after the variables added before it; the deferred
-        # outputs (computed when read) apart
+        # group of outputs appended to a table comes after the variables added before it; each group of
+        # deferred outputs (computed when read) apart
         self._out_runs = _runs(outs[:n_eager])
-        self._deferred_runs = _runs(outs[n_eager:])
-        self._out_cast = [int if self._kinds[vr] == "integer" else float for vr in outs[:n_eager]]
-        self._eager = frozenset(range(n)) - frozenset(outs[n_eager:])   # value references read without them
-        self._deferred_stale = False           # the deferred outputs are to be computed from the model
-        self._check_deferred = False           # the started model computes them (not NaN): the large steps check them
+        self._out_cast = cast[:n_eager]
+        self._groups: list[_Group] = []
+        for group in spec.deferred:
+            vrs, casts = outs[n_eager:n_eager + len(group.names)], cast[n_eager:n_eager + len(group.names)]
+            self._groups.append(_Group(group, _runs(vrs), casts, frozenset(vrs)))
+            n_eager += len(group.names)
+        self._eager = frozenset(range(n)) - frozenset(outs[len(outs) - len(deferred):])   # read without a group
+        self._generation = 0                   # of the outputs: one more each time they are stored
+        self._step_model, self._outputs_of, self._feedthrough = spec.step, spec.outputs, spec.feedthrough
+        self._time_vr = b.time_vr
         self._of_kind = {kind: frozenset(vr for vr, x in enumerate(self._kinds) if x == kind) for kind in _CAST}
         self._parameters = [k + off for k, v in enumerate(table) if v.role == "parameter"]
         self.lifecycle = Lifecycle.INSTANTIATED
@@ -189,31 +211,36 @@ class Slave:
         vals = self._vals
         for dest, src in self._out_runs:
             vals[dest] = values[src]
-        self._deferred_stale = bool(self._deferred_runs)
+        self._generation += 1
 
-    def _store_deferred(self, values: list) -> None:
+    def _store_group(self, group: _Group, values: list) -> None:
         vals = self._vals
-        for dest, src in self._deferred_runs:
+        for dest, src in group.runs:
             vals[dest] = values[src]
-        self._deferred_stale = False
+        group.generation = self._generation
 
-    def _fill_deferred(self) -> None:
-        """The deferred outputs of the model as it is now (a getter reads one of them)."""
-        self._deferred_stale = False
-        if self._model is not None:
-            try:
-                self._store_deferred([float(y) for y in self.spec.deferred_outputs(self._model[1])])
-            except Exception as e:
-                self._log(f"output evaluation failed: {type(e).__name__}: {e}", ERROR)
+    def _stale_groups(self) -> list[_Group]:
+        return [group for group in self._groups if group.generation != self._generation]
+
+    def _fill_deferred(self, vrs=None) -> None:
+        """The stale deferred groups that `vrs` reads (None: all) from the model as it is now."""
+        for group in self._stale_groups():
+            if vrs is None or not group.vrs.isdisjoint(vrs):
+                group.generation = self._generation
+                if self._model is not None:
+                    try:
+                        self._store_group(group, group.evaluate(self._model[1], self._inputs))
+                    except Exception as e:
+                        self._log(f"output evaluation failed: {type(e).__name__}: {e}", ERROR)
 
     def _started(self, values: list) -> None:
-        """The outputs of a model just started or restored; a deferred output it gives as NaN is one it
+        """The outputs of a model just started or restored; a deferred group it gives as NaN is one it
         does not compute, which the steps' finiteness checks leave out."""
         self._store_outputs(values)
-        if self._deferred_runs:
-            self._fill_deferred()
-            self._check_deferred = any(self._vals[vr] == self._vals[vr] for run, _ in self._deferred_runs
-                                       for vr in range(run.start, run.stop))
+        self._fill_deferred()
+        vals = self._vals
+        for group in self._groups:
+            group.checked = any(vals[vr] == vals[vr] for vr in group.vrs)
 
     def _refresh_outputs(self) -> None:
         """Outputs for the current inputs: before initialisation from a model started on demand;
@@ -232,11 +259,11 @@ class Slave:
     def _get(self, vrs, kind):
         if self._outputs_stale:
             self._refresh_outputs()
-        if self._deferred_stale and not self._eager.issuperset(vrs):
-            self._fill_deferred()
         vals = self._vals
         allowed = self._of_kind[kind]
         try:
+            if not self._eager.issuperset(vrs):
+                self._fill_deferred(vrs)
             if allowed.issuperset(vrs):
                 return [vals[vr] for vr in vrs]
         except TypeError:
@@ -261,7 +288,7 @@ class Slave:
                     continue
             inputs[slot] = vals[vr] = x
             changed = True
-        if changed and (self.spec.feedthrough or
+        if changed and (self._feedthrough or self.lifecycle is not Lifecycle.STEPPING and
                         self.lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)):
             self._outputs_stale = True    # (before initialisation: a quasi-static start depends on them)
 
@@ -367,10 +394,13 @@ class Slave:
     def _lose_deferred(self) -> None:
         """A step broke the model: deferred outputs not yet read from the last good state cannot be had any
         more, they read NaN (the other outputs keep the values of the last good communication point)."""
-        if self._deferred_stale:
-            self._store_deferred([math.nan] * sum(src.stop - src.start for _, src in self._deferred_runs))
-            self._log(f"the outputs {', '.join(self.spec.deferred)} of the last good communication point were "
-                      "not read before the failed step and read NaN", WARNING)
+        lost = self._stale_groups()
+        for group in lost:
+            self._store_group(group, [math.nan] * len(group.casts))
+        if lost:
+            names = ", ".join(name for group in lost for name in group.spec.names)
+            self._log(f"the outputs {names} of the last good communication point were not read before the "
+                      "failed step and read NaN", WARNING)
 
     def _reject(self, t, h, why) -> Any:
         self._log(f"doStep(t = {t!r}, h = {h!r}) rejected, state unchanged: {why}", ERROR)
@@ -390,17 +420,17 @@ class Slave:
                 not abs(t - tc) <= STEP_START_RELATIVE * h + STEP_START_ULPS * math.ulp(tc):
             return self._reject(t, h, f"the FMU is at t = {tc!r} (a step must start where the previous one ended, "
                                       "or at the time of a restored FMU state)")
-        settings, model = self._model
+        model = self._model[1]
         inputs = self._inputs
         backup = None
-        large_inputs = not sum(map(abs, inputs)) < LARGE                # (NaN compares False)
+        large_inputs = not _hypot(*inputs) < LARGE                # (NaN compares False)
         try:
             if self._large or large_inputs:
                 if not all(map(_isfinite, inputs)):
                     names = [v.name for v in self.spec.role("input")]
                     raise ValueError(f"inputs ({', '.join(names)}) = {inputs!r} must be finite numbers")
                 backup = model.get_state()
-            self.spec.step(model, t, h, inputs)
+            self._step_model(model, t, h, inputs)
         except ValueError as e:
             return self._reject(t, h, e)
         except Exception as e:
@@ -410,14 +440,13 @@ class Slave:
                 self._lose_deferred()
             self._enter_error(f"doStep(t = {t!r}, h = {h!r}) failed: {type(e).__name__}: {e}")
             return self.binding.step_result(ERROR)
-        values = self.spec.outputs(model, inputs)
+        values = self._outputs_of(model, inputs)
         checked = values
         deferred = None
-        if backup is not None and self._deferred_runs:      # a large step: its deferred outputs checked too
-            deferred = [float(y) for y in self.spec.deferred_outputs(model)]
-            if self._check_deferred:
-                checked = values + deferred
-        if not sum(map(abs, checked)) < LARGE:
+        if backup is not None and self._groups:      # a large step: its deferred outputs checked too
+            deferred = [group.evaluate(model, inputs) for group in self._groups]
+            checked = values + [y for group, ys in zip(self._groups, deferred) if group.checked for y in ys]
+        if not _hypot(*checked) < LARGE:
             if not all(map(_isfinite, checked)):
                 if backup is not None:
                     model.set_state(backup)
@@ -433,10 +462,11 @@ class Slave:
             self._large = large_inputs    # huge inputs may leave a huge internal state behind moderate outputs
         self._store_outputs(values)
         if deferred is not None:
-            self._store_deferred(deferred)
+            for group, ys in zip(self._groups, deferred):
+                self._store_group(group, ys)
         self._t_comm = t + h
-        if self.binding.time_vr is not None:
-            self._vals[self.binding.time_vr] = self._t_comm
+        if self._time_vr is not None:
+            self._vals[self._time_vr] = self._t_comm
         return self._step_ok
 
     # --- typed access: the names of both FMI versions -------------------------------------------------
@@ -545,8 +575,8 @@ class Slave:
         self._outputs_stale = model is None and lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)
         if model is None:
             self._store_outputs([cast(0) for cast in self._out_cast])
-            if self._deferred_runs:
-                self._store_deferred([0.0] * len(self.spec.deferred))
+            for group in self._groups:
+                self._store_group(group, [cast(0) for cast in group.casts])
         else:
             self._started([cast(y) for cast, y in zip(self._out_cast, spec.outputs(model[1], inputs))])
         self._set_time()

@@ -19,6 +19,14 @@ class Settings:
 
 
 @dataclass(frozen=True)
+class Deferred:
+    """Outputs computed only when read: ``values(state, inputs)`` -> their values, in the order of ``names``."""
+
+    names: tuple[str, ...]
+    values: Callable[[Any, list], list]
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """One model behind an FMU.
 
@@ -27,9 +35,10 @@ class ModelSpec:
     state object (ValueError when the settings are unusable), which has ``get_state()`` /
     ``set_state()``; ``step(state, t, h, inputs)`` advances it from t by h (ValueError: rejected,
     state unchanged); ``outputs(state, inputs)`` -> list of the values of the outputs, in index
-    order, but for those of ``deferred``: the last outputs, which cost more than the step's own,
-    given by ``deferred_outputs(state)`` when an importer reads one of them (NaN where the model does
-    not compute them; the slave's finiteness checks of a step then leave them out).
+    order, but for those of ``deferred``: groups of the last outputs, in order, which an importer
+    seldom reads every step or which cost more than the step's own; each group's ``values(state,
+    inputs)`` is called when an importer reads one of its outputs (NaN where the model does not compute
+    them; the slave's finiteness checks of a step then leave them out).
     """
 
     name: str
@@ -43,8 +52,7 @@ class ModelSpec:
     stop_time: float
     step_size: float
     start_time: float = 0.0
-    deferred: tuple[str, ...] = ()
-    deferred_outputs: Callable[[Any], list] | None = None
+    deferred: tuple[Deferred, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "variables", check_table(self.variables))

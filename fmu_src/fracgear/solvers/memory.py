@@ -147,16 +147,16 @@ class MemoryStepper(MemoryCore):
         self._h = None                  # step size of the propagator at hand (hot path of _advance)
         self._build_modes()
         if self.modal:
-            # b = (w: one z of each complex pair as (re, im), the real modes' z; θ_r, ω_r, 1), all real: the
-            # outputs are LR · b, one product straight into the outputs
-            npr = len(self._pairs)
-            self.b = np.zeros(ne + 3)
-            self.b[:ne] = self.Winv @ self.s[:ne]
-            self._zp, self._zr = self.b[:2 * npr].view(complex), self.b[2 * npr:ne]
-            self._rigid_at = ne                      # b[ne] = θ_r, b[ne + 1] = ω_r
-            self.b[-1] = 1.0
+            # bw = (z: one z of each complex pair, then the real modes' z with imaginary part 0, as (re, im)
+            # floats; θ_r, ω_r, 1): the step is two complex elementwise operations on z, and the outputs
+            # are LR · bw, one product straight into the outputs
+            self.bw = np.zeros(2 * self._nz + 3)
+            self._z = self.bw[:2 * self._nz].view(complex)
+            self._rigid_at = i = 2 * self._nz        # bw[i] = θ_r, bw[i + 1] = ω_r
+            self.bw[self._compact[:ne]] = self.Winv @ self.s[:ne]
+            self.bw[-1] = 1.0
             self._theta_r, self._omega_r = float(self.s[ne]), float(self.s[ne + 1])   # the rigid state, floats
-            self.b[ne:ne + 2] = self._theta_r, self._omega_r
+            self.bw[i:i + 2] = self._theta_r, self._omega_r
             self._modal_cache = {}      # exact h -> (e^{λh}, expm1(λh)) of the real modes and of the pairs
         else:
             self._cache = OrderedDict()     # exact h -> propagator (oldest first)
@@ -228,6 +228,11 @@ class MemoryStepper(MemoryCore):
         if self.modal:
             self._energy_maps()
         self._stored0 = self._forms()[0]
+
+    @property
+    def b(self) -> np.ndarray:
+        """The modal state (w, θ_r, ω_r, 1): w = each complex pair's z as (re, im), then the real modes' z."""
+        return self.bw[self._compact]
 
     def _energy_maps(self):
         """[S; Q] on the modal buffer b (x = R·b: e = Vr·w, ω_r, δ0 from the slot of 1), so that the energy
@@ -307,26 +312,31 @@ class MemoryStepper(MemoryCore):
         # Λ⁻¹V⁻¹B, the inputs (τ, δ0) in modal coordinates over λ: real for the real modes, complex for
         # the pairs; a step's forcing is expm1(λh)·Λ⁻¹V⁻¹B u
         WB = self.Winv @ self.aug[:ne, ne:]
-        G = np.empty((5, ne))           # u ↦ Λ⁻¹V⁻¹B u in the coordinates w (pairs as (re, im), real modes)
+        # the modal buffer bw holds z (pairs, then real modes) as (re, im) floats, then θ_r, ω_r, 1; b =
+        # bw[_compact] = (w, θ_r, ω_r, 1) drops the real modes' imaginary parts (0)
+        self._nz = nz = npr + nr
+        self._compact = np.r_[0:2 * npr, 2 * npr:2 * nz:2, 2 * nz:2 * nz + 3]
+        G = np.zeros((5, 2 * nz))       # u ↦ Λ⁻¹V⁻¹B u in the coordinates z
         pairs = (WB[0:2 * npr:2] + 1j * WB[1:2 * npr:2]) / lam[nr::2][:, None]
         G[:, :2 * npr] = np.ascontiguousarray(pairs.T).view(float)
-        G[:, 2 * npr:] = (WB[2 * npr:] / self._rates[:, None]).T
+        G[:, 2 * npr:2 * nz:2] = (WB[2 * npr:] / self._rates[:, None]).T
         self._G = G
-        # the output map on b = (w, θ_r, ω_r, 1): L·Vr, the rigid columns, the δ0 part of the forces
-        self.LR = np.empty((10, ne + 3))
-        self.LR[:, :ne], self.LR[:, ne:ne + 2] = self.L[:, :ne] @ Vr, self.L[:, ne:ne + 2]
-        self.LR[:, ne + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
+        # the output map on bw: L·Vr on the modes' real (and the pairs' imaginary) parts, the rigid columns,
+        # the δ0 part of the forces on the slot of 1
+        self.LR = np.zeros((10, 2 * nz + 3))
+        self.LR[:, self._compact[:ne]] = self.L[:, :ne] @ Vr
+        self.LR[:, 2 * nz:2 * nz + 2] = self.L[:, ne:ne + 2]
+        self.LR[:, 2 * nz + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
         self._u = self.s[ne + 3:]                              # (τ, δ0) of the torques at hand
         self._forcing_stale = True                             # the forcing of (h, u) is to be rebuilt
-        # Λ⁻¹V⁻¹B u of the torques at hand (one product u·G) and the forcing expm1(λh)·Λ⁻¹V⁻¹B u of a step
-        # (elementwise), in buffers whose views for the pairs and the real modes the step uses
-        self._gw, self._cw = np.empty(ne), np.empty(ne)
-        self._g_p, self._g_r = self._gw[:2 * npr].view(complex), self._gw[2 * npr:]
-        self._c_p, self._c_r = self._cw[:2 * npr].view(complex), self._cw[2 * npr:]
+        # Λ⁻¹V⁻¹B u of the torques at hand (one product u·G, as floats: a complex view) and the forcing
+        # expm1(λh)·Λ⁻¹V⁻¹B u of a step (elementwise), in buffers the step uses
+        self._gw = np.empty(2 * nz)
+        self._g, self._c = self._gw.view(complex), np.empty(nz, dtype=complex)
 
     def _modal_factors(self, h):
-        """(e^{λh}, expm1(λh)) of the real modes (real) and of one λ of each complex pair (complex), for
-        step size h, cached per exact h.
+        """(e^{λh}, expm1(λh)) of one λ of each complex pair, then of the real modes (complex, the real
+        modes' with imaginary part 0), for step size h, cached per exact h.
         expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
         e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is within an ulp of exp. The pairs (two or
         so) in scalar complex arithmetic, e^{λh} = (e^{λh/2})², expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy
@@ -334,17 +344,18 @@ class MemoryStepper(MemoryCore):
         P = self._modal_cache.get(h)
         if P is not None:
             return P
-        m1 = np.expm1(self._rates * h)
-        mc, pc = [], []
+        npr = len(self._pairs)
+        mu, m1 = np.empty(self._nz, dtype=complex), np.empty(self._nz, dtype=complex)
+        m1[npr:] = m1_r = np.expm1(self._rates * h)
+        mu[npr:] = m1_r + 1.0
         half_h = 0.5 * h
-        for lam in self._pairs:
+        for k, lam in enumerate(self._pairs):
             x = lam * half_h
             e = cmath.exp(x)
-            mc.append(e * e)
-            pc.append(2.0 * e * cmath.sinh(x))
+            mu[k], m1[k] = e * e, 2.0 * e * cmath.sinh(x)
         if len(self._modal_cache) >= self.MODAL_CACHE_SIZE:
             self._modal_cache.clear()   # (cheaper per new h than keeping an order: a dict insert and nothing else)
-        self._modal_cache[h] = P = (m1 + 1.0, m1, np.array(mc, dtype=complex), np.array(pc, dtype=complex))
+        self._modal_cache[h] = P = (mu, m1)
         return P
 
     def _elastic_maps(self, key):
@@ -397,6 +408,15 @@ class MemoryStepper(MemoryCore):
         else:
             self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
 
+    def step(self, h: float, tau) -> None:
+        # hot path (a co-simulation's steps): the step size and the torques of the last step again, both
+        # checked then, and no magnitude near overflow: the step's products only
+        if type(tau) is list and tau == self._tau and h == self._h and not (self._huge_load or self._huge_state):
+            self._step(h)
+            self.time += h
+            return
+        super().step(h, tau)
+
     def _advance(self, h, tau):
         t = tau.tolist()
         if t != self._tau:
@@ -425,31 +445,27 @@ class MemoryStepper(MemoryCore):
             np.dot(self.L, snew, out=self.outputs)
             self.s, self._snew = snew, s
             return
-        # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay) for the real
-        # modes and the pairs, the rigid mode in closed form, one real product for the outputs
+        # hot path: z ↦ μ z + c (c = expm1(λh) Λ⁻¹V⁻¹B u, kept while h and the torques stay), the rigid
+        # mode in closed form, one real product for the outputs
         if h != self._h or self._forcing_stale:
             self._set_factors(h, self._forcing_stale)
-        zr, zp = self._zr, self._zp
-        zr *= self._mu_r
-        zr += self._c_r
-        if self._pairs:
-            zp *= self._mu_p
-            zp += self._c_p
-        b, i, f, omega_r = self.b, self._rigid_at, self._f, self._omega_r
-        b[i] = self._theta_r = self._theta_r + h * omega_r + 0.5 * h * h * f
-        b[i + 1] = self._omega_r = omega_r + h * f
-        np.dot(self.LR, b, out=self.outputs)
+        z = self._z
+        z *= self._mu
+        z += self._c
+        bw, i, f, omega_r = self.bw, self._rigid_at, self._f, self._omega_r
+        bw[i] = self._theta_r = self._theta_r + h * omega_r + 0.5 * h * h * f
+        bw[i + 1] = self._omega_r = omega_r + h * f
+        np.dot(self.LR, bw, out=self.outputs)
 
     def _set_factors(self, h, new_torques: bool):
         """The factors of step size h and the forcing of the torques at hand: u·G for new torques, then
         expm1(λh) times it elementwise."""
         if h != self._h:
-            self._mu_r, self._m1_r, self._mu_p, self._m1_p = self._modal_factors(h)
+            self._mu, self._m1 = self._modal_factors(h)
             self._h = h
         if new_torques:
             np.dot(self._u, self._G, out=self._gw)
-        np.multiply(self._m1_r, self._g_r, out=self._c_r)
-        np.multiply(self._m1_p, self._g_p, out=self._c_p)
+        np.multiply(self._m1, self._g, out=self._c)
         self._forcing_stale = False
 
     def run(self, h, torques, energy: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -461,10 +477,10 @@ class MemoryStepper(MemoryCore):
                 or self._huge_state:
             return super().run(h, torques, energy)
         h, _ = self._check_step(h, torques[0])
-        zr, zp, b, i, LR, pairs = self._zr, self._zp, self.b, self._rigid_at, self.LR, bool(self._pairs)
+        z, bw, i, LR = self._z, self.bw, self._rigid_at, self.LR
         dot, multiply, add = np.dot, np.multiply, np.add
         out = np.empty((len(torques), 10))
-        states = np.empty((len(torques), len(b))) if energy else None
+        states = np.empty((len(torques), len(bw))) if energy else None
         rows = torques.tolist()
         half_h2 = 0.5 * h * h
         time = self.time
@@ -480,26 +496,24 @@ class MemoryStepper(MemoryCore):
                     self._new_torques(t)
                 if h != self._h or self._forcing_stale:
                     self._set_factors(h, self._forcing_stale)
-                mu_r, c_r, mu_p, c_p, f = self._mu_r, self._c_r, self._mu_p, self._c_p, self._f
-            multiply(zr, mu_r, out=zr)
-            add(zr, c_r, out=zr)
-            if pairs:
-                multiply(zp, mu_p, out=zp)
-                add(zp, c_p, out=zp)
-            b[i] = theta_r = theta_r + h * omega_r + half_h2 * f
-            b[i + 1] = omega_r = omega_r + h * f
-            dot(LR, b, out=out[k])
+                mu, c, f = self._mu, self._c, self._f
+            multiply(z, mu, out=z)
+            add(z, c, out=z)
+            bw[i] = theta_r = theta_r + h * omega_r + half_h2 * f
+            bw[i + 1] = omega_r = omega_r + h * f
+            dot(LR, bw, out=out[k])
             if energy:
-                states[k] = b
+                states[k] = bw
             time += h
         self._theta_r, self._omega_r = theta_r, omega_r
         self.time = time
         self.torque = torques[-1].copy()
         self.outputs[:] = out[-1]
-        return out, np.where(out[:, 8:10] >= 0.0, 1, -1), self._energy_rows(states, out, runs) if energy else None
+        return out, np.where(out[:, 8:10] >= 0.0, 1, -1), \
+            self._energy_rows(states[:, self._compact], out, runs) if energy else None
 
     def _energy_rows(self, states, out, runs):
-        """The energy outputs (N, 3) of the rows of `run` from their modal states b and outputs."""
+        """The energy outputs (N, 3) of the rows of `run` from their modal states b (compact) and outputs."""
         with np.errstate(over="ignore", invalid="ignore"):   # as `energy`
             return self._energy_block(states, out, runs)
 
@@ -530,7 +544,7 @@ class MemoryStepper(MemoryCore):
         work = np.array([self._work, *(self._work_tau or (math.nan,) * 3), *(self._work_theta or (math.nan,) * 3),
                          self._stored0])
         if self.modal:
-            return {"z": self.b[:self._rigid_at], "rigid": np.array([self._theta_r, self._omega_r]),
+            return {"z": self.b[:ne], "rigid": np.array([self._theta_r, self._omega_r]),
                     "delta0": self.s[ne + 6:], "work": work}
         return {"s": self.s[:ne + 2], "delta0": self.s[ne + 6:], "work": work}
 
@@ -542,9 +556,10 @@ class MemoryStepper(MemoryCore):
         self._stored0 = work[7]
         if self.modal:
             i = self._rigid_at
-            self.b[:i] = m["z"]
+            self.bw[:i] = 0.0           # (the real modes' imaginary parts, NaN after an overflow)
+            self.bw[self._compact[:ne]] = m["z"]
             self._theta_r, self._omega_r = (float(v) for v in m["rigid"])
-            self.b[i:i + 2] = self._theta_r, self._omega_r
+            self.bw[i:i + 2] = self._theta_r, self._omega_r
             self.s[ne + 6:] = m["delta0"]
             self.LR[:, i + 2] = self.L[:, ne + 6:] @ self.s[ne + 6:]
             self._energy_maps()
