@@ -54,7 +54,7 @@ def step_costs(block: int, rounds: int) -> dict:
 
 
 def simulate_cost(n: int) -> dict:
-    """simulate of n steps with the energy outputs (the default) and without (energy=False), alternating."""
+    """simulate of n steps without the energy outputs (the default) and with them (energy=True), alternating."""
     train = GearTrain()
     simulate(train, 100 * H, H, 100.0, 0.0, -258.4)
     times = {True: [], False: []}

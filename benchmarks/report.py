@@ -348,9 +348,9 @@ def steps_table(steps) -> str:
         f"| `MemoryStepper.step`, fixed h = 10 µs | {st['fixed_step_us']:.1f} | 1 |",
         f"| `MemoryStepper.step`, a new h every step | {st['new_h_step_us']:.1f} | {st['new_h_ratio']:.2f} "
         f"(rounds {min(st['new_h_ratio_per_round']):.2f} … {max(st['new_h_ratio_per_round']):.2f}) |",
-        f"| `simulate`, {sim['steps']:,} steps (with the energy outputs) | {sim['per_step_us']:.2f} | |",
-        *([f"| `simulate`, {sim['steps']:,} steps, energy=False | {sim['per_step_us_no_energy']:.2f} | |"]
-          if "per_step_us_no_energy" in sim else []),
+        *([f"| `simulate`, {sim['steps']:,} steps (the default, no energy outputs) | "
+           f"{sim['per_step_us_no_energy']:.2f} | |"] if "per_step_us_no_energy" in sim else []),
+        f"| `simulate`, {sim['steps']:,} steps, energy=True | {sim['per_step_us']:.2f} | |",
         "",
         f"Modal form: {st['modal']} (balanced eigenvector condition {st['modal_condition']:.3g}); "
         f"{st['rounds']} alternating rounds of {st['block']} steps, medians.",

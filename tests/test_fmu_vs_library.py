@@ -77,7 +77,7 @@ def library_run(case, t_end, step):
     omega0 = tuple(p.pop(f"omega_{k}_0", 0.0) for k in ("in", "mid", "out"))
     qs = p.pop("start_quasi_static", False)
     return simulate(GearTrain(**p), t_end, step, *case["tau"], solver=solver, tolerance=tol,
-                    theta0=theta0, omega0=omega0, quasi_static=qs)
+                    theta0=theta0, omega0=omega0, quasi_static=qs, energy=True)
 
 
 @pytest.mark.parametrize("solver", sorted(CASES))

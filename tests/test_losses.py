@@ -199,7 +199,7 @@ def test_steady_running_dissipates_the_efficiencies_share():
     gt = GearTrain(efficiency_1=0.97, efficiency_2=0.98)
     omega0 = 100.0 * U0
     res = fracgear.simulate(gt, t_end=25e-3, step=1e-5, tau_in=100.0, tau_out=-0.97 * 0.98 * RATIO * 100.0,
-                            omega0=tuple(omega0), quasi_static=True)
+                            omega0=tuple(omega0), quasi_static=True, energy=True)
     drift = np.abs(res.omega - omega0).max(axis=0) / omega0
     assert drift.max() < 1e-4, drift
     lost = (1.0 - 0.97 * 0.98) * 1e4
@@ -233,7 +233,7 @@ def test_defaults_are_the_lossless_train():
     results, same energy outputs)."""
     explicit = GearTrain(**{name: (1.0 if name.startswith("efficiency") else 0.0) for name in LOSS_NAMES})
     assert explicit.loss_features() == () and explicit == GearTrain()
-    kw = dict(t_end=2e-3, step=1e-5, tau_in=100.0, tau_out=-258.4)
+    kw = dict(t_end=2e-3, step=1e-5, tau_in=100.0, tau_out=-258.4, energy=True)
     a, b = fracgear.simulate(GearTrain(), **kw), fracgear.simulate(explicit, **kw)
     for name in ("theta", "omega", "delta", "force", "heat_flow", "energy_dissipated", "energy_stored"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
@@ -245,7 +245,7 @@ def test_lossless_linear_dissipation_is_the_integral_of_heat_flow():
     heat_flow: Simpson's rule on samples every 1e-7 s to 1e-9 of the energy stored (measured 2e-12), and the
     contact solver (a backlash of 1e-16 m that never opens under the load, its dissipation integrated exactly
     per piece) to 1e-8 (measured 6e-11: the clearance's offset b/2 of the deflection, linear in b)."""
-    kw = dict(t_end=2e-3, tau_in=100.0, tau_out=-100.0 * RATIO)
+    kw = dict(t_end=2e-3, tau_in=100.0, tau_out=-100.0 * RATIO, energy=True)
     fine = fracgear.simulate(GearTrain(), step=1e-7, **kw)
     assert fine.heat_flow.min() >= 0.0, fine.heat_flow.min()
     scale = fine.energy_stored.max()

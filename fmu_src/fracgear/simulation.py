@@ -29,7 +29,7 @@ class Result:
     mesh_frequency: np.ndarray  # (N, 2): z_1|ω_in|/2π, z_3|ω_mid|/2π (Hz)
     dynamic_factor: np.ndarray  # (N, 2): F_i / F_static,i of the torques of the step just taken (row 0: of torque[0])
     # the energy outputs of `Stepper.energy` (docs/model.md, "Losses and the energy account"); nan for the
-    # modal and reference solvers; None for a run with energy=False
+    # modal and reference solvers; None unless the run asked for them (energy=True)
     heat_flow: np.ndarray | None          # (N,): power dissipated (W)
     energy_dissipated: np.ndarray | None  # (N,): energy dissipated since t = 0 (J)
     energy_stored: np.ndarray | None      # (N,): kinetic, elastic and kernel-state energy (J)
@@ -73,16 +73,17 @@ def simulate(train: GearTrain, t_end: float, step: float, tau_in=0.0, tau_mid=0.
              event_tolerance: float = EVENT_TOLERANCE.default,
              steps_per_mesh_cycle: int = STEPS_PER_MESH_CYCLE.default, theta0=(0.0, 0.0, 0.0),
              omega0=(0.0, 0.0, 0.0), quasi_static: bool = False, progress: bool = False,
-             energy: bool = True) -> Result:
+             energy: bool = False) -> Result:
     """Simulate the train from t = 0 to t_end with output and torque-hold step `step`.
 
     Torques (N·m) may be constants, callables of t, or arrays on the output grid; the value at
     t_k is held over [t_k, t_k + step). quasi_static starts in the quasi-static state of the
     torques at t = 0. event_tolerance (s) and steps_per_mesh_cycle set the memory solver for a
     nonlinear mesh (`solvers.contact.ContactStepper`); they are checked for every train, so that a bad
-    value is refused before it matters. progress shows a tqdm progress bar. energy=False leaves out the
-    energy outputs (heat_flow, energy_dissipated, energy_stored: None), which cost about as much as the
-    linear path's steps themselves (a quadratic form of the whole state per row).
+    value is refused before it matters. progress shows a tqdm progress bar. energy=True adds the energy
+    outputs (heat_flow, energy_dissipated, energy_stored; None without), which cost about as much as the
+    linear path's steps themselves (a quadratic form of the whole state per row): on demand, as the
+    FMUs compute them only when read.
     """
     event_tolerance = EVENT_TOLERANCE.check(event_tolerance)
     steps_per_mesh_cycle = STEPS_PER_MESH_CYCLE.check(steps_per_mesh_cycle)
