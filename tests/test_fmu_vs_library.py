@@ -108,7 +108,8 @@ def test_fmpy_simulate_with_input_matches_library(fmu_path):
     assert np.array_equal(r["time"], np.arange(N + 1) * H, equal_nan=True)
     t = np.arange(N + 1) * H
     tau_in = np.where(t >= t_event, 100.0, 0.0)
-    res = simulate(GearTrain(J_4=0.02), N * H, H, tau_in=tau_in, tau_out=-2.584 * tau_in, omega0=(10.0, 0, 0))
+    res = simulate(GearTrain(J_4=0.02), N * H, H, tau_in=tau_in, tau_out=-2.584 * tau_in, omega0=(10.0, 0, 0),
+                   energy=True)
     out = np.column_stack([r[n] for n in OUTPUTS])
     assert rel_err(out, reference(res)) <= 1e-10
 
@@ -168,7 +169,7 @@ def test_fmpy_command_line_with_input_file_and_start_values(fmu2, tmp_path):
     t = np.arange(N + 1) * H
     np.testing.assert_allclose(data["time"], t, rtol=0, atol=1e-15)
     tau_in = np.where(t >= t_event, 100.0, 0.0)
-    res = simulate(GearTrain(J_4=0.02), N * H, H, tau_in=tau_in, tau_out=-2.584 * tau_in)
+    res = simulate(GearTrain(J_4=0.02), N * H, H, tau_in=tau_in, tau_out=-2.584 * tau_in, energy=True)
     assert rel_err(np.column_stack([data[n] for n in OUTPUTS]), reference(res)) <= 1e-10
 
 
@@ -212,7 +213,7 @@ def test_libcosim_matches_library(fmu2):
     ex.add_observer(obs)
     assert ex.step(step_count=100)
     got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUT_NAMES]))
-    res = simulate(GearTrain(J_4=0.02), 1e-3, 1e-5, tau_in=100.0, tau_out=-258.4)
+    res = simulate(GearTrain(J_4=0.02), 1e-3, 1e-5, tau_in=100.0, tau_out=-258.4, energy=True)
     assert rel_err(got[None, :], reference(res)[-1:, :len(OUTPUT_NAMES)]) <= 1e-10
 
 
@@ -266,7 +267,7 @@ def test_libcosim_runs_an_ssp_with_parameter_bindings(fmu2, tmp_path):
     ex.add_observer(obs)
     assert ex.step(step_count=50)
     got = np.array(obs.last_real_values(idx, [v[n] for n in OUTPUT_NAMES]))
-    res = simulate(GearTrain(J_4=0.02, z_1=50), 5e-4, 1e-5, tau_in=100.0, tau_out=-258.4, solver="modal")
+    res = simulate(GearTrain(J_4=0.02, z_1=50), 5e-4, 1e-5, tau_in=100.0, tau_out=-258.4, solver="modal", energy=True)
     assert rel_err(got[None, :], reference(res)[-1:, :len(OUTPUT_NAMES)]) <= 1e-10
 
 
@@ -298,7 +299,7 @@ def test_outputs_in_initialisation_mode_follow_the_inputs(fmu_path, open_fmu):
     assert f1 == pytest.approx(100.0 / r[0], rel=1e-12)    # balanced: F_1 = tau_in / r_1
     assert f2 == pytest.approx(2 * f1, rel=1e-12)
     assert g.get("F_mesh_1") == f2
-    res = simulate(train, 5e-5, 1e-5, tau_in=200.0, tau_out=-200.0 * ratio, quasi_static=True)
+    res = simulate(train, 5e-5, 1e-5, tau_in=200.0, tau_out=-200.0 * ratio, quasi_static=True, energy=True)
     assert rel_err(g.run([1e-5] * 5), reference(res)[1:]) <= 1e-10
 
 
@@ -353,7 +354,7 @@ def test_defaults_equal_the_library_bit_for_bit(fmu_path, tmp_path):
     t = np.arange(N + 1) * H
     assert np.array_equal(d["time"], t, equal_nan=True)
     tau_in = np.select([t < T_ON, t < T_REV], [0.0, 100.0], -100.0)
-    res = simulate(GearTrain(), N * H, H, tau_in=tau_in, tau_out=-2.0 * tau_in)
+    res = simulate(GearTrain(), N * H, H, tau_in=tau_in, tau_out=-2.0 * tau_in, energy=True)
     lib = dict(zip(OUTPUTS, reference(res).T))
     for name in OUTPUT_NAMES + MESH_OUTPUT_NAMES:
         assert np.array_equal(d[name], lib[name], equal_nan=True), name
