@@ -160,7 +160,7 @@ def test_binary_needs_no_python(unpacked, version):
 
 GLIBC = tuple(int(x) for x in native_build.GLIBC.split("."))
 # the double functions of <math.h> that zig's compiler_rt defines too (weak, hidden): linked into a
-# binary they take the place of the C library's and round differently (native_build.ZIG_CFLAGS)
+# binary they take the place of the C library's and round differently
 COMPILER_RT_MATH = ("cos", "exp", "exp2", "log", "log10", "log2", "sin", "sincos", "tan")
 
 
@@ -686,13 +686,62 @@ def test_agrees_with_python_memory_solver_and_exact(unpacked, host, references, 
 # =================================================================================================
 # the FMU's own sources; valgrind
 # =================================================================================================
+SIMD_CHECK = r"""
+#include <stdio.h>
+#include <string.h>
+#include "gear_linalg.h"
+/* the product on both paths, bit for bit, over sizes around the vector widths and the four-column passes */
+int main(void)
+{
+    static double AT[131 * 129], x[131], ya[129], yb[129];
+    unsigned long long r = 88172645463325252ULL;
+    const GearSimd simd = gear_simd_detect();   /* the AVX2 path only where the CPU has it */
+    int rows, cols, k, bad = 0;
+    for (k = 0; k < 131 * 129; k++) {
+        r ^= r << 13; r ^= r >> 7; r ^= r << 17;
+        AT[k] = (double)(r >> 11) / 9007199254740992.0 - 0.5;
+    }
+    for (k = 0; k < 131; k++)
+        x[k] = AT[k * 7] * 1e3;
+    for (rows = 1; rows <= 129; rows += 7)
+        for (cols = 1; cols <= 131; cols += 5) {
+            for (k = 0; k < rows; k++)
+                ya[k] = yb[k] = x[k % 131];
+            gear_axpy_matvec(GEAR_SIMD_BASELINE, rows, cols, AT, x, ya);
+            gear_axpy_matvec(simd, rows, cols, AT, x, yb);
+            bad += memcmp(ya, yb, sizeof(double) * (size_t)rows) != 0;
+        }
+    printf("%d %d\n", (int)simd, bad);
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(native_build.system_cc() is None, reason="no system C compiler")
+def test_the_avx2_product_gives_the_baseline_bits(tmp_path):
+    """The propagator product compiled for AVX2 (taken where CPUID has it) sums every entry as the baseline
+    build does: the same bits for every size, so the FMU's results do not depend on the CPU."""
+    src = tmp_path / "src"
+    native_build.stage_sources(src, "2.0")
+    (tmp_path / "check.c").write_text(SIMD_CHECK)
+    exe = tmp_path / "check"
+    proc = subprocess.run([*native_build.system_cc(), *native_build.CFLAGS, "-I", str(src), str(tmp_path / "check.c"),
+                           str(src / "gear_linalg.c"), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr
+    detected, bad = map(int, subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split())
+    assert bad == 0
+    if not re.search(r"\bavx2\b", Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""):
+        pytest.skip(f"no AVX2 on this CPU: both products ran the baseline path (detected {detected})")
+    assert detected == 1
+
+
 @pytest.mark.skipif(native_build.system_cc() is None, reason="no system C compiler")
 @pytest.mark.parametrize("version", VERSIONS)
 def test_compiles_from_its_own_sources(unpacked, host, version, tmp_path):
     """sources/ of the FMU (listed in <SourceFiles> / buildDescription.xml) and the standard FMI
-    headers are all it takes: the binary the system cc builds from them (with gcc also the AVX2
-    clone of the propagator product; x86-64 without -march has no FMA to contract into) gives the
-    shipped binary's results (zig, glibc 2.17) bit for bit, with the linear and the nonlinear mesh."""
+    headers are all it takes: the binary the system cc builds from them (x86-64 without -march has no
+    FMA to contract into) gives the shipped binary's results (zig, glibc 2.17) bit for bit, with the
+    linear and the nonlinear mesh."""
     src = unpacked[version] / "sources"
     if version == "2.0":
         files = re.findall(r'<File name="([^"]+)"', (unpacked[version] / "modelDescription.xml").read_text())

@@ -83,12 +83,6 @@ FMU_NAMES = {"2.0": f"{MODEL_IDENTIFIER}.fmu", "3.0": f"{MODEL_IDENTIFIER}_fmi3.
 # the FMI functions exported
 CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-fvisibility=hidden", "-Wall", "-Wextra", "-pedantic",
           "-Werror")
-# zig: no AVX2 clone of the propagator product (gear_linalg.c). zig's compiler_rt has no CPU detection
-# (its __cpu_indicator_init is a stub: the clone would never be chosen), and the clone's resolver
-# links compiler_rt, whose exp, log, log2, sin and cos (musl's algorithms) then take the place of the
-# C library's and round some results differently: the binary would not give the cc build's results
-# bit for bit. Without the clone it links nothing of compiler_rt and takes all of libm from the C library.
-ZIG_CFLAGS = ("-DGEAR_NO_CLONES",)
 # the oldest glibc the Linux binaries load with (zig links them against its stubs of that version):
 # RHEL/CentOS 7, Ubuntu 14.04, Debian 8 and every later one. A system cc links the build machine's
 # glibc instead, whose exp, log, log2 and pow carry the symbol version GLIBC_2.29 since glibc 2.29.
@@ -565,7 +559,7 @@ def compiler(platform: Platform) -> tuple[str, list[str]]:
     machine's glibc or a later one."""
     zig = zig_command()
     if zig is not None:
-        return f"zig cc -target {platform.zig}", [*zig, "cc", "-target", platform.zig, *ZIG_CFLAGS, "-s"]
+        return f"zig cc -target {platform.zig}", [*zig, "cc", "-target", platform.zig, "-s"]
     if platform is not HOST:
         raise NativeBuildError("zig is not available (pip install ziglang, the [fmu] extra)")
     cc = system_cc()

@@ -126,6 +126,7 @@ typedef struct {
     int ne, na;        /* na = ne + 17 */
     double event_tolerance;
     int steps_per_mesh_cycle;
+    GearSimd simd;     /* the products' vector instructions (the core's) */
     /* the train (copies of the core's) */
     double u0[3], W[3][2], mass[3], m_r, G[3][2];
     double H[2][2];    /* G' M^-1 G */
@@ -472,14 +473,14 @@ static void sparse_matvec(const Packed *p, int cols, const double *x, double *y)
 static void event_values(const GearContact *c, const ModeData *md, const double *x, double q[NQ_MAX])
 {
     memset(q, 0, sizeof(double) * (size_t)c->nq);
-    gear_axpy_matvec(c->nq, c->na, md->QT, x, q);
+    gear_axpy_matvec(c->simd, c->nq, c->na, md->QT, x, q);
 }
 
 /* r = R x (2 nq values: the event quantities and their rates in the mode of md) */
 static void event_rows(const GearContact *c, const ModeData *md, const double *x, double r[2 * NQ_MAX])
 {
     memset(r, 0, sizeof(double) * (size_t)(2 * c->nq));
-    gear_axpy_matvec(2 * c->nq, c->na, md->RT, x, r);
+    gear_axpy_matvec(c->simd, 2 * c->nq, c->na, md->RT, x, r);
 }
 
 /* out = s A x for the mode of md (its compressed rows, each summed over its columns in ascending order) */
@@ -852,7 +853,7 @@ static int square_up(GearContact *c, Ladder *l, int j)
     for (col = 0; col < na; col++) {
         double *s = S + (size_t)col * rows;
         memset(s, 0, sizeof(double) * (size_t)rows);
-        gear_axpy_matvec(rows, rows, F, F + (size_t)col * rows, s);
+        gear_axpy_matvec(c->simd, rows, rows, F, F + (size_t)col * rows, s);
         if (col >= rows)
             for (i = 0; i < rows; i++)
                 s[i] += F[(size_t)col * rows + i];
@@ -973,18 +974,18 @@ static void heat_series(GearContact *c, const ModeData *md, double length, doubl
 
 /* out = A B and out = A' B for n x n row-major matrices, row by row with gear_axpy_matvec (each entry
  * summed over k in ascending order); x: n doubles of scratch (mul_tn) */
-static void mul_nn(int n, const double *A, const double *B, double *out)
+static void mul_nn(GearSimd simd, int n, const double *A, const double *B, double *out)
 {
     int i, j;
     for (i = 0; i < n; i++) {
         double *o = out + (size_t)i * n;
         for (j = 0; j < n; j++)
             o[j] = 0.0;
-        gear_axpy_matvec(n, n, B, A + (size_t)i * n, o);
+        gear_axpy_matvec(simd, n, n, B, A + (size_t)i * n, o);
     }
 }
 
-static void mul_tn(int n, const double *A, const double *B, double *out, double *x)
+static void mul_tn(GearSimd simd, int n, const double *A, const double *B, double *out, double *x)
 {
     int i, j, k;
     for (i = 0; i < n; i++) {
@@ -993,7 +994,7 @@ static void mul_tn(int n, const double *A, const double *B, double *out, double 
             x[k] = A[(size_t)k * n + i];
         for (j = 0; j < n; j++)
             o[j] = 0.0;
-        gear_axpy_matvec(n, n, B, x, o);
+        gear_axpy_matvec(simd, n, n, B, x, o);
     }
 }
 
@@ -1013,8 +1014,8 @@ static int double_up(GearContact *c, Ladder *l, int j)
     for (k = 0; k < na; k++)   /* P[k][m]: row k < rows from E (kept transposed), else the identity */
         for (m = 0; m < na; m++)
             P[(size_t)k * na + m] = k < rows ? E[(size_t)m * rows + k] : (k == m ? 1.0 : 0.0);
-    mul_tn(na, P, X, PX, c->z);
-    mul_nn(na, PX, P, Y);
+    mul_tn(c->simd, na, P, X, PX, c->z);
+    mul_nn(c->simd, na, PX, P, Y);
     for (q = 0; q < nn; q++)
         out[q] = X[q] + Y[q];
     l->xvalid[j] = 1;
@@ -1048,11 +1049,11 @@ static void heat_doubled(GearContact *c, const ModeData *md, double key, int lev
     heat_series(c, md, ldexp(key, -k), X);
     taylor_matrix(c, md, ldexp(key, -k));   /* P in c->E */
     for (j = 0; j < k - level; j++) {
-        mul_tn(na, P, X, PX, c->z);
-        mul_nn(na, PX, P, Y);
+        mul_tn(c->simd, na, P, X, PX, c->z);
+        mul_nn(c->simd, na, PX, P, Y);
         for (q = 0; q < nn; q++)
             X[q] = X[q] + Y[q];
-        mul_nn(na, P, P, tmp);
+        mul_nn(c->simd, na, P, P, tmp);
         memcpy(P, tmp, sizeof(double) * nn);
     }
 }
@@ -1118,7 +1119,7 @@ static double quadratic(const GearContact *c, const double *XT, const Packed *p,
     if (p)
         sparse_matvec(p, na, y, u);
     else
-        gear_axpy_matvec(na, na, XT, y, u);
+        gear_axpy_matvec(c->simd, na, na, XT, y, u);
     return gear_dot(na, y, u);
 }
 
@@ -1532,7 +1533,7 @@ static double series_heat(GearContact *c, const ModeData *md, int terms, double 
     for (n = 0; n < nt; n++) {
         for (m = 0; m < nt; m++)
             p[m] = 0.0;
-        gear_axpy_matvec(nt, nr, KT, HK + (size_t)n * nr, p);
+        gear_axpy_matvec(c->simd, nt, nr, KT, HK + (size_t)n * nr, p);
         for (m = 0; m < nt; m++)
             sum += p[m] * w[m + n + 1];
     }
@@ -1673,7 +1674,7 @@ static void propagate(GearContact *c, const ModeData *md, const double *E, const
     if (p)
         sparse_matvec(p, na, x, c->ynew);
     else
-        gear_axpy_matvec(rows, na, E, x, c->ynew);
+        gear_axpy_matvec(c->simd, rows, na, E, x, c->ynew);
     memcpy(c->ynew + rows, c->y + rows, sizeof(double) * (size_t)(na - rows));
 }
 
@@ -2055,6 +2056,7 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
     nn = (size_t)na * na;
     c->ne = ne;
     c->na = na;
+    c->simd = g->simd;
     for (i = 0; i < GEAR_LADDERS; i++)
         c->ladders[i].mode = -1;
     c->event_tolerance = p->event_tolerance;

@@ -363,5 +363,6 @@ int gear_core_init(GearCore *g, const GearParameters *p, GearKernel kern[2])
         if (gear_kernel_build(&kern[i], p->alpha[i], p->tolerance, fastest, GEAR_HORIZON) != 0)
             return -1;
     g->ne = 4 + kern[0].n + kern[1].n;
+    g->simd = gear_simd_detect();
     return 0;
 }

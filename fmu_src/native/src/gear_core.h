@@ -11,6 +11,7 @@
 
 #include "gear_constants.h"
 #include "gear_kernel.h"
+#include "gear_linalg.h"
 #include "gear_mesh.h"
 #include "gear_parameters.h"
 
@@ -29,6 +30,7 @@ typedef struct {
     double teeth[2];   /* z_1, z_3: the teeth of the drivers of mesh 1, 2 */
     double f, f_tau[3];        /* rigid acceleration u0' tau / m_r of the torques f_tau */
     int f_valid;
+    GearSimd simd;     /* the vector instructions of this machine the products use (gear_simd_detect) */
 } GearCore;
 
 /* The core of p and its two kernels (for the highest natural frequency, at least

@@ -21,13 +21,17 @@ double gear_dot(int n, const double *a, const double *b)
 /* y += sum_j x[j] AT[j] (AT: cols x rows row-major): contiguous axpy updates, four columns per
  * pass (y is loaded and stored once per four columns), vectorised by the compiler (restrict, unit
  * stride); the summation order of every element is fixed and nothing is contracted into FMA, so
- * any vector width gives the same result. On x86-64 Linux (ifunc) GCC also builds an AVX2 clone
- * chosen at load time: the binary stays portable (no -march), AVX2 machines get 4-wide vectors. */
-#if defined(__GNUC__) && defined(__x86_64__) && defined(__linux__) && !defined(GEAR_NO_CLONES)
-__attribute__((target_clones("avx2", "default")))
+ * any vector width gives the same result. On x86-64 (GCC, clang, zig) the body is compiled twice:
+ * for the baseline (no -march: the binary stays portable) and for AVX2 (4-wide vectors), chosen by
+ * the instance's GearSimd. A manual choice, not an ifunc clone: zig's runtime has no CPU detection,
+ * and CPUID needs no runtime library. */
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__)
+#define GEAR_X86_DISPATCH 1
+#include <cpuid.h>
 #endif
-static void axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
-                        double *restrict y)
+
+static inline __attribute__((always_inline)) void axpy_body(int rows, int cols, const double *restrict AT,
+                                                            const double *restrict x, double *restrict y)
 {
     int i, j = 0;
     for (; j + 4 <= cols; j += 4) {
@@ -47,11 +51,45 @@ static void axpy_matvec(int rows, int cols, const double *restrict AT, const dou
     }
 }
 
-/* the entry of the steppers (a plain function: an exported ifunc would escape -fvisibility=hidden) */
-void gear_axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+static void axpy_baseline(int rows, int cols, const double *restrict AT, const double *restrict x,
+                          double *restrict y)
+{
+    axpy_body(rows, cols, AT, x, y);
+}
+
+#ifdef GEAR_X86_DISPATCH
+__attribute__((target("avx2"))) static void axpy_avx2(int rows, int cols, const double *restrict AT,
+                                                      const double *restrict x, double *restrict y)
+{
+    axpy_body(rows, cols, AT, x, y);
+}
+#endif
+
+/* AVX2: the CPU has it (CPUID leaf 7) and the OS saves the YMM registers (OSXSAVE, XCR0 bits 1 and 2) */
+GearSimd gear_simd_detect(void)
+{
+#ifdef GEAR_X86_DISPATCH
+    unsigned a, b, c, d, lo, hi;
+    if (__get_cpuid(1, &a, &b, &c, &d) && (c & bit_OSXSAVE) && (c & bit_AVX)) {
+        __asm__ volatile("xgetbv" : "=a"(lo), "=d"(hi) : "c"(0));
+        if ((lo & 6u) == 6u && __get_cpuid_count(7, 0, &a, &b, &c, &d) && (b & bit_AVX2))
+            return GEAR_SIMD_AVX2;
+    }
+#endif
+    return GEAR_SIMD_BASELINE;
+}
+
+void gear_axpy_matvec(GearSimd simd, int rows, int cols, const double *restrict AT, const double *restrict x,
                       double *restrict y)
 {
-    axpy_matvec(rows, cols, AT, x, y);
+#ifdef GEAR_X86_DISPATCH
+    if (simd == GEAR_SIMD_AVX2) {
+        axpy_avx2(rows, cols, AT, x, y);
+        return;
+    }
+#endif
+    (void)simd;
+    axpy_baseline(rows, cols, AT, x, y);
 }
 
 /* ---- matrix exponential ---------------------------------------------------------------------- */

@@ -7,9 +7,16 @@
 /* sum_k a[k] b[k], in order */
 double gear_dot(int n, const double *a, const double *b);
 
+/* The vector instructions the products may use: AVX2 where the CPU and the OS have it (x86-64), else
+ * those of the build's baseline. Detected once per instance (gear_simd_detect), passed to the products. */
+typedef enum { GEAR_SIMD_BASELINE = 0, GEAR_SIMD_AVX2 = 1 } GearSimd;
+
+GearSimd gear_simd_detect(void);
+
 /* y += sum_j x[j] AT[j] for AT (cols x rows, row-major, the transpose of a rows x cols matrix):
- * every y[i] summed over j in ascending order, as gear_dot would, but vectorised */
-void gear_axpy_matvec(int rows, int cols, const double *restrict AT, const double *restrict x,
+ * every y[i] summed over j in ascending order, as gear_dot would, but vectorised (the same result
+ * for every `simd`) */
+void gear_axpy_matvec(GearSimd simd, int rows, int cols, const double *restrict AT, const double *restrict x,
                       double *restrict y);
 
 /* E = expm(A) for the n x n row-major matrix A; 0 on success, -1 when out of memory. */

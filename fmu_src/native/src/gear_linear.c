@@ -55,6 +55,7 @@ typedef struct {
 typedef struct {
     GearStepper base;  /* first: the interface (gear_core.h) */
     int ne;            /* elastic state dimension 4 + n1 + n2 */
+    GearSimd simd;     /* the products' vector instructions (the core's) */
     int N;             /* augmented dimension ne + 5: (e, tau (3), delta0 (2)) */
     double *aug;       /* N x N row-major */
     double *fcoef;     /* 2 x N: F_i = fcoef_i . s */
@@ -260,7 +261,7 @@ static void elastic_state(const GearLinear *g, double *e)
     }
     for (i = 0; i < g->ne; i++)
         e[i] = 0.0;
-    gear_axpy_matvec(g->ne, g->ne, g->VRT, g->z, e);
+    gear_axpy_matvec(g->simd, g->ne, g->ne, g->VRT, g->z, e);
 }
 
 /* energy_stored of (e, omega_r) and the heat flow of e: 1/2 m_r omega_r^2 + 1/2 v' W'MW v, per mesh
@@ -354,7 +355,7 @@ static int expm_step(GearLinear *g, const GearCore *core, double h, const double
     g->s[ne + 2] = tau[2];
     for (i = 0; i < ne; i++)
         e_new[i] = 0.0;
-    gear_axpy_matvec(ne, N, sm->PT, g->s, e_new);
+    gear_axpy_matvec(g->simd, ne, N, sm->PT, g->s, e_new);
     /* rigid mode in closed form with the exact h */
     theta_r = g->theta_r + h * g->omega_r + 0.5 * h * h * f;
     omega_r = g->omega_r + h * f;
@@ -615,7 +616,7 @@ static int modal_step(GearLinear *g, const GearCore *core, double h, const doubl
     omega_r = g->omega_r + h * f;
     for (i = 0; i < GEAR_N_OUTPUTS; i++)
         out[i] = 0.0;
-    gear_axpy_matvec(GEAR_N_OUTPUTS, ne, g->OT, zn, out);
+    gear_axpy_matvec(g->simd, GEAR_N_OUTPUTS, ne, g->OT, zn, out);
     for (i = 0; i < 3; i++) {
         out[i] += core->u0[i] * theta_r;
         out[3 + i] += core->u0[i] * omega_r;
@@ -765,6 +766,7 @@ GearStepper *gear_linear_new(const GearCore *core, const GearParameters *p, cons
     N = ne + 5;
     g->ne = ne;
     g->N = N;
+    g->simd = core->simd;
     {
         double **const arrays[N_ARRAYS] = {&g->aug, &g->fcoef, &g->s, &g->work, &g->stored_phi, &g->heat_phi,
                                            &g->escratch};
