@@ -338,24 +338,22 @@ class MemoryStepper(MemoryCore):
         """(e^{λh}, expm1(λh)) of one λ of each complex pair, then of the real modes (complex, the real
         modes' with imaginary part 0), for step size h, cached per exact h.
         expm1 keeps full relative accuracy for the slow kernel modes (|λh| down to ~1e-11), where
-        e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is within an ulp of exp. The pairs (two or
-        so) in scalar complex arithmetic, e^{λh} = (e^{λh/2})², expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy
-        calls on two elements would cost more."""
+        e^{λh} − 1 would keep none; e^{λh} = 1 + expm1(λh) is within an ulp of exp. The real modes' expm1
+        is real (written into the real parts), the pairs' (two or so) in scalar complex arithmetic,
+        expm1(λh) = 2 e^{λh/2} sinh(λh/2): numpy calls on two elements, or complex ones on the real
+        modes, would cost more."""
         P = self._modal_cache.get(h)
         if P is not None:
             return P
-        npr = len(self._pairs)
-        mu, m1 = np.empty(self._nz, dtype=complex), np.empty(self._nz, dtype=complex)
-        m1[npr:] = m1_r = np.expm1(self._rates * h)
-        mu[npr:] = m1_r + 1.0
+        m1 = np.zeros(self._nz, dtype=complex)
+        np.expm1(self._rates * h, out=m1.real[len(self._pairs):])
         half_h = 0.5 * h
         for k, lam in enumerate(self._pairs):
             x = lam * half_h
-            e = cmath.exp(x)
-            mu[k], m1[k] = e * e, 2.0 * e * cmath.sinh(x)
+            m1[k] = 2.0 * cmath.exp(x) * cmath.sinh(x)
         if len(self._modal_cache) >= self.MODAL_CACHE_SIZE:
             self._modal_cache.clear()   # (cheaper per new h than keeping an order: a dict insert and nothing else)
-        self._modal_cache[h] = P = (mu, m1)
+        self._modal_cache[h] = P = (m1 + 1.0, m1)
         return P
 
     def _elastic_maps(self, key):
