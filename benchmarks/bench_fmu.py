@@ -232,7 +232,7 @@ def main(argv=None) -> int:
         for key in sorted(m):
             log(f"  {key:32s} {m[key]:8.2f} us")
         log(f"  ratio GearTransmission / trivial (set+doStep+get): {costs['ratio']:.2f} "
-            f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 2.5, aim 1.5)")
+            f"(median of rounds {costs['ratio_median_of_rounds']:.2f}; target <= 1.5)")
         results = {"mode": mode_name, "machine": machine_info(), "fmu": shown_path(args.fmu), "h": H,
                    "tau": TAU, "bundled_fracgear": "/".join(Path(fracgear.__file__).parent.parts[-2:]),
                    "step_cost": costs}

@@ -214,10 +214,10 @@ def targets_table(sol, fmu, mem) -> str:
                                 f"{'yes' if ratio >= 10 else 'NO'} |")
     if fmu:
         c = fmu["step_cost"]
-        rows.append(f"| FMU step cost ≤ 2.5× trivial pythonfmu FMU (aim 1.5×) | {c['ratio']:.2f}× "
+        rows.append(f"| FMU step cost ≤ 1.5× trivial pythonfmu FMU | {c['ratio']:.2f}× "
                     f"({c['median_us']['gear/set+doStep+get']:.1f} vs "
                     f"{c['median_us']['trivial/set+doStep+get']:.1f} µs) | "
-                    f"{'yes' if c['ratio'] <= 2.5 else 'NO'} |")
+                    f"{'yes' if c['ratio'] <= 1.5 else 'NO'} |")
         one = fmu.get("one_second")
         if one:
             t = one["fmu2slave_loop_median_s"]
