@@ -38,6 +38,7 @@ import numpy as np
 from ..model.mesh import TWO_PI
 from .base import HUGE, mesh_values
 from .contact_system import BRACKET_REACH, MAX_LEVEL, PIECES_PER_PERIOD, ContactSystem
+from .energy import dissipates
 from .events import SAMPLES, cubic_root, dip, flank_state, scan
 from .losses import STUCK
 from .settings import EVENT_TOLERANCE, STEPS_PER_MESH_CYCLE, TOLERANCE
@@ -59,8 +60,10 @@ class ContactStepper(ContactSystem):
     per mesh, transmits 0 (apart or force limited), 1 (F = s·F_el) or 2 (damping bound: F = 2·s·c·g), and
     the states of the shafts (`losses`: +1, −1 moving, 0 stuck, 2 free); with an efficiency a mesh without
     backlash has the sign of its force as its side. The propagators are cached per (mode, level k, step
-    size), with the 9-digit rounding rule of `MemoryStepper._propagator`, and with them the integrals of
-    the heat flow over the pieces (energy_dissipated, exact per piece).
+    size), with the 9-digit rounding rule of `MemoryStepper._propagator`. energy_dissipated comes from the
+    balance of the work account (`MemoryCore`), the change of energy_stored and its jumps at mode changes;
+    with a transmission error, which does work all the time, from the heat flow's integral over the pieces,
+    kept beside the propagators (exact per piece).
     """
 
     MAX_PIECES = 65536  # internal steps per step at most (beyond: refused; the native FMU's GEAR_MAX_PIECES)
@@ -88,7 +91,13 @@ class ContactStepper(ContactSystem):
         self._bottoms = {}             # h -> its key, bracket level and level of the natural period
         self._ra = None                # R·y of the current mode and state (None: to be computed)
         self._ynew = np.empty_like(y)  # the state at the end of a piece (swapped with y when accepted)
-        self.dissipated = 0.0          # J: the heat-flow integral since t = 0
+        # energy_dissipated: with a transmission error (which does work on the train all the time) the heat
+        # flow's integral over the pieces; else the balance of the held torques' work, the change of stored
+        # energy and the stored energy's jumps at mode changes (the stiffness wave's work), to rounding the same
+        self._balance = not self.has_ste
+        self.dissipated = 0.0          # J: the heat-flow integral since t = 0 (with a transmission error)
+        self._jumps = 0.0              # J: the stored energy's jumps at mode changes (without one)
+        self._dissipative = dissipates(self.kernels, train.c_alphas) or self.losses.lossy or any(self.bound)
         # the element is relaxed at t = 0: its force is the spring part c·g0, so the flank with g0 ≠ 0 transmits
         g0 = y[self.G0:self.G0 + 2]
         meshes = tuple(((1 if g0[i] >= 0 or not self.losses.signed[i] else -1) if self.two_sided[i] else
@@ -96,6 +105,7 @@ class ContactStepper(ContactSystem):
                         m.level(x[i])) for i, m in enumerate(self.excitations))
         self.mode = (*meshes, self.losses.initial_states(self.omega_initial))
         self.events = 0                # mesh events located so far (diagnostics)
+        self._stored0 = self._stored(self.mode)
         self._write_outputs([m.factors[level] * c * g if transmits else 0.0 for m, c, g, (_, transmits, level)
                              in zip(self.excitations, train.stiffnesses, g0, self.mode[:2])])
 
@@ -278,6 +288,8 @@ class ContactStepper(ContactSystem):
 
     def _new_torques(self, t):
         """Take the torques t (list of 3) into the state; a stuck shaft may break away under them."""
+        if t != self._work_tau:
+            self._commit_work(self.theta.tolist(), t)
         self._tau = t
         self.y[self.FA] = self._rigid_acceleration(*t)
         self.y[self.TAU:self.TAU + 3] = t
@@ -287,20 +299,38 @@ class ContactStepper(ContactSystem):
             mode = self._mode_from((self._mode_data(self.mode).Q @ self.y).tolist(), self.mode)
             if mode != self.mode:
                 self.events += 1
-                self.mode = mode
+                self._enter(mode)
+
+    def _stored(self, mode) -> float:
+        """energy_stored of the state now in `mode`."""
+        y = self.y
+        return float(y @ self._mode_data(mode).stored @ y)
+
+    def _enter(self, mode) -> None:
+        """Take `mode` at the state now; without a transmission error the change of stored energy that the
+        change of mode makes at a fixed state (a stiffness switch: the wave's work) is kept apart from
+        energy_dissipated."""
+        if mode != self.mode:
+            # the form of energy_stored depends on each mesh's side and stiffness level only
+            if self._balance and (mode[0][0::2], mode[1][0::2]) != (self.mode[0][0::2], self.mode[1][0::2]):
+                self._jumps += self._stored(mode) - self._stored(self.mode)
+            self.mode = mode
 
     def _advance(self, h, tau):
         t = tau.tolist()
         before = None
         if t != self._tau:
             # the torques' part of the state, back if the step is refused (a refused step changes nothing)
-            before = (self._tau, self.y[self.FA:self.TAU + 3].copy(), self._huge_load, self.mode, self.events)
+            before = (self._tau, self.y[self.FA:self.TAU + 3].copy(), self._huge_load, self.mode, self.events,
+                      self._work_state(), self._jumps)
             self._new_torques(t)
         try:
             level, key = self._plan(h)
         except ValueError:
             if before is not None:
-                self._tau, self.y[self.FA:self.TAU + 3], self._huge_load, self.mode, self.events = before
+                self._tau, self.y[self.FA:self.TAU + 3], self._huge_load, self.mode, self.events, work, \
+                    self._jumps = before
+                self._set_work_state(work)
                 self._ra = None
             raise
         huge = self._huge_load or self._huge_state
@@ -348,7 +378,7 @@ class ContactStepper(ContactSystem):
     def _heat(self, data, key, level, h) -> float:
         """∫ heat flow over the piece of h/2^level from y to self._ynew (exact for h on the 9-digit grid, the
         rest to first order)."""
-        if data.heat is None:
+        if data.heat is None or self._balance:
             return 0.0
         y = self.y
         out = float(y @ (self._integral(self.mode, key, level) @ y))
@@ -359,7 +389,7 @@ class ContactStepper(ContactSystem):
 
     def _accept(self, mode, heat):
         self._ynew, self.y = self.y, self._ynew
-        self.mode = mode
+        self._enter(mode)
         self.dissipated += heat
 
     def _plain_piece(self, h, key):
@@ -456,7 +486,8 @@ class ContactStepper(ContactSystem):
             C = data.Q @ K.T
             hit = self._first_exit(data, C, rest) if count < MAX_BRACKET_EVENTS else None
             root, end = (1.0, 1.0) if hit is None else hit
-            self.dissipated += self._series_heat(data, K, rest, root)
+            if not self._balance:
+                self.dissipated += self._series_heat(data, K, rest, root)
             if hit is None:
                 np.dot(np.ones(K.shape[0]), K, out=self.y)
                 mode = self._mode_from((data.Q @ self.y).tolist(), self.mode)
@@ -465,7 +496,7 @@ class ContactStepper(ContactSystem):
                 np.dot(np.power(root, self._exponents[:K.shape[0]]), K, out=self.y)
             if mode != self.mode:
                 self.events += 1
-            self.mode = mode
+            self._enter(mode)
             self._ra = None
             if hit is None:
                 return
@@ -480,8 +511,12 @@ class ContactStepper(ContactSystem):
     def energy(self) -> list[float]:
         data, y = self._mode_data(self.mode), self.y
         with np.errstate(over="ignore", invalid="ignore"):   # inf/nan for states near the float range
-            return [0.0 if data.heat is None else float(y @ data.heat @ y), self.dissipated,
-                    float(y @ data.stored @ y)]
+            heat, stored = 0.0 if data.heat is None else float(y @ data.heat @ y), float(y @ data.stored @ y)
+            if not self._balance:
+                return [heat, self.dissipated, stored]
+            if not self._dissipative:
+                return [heat, 0.0, stored]
+            return [heat, self._work_done(self.theta.tolist()) - (stored - self._stored0) + self._jumps, stored]
 
     def _contacts(self, force: list[float]) -> list[int]:
         """Per mesh: 1 front flank transmitting (bounded or not), 0 separated (or force limited), −1 back flank."""
@@ -510,7 +545,8 @@ class ContactStepper(ContactSystem):
     def _memory(self):
         return {"y": self.y[:self.TAU].copy(), "g0": self.y[self.G0:self.G0 + 2].copy(),
                 "mode": np.array([v for m in self.mode for v in m], dtype=float), "events": self.events,
-                "dissipated": self.dissipated}
+                "dissipated": self.dissipated,
+                "work": np.array([*self._work_state(), self._stored0, self._jumps])}
 
     def _restore(self, m):
         self.y[:self.TAU] = m["y"]
@@ -519,6 +555,8 @@ class ContactStepper(ContactSystem):
         self.mode = (tuple(v[0:3]), tuple(v[3:6]), tuple(v[6:9]))
         self.events = int(m["events"])
         self.dissipated = float(m["dissipated"])
+        self._set_work_state(m["work"][:7])
+        self._stored0, self._jumps = float(m["work"][7]), float(m["work"][8])
         self._tau = None                # the torques' slots are set again at the next step
         self._ra = None
         self._huge_state = not np.abs(self.y).max() < HUGE

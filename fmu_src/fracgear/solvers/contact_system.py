@@ -5,7 +5,8 @@ Taylor series, and the caches of propagators and heat-flow integrals per (mode, 
 A mode is (side, transmits, stiffness level) per mesh and the states of the shafts (docs/model.md §9, §10);
 between events the train is linear with constant coefficients, d/dt y = A·y. The propagators of a piece of
 key/2^level come from the Taylor series of A at the bracket level (ρ·length ≤ 1) and are squared up above
-it; beside each one the exact integral of the heat flow over the same piece, y₀ᵀ·X·y₀ with
+it; with a transmission error (energy_dissipated as the heat flow's integral, `ContactStepper.energy`)
+beside each one the exact integral of the heat flow over the same piece, y₀ᵀ·X·y₀ with
 X = ∫ e^{Aᵀt}·H·e^{At} dt, from the Taylor series of that integral and X(2L) = X(L) + E(L)ᵀ·X(L)·E(L).
 """
 from __future__ import annotations
@@ -56,8 +57,8 @@ class ContactSystem(MemoryCore):
     transmission error, off' off'' its derivatives, off''' (held) its third derivative over the internal
     step, f = u0ᵀτ/m_r the rigid acceleration of the torques (to one rounding), g0 the contact deflection
     at t = 0 (where the kernel's slow part is measured from). The propagators are cached per (mode, level k,
-    step size), with the 9-digit rounding rule of `MemoryStepper._propagator`, and with them the integrals of
-    the heat flow over the pieces.
+    step size), with the 9-digit rounding rule of `MemoryStepper._propagator`, and with them (with a
+    transmission error) the integrals of the heat flow over the pieces.
     """
 
     LADDERS = 64      # modes × step sizes whose propagators per level are kept (LRU)

@@ -57,6 +57,9 @@ class MemoryCore(Stepper):
         self._build_geometry()
         self._tau: list[float] | None = None   # torques of the last step (as a list)
         self._huge_load = self._huge_state = False   # magnitudes that can overflow (see MemoryStepper._advance)
+        # the work of the held torques (energy_dissipated by the balance): committed over the runs of equal
+        # torques before the current one, which holds _work_tau since the angles _work_theta
+        self._work, self._work_tau, self._work_theta = 0.0, None, None
 
     def _build_kernels(self, tolerance: float) -> None:
         self.tolerance = TOLERANCE.check(tolerance)
@@ -77,6 +80,30 @@ class MemoryCore(Stepper):
         r = [Fraction(x) for x in self.r]
         ratios = (r[0] / r[1], r[0] * r[2] / (r[1] * r[3]))
         self._u0_dd = tuple((float(q), float(q - Fraction(float(q)))) for q in ratios)
+
+    def _commit_work(self, theta, t):
+        """Close the run of equal torques at the angles theta (list of 3) and start one of torques t (only for
+        torques that differ: a restored state continues its run, to the bit)."""
+        if self._work_tau is not None:
+            (a0, a1, a2), (b0, b1, b2) = self._work_tau, self._work_theta
+            self._work += a0 * (theta[0] - b0) + a1 * (theta[1] - b1) + a2 * (theta[2] - b2)
+        self._work_tau, self._work_theta = t, theta
+
+    def _work_done(self, theta) -> float:
+        """Work (J) of the held torques from t = 0 to the angles theta."""
+        if self._work_tau is None:
+            return 0.0
+        (a0, a1, a2), (b0, b1, b2) = self._work_tau, self._work_theta
+        return self._work + a0 * (theta[0] - b0) + a1 * (theta[1] - b1) + a2 * (theta[2] - b2)
+
+    def _work_state(self) -> list[float]:
+        """The work account as 7 floats (committed work, torques and angles of the run under way; NaN: none)."""
+        return [self._work, *(self._work_tau or (math.nan,) * 3), *(self._work_theta or (math.nan,) * 3)]
+
+    def _set_work_state(self, v) -> None:
+        v = [float(x) for x in v]
+        self._work = v[0]
+        self._work_tau, self._work_theta = (None, None) if math.isnan(v[1]) else (v[1:4], v[4:7])
 
     def _rigid_acceleration(self, t0: float, t1: float, t2: float) -> float:
         """f = u0ᵀτ / m_r (rad/s²) with u0ᵀτ to within one rounding of its exact value.
@@ -224,7 +251,6 @@ class MemoryStepper(MemoryCore):
         self._S_diagonal[self._coupled] = self._Q_diagonal[self._coupled] = 0.0
         self._S_coupled, self._Q_coupled = S[k], Q[k]
         self._dissipative = dissipates(self.kernels, ca)
-        self._work, self._work_tau, self._work_theta = 0.0, None, None
         if self.modal:
             self._energy_maps()
         self._stored0 = self._forms()[0]
@@ -251,21 +277,6 @@ class MemoryStepper(MemoryCore):
         ne = self.ne
         x = np.concatenate((self.s[:ne], self.s[ne + 1:ne + 2], self.s[ne + 6:]))
         return float(x @ self._S_energy @ x), float(x @ self._Q_heat @ x)
-
-    def _commit_work(self, theta, t):
-        """Close the run of equal torques at the angles theta (list of 3) and start one of torques t (only for
-        torques that differ: a restored state continues its run, to the bit)."""
-        if self._work_tau is not None:
-            (a0, a1, a2), (b0, b1, b2) = self._work_tau, self._work_theta
-            self._work += a0 * (theta[0] - b0) + a1 * (theta[1] - b1) + a2 * (theta[2] - b2)
-        self._work_tau, self._work_theta = t, theta
-
-    def _work_done(self, theta) -> float:
-        """Work (J) of the held torques from t = 0 to the angles theta."""
-        if self._work_tau is None:
-            return 0.0
-        (a0, a1, a2), (b0, b1, b2) = self._work_tau, self._work_theta
-        return self._work + a0 * (theta[0] - b0) + a1 * (theta[1] - b1) + a2 * (theta[2] - b2)
 
     def energy(self) -> list[float]:
         # inf/nan for states near the float range (a quadratic form: from |state| ~ 1e150 on), without a warning
@@ -539,8 +550,7 @@ class MemoryStepper(MemoryCore):
         ne = self.ne
         # the energy account: committed work, the torques and angles of the run of equal torques under way, the
         # stored energy at t = 0
-        work = np.array([self._work, *(self._work_tau or (math.nan,) * 3), *(self._work_theta or (math.nan,) * 3),
-                         self._stored0])
+        work = np.array([*self._work_state(), self._stored0])
         if self.modal:
             return {"z": self.b[:ne], "rigid": np.array([self._theta_r, self._omega_r]),
                     "delta0": self.s[ne + 6:], "work": work}
@@ -548,10 +558,8 @@ class MemoryStepper(MemoryCore):
 
     def _restore(self, m):
         ne = self.ne
-        work = [float(v) for v in m["work"]]
-        self._work = work[0]
-        self._work_tau, self._work_theta = (None, None) if math.isnan(work[1]) else (work[1:4], work[4:7])
-        self._stored0 = work[7]
+        self._set_work_state(m["work"][:7])
+        self._stored0 = float(m["work"][7])
         if self.modal:
             i = self._rigid_at
             self.bw[:i] = 0.0           # (the real modes' imaginary parts, NaN after an overflow)

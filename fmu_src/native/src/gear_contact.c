@@ -28,8 +28,11 @@
  * located by the Illinois method on the Taylor series of the mode's generator, the state taken from the
  * series and the rest of the piece goes on in the new mode.
  *
- * The energy: energy_stored = y' S y and heat_flow = y' H y with the quadratic forms S, H of the mode;
- * energy_dissipated is the heat flow's integral, exact per piece: y0' X y0 with X = int_0^L e^{A't} H
+ * The energy: energy_stored = y' S y and heat_flow = y' H y with the quadratic forms S, H of the mode.
+ * energy_dissipated without a transmission error is the balance of the held torques' work, the change
+ * of energy_stored and the jumps of energy_stored at mode changes (the stiffness wave's work:
+ * ContactStepper.energy); with one, which does work on the train all the time, the heat flow's
+ * integral, exact per piece: y0' X y0 with X = int_0^L e^{A't} H
  * e^{At} dt, kept per level beside the propagators (the Taylor series of the integral at the bracket
  * level and deeper, X(2L) = X(L) + E(L)' X(L) E(L) above it; where no events are possible doubled up from
  * the level of the series with its propagator squared), in a bracket piece the series' integral. The
@@ -164,7 +167,12 @@ typedef struct {
     /* the dynamic state; ynew: scratch of a piece; backup: y at the start of a step */
     double *y, *ynew, *backup;
     Mode mode;
-    double dissipated; /* J: the heat-flow integral since t = 0 */
+    double dissipated; /* J: the heat-flow integral since t = 0 (with a transmission error) */
+    int balance;       /* no transmission error: energy_dissipated by the balance */
+    int dissipative;   /* an element dissipates, a loss or a damping bound acts (else energy_dissipated 0) */
+    double jumps;      /* J: the jumps of energy_stored at mode changes (balance) */
+    double stored0;    /* J: energy_stored at t = 0 */
+    GearWork work;     /* the work of the held torques (balance) */
     int tau_valid;     /* the torque slots hold the torques of the last step (else new torques next step) */
     double ra[2 * NQ_MAX];   /* R y of the current mode and state when ra_valid */
     int ra_valid;
@@ -1544,6 +1552,24 @@ static double series_heat(GearContact *c, const ModeData *md, int terms, double 
 /* a bracket piece of `length` from the current state: each event located on the Taylor series of its
  * mode, the state taken at the event, the rest of the piece in the new mode (ContactStepper._bracket);
  * 0, or -1 when out of memory */
+static double form(const GearContact *c, const double *X, const double *y);
+
+/* take `mode` at the state now (ContactStepper._enter): with the balance, the change of energy_stored that
+ * the change of mode makes at a fixed state is kept apart (the form depends on each mesh's side and
+ * stiffness level only); 0, or -1 when out of memory */
+static int enter(GearContact *c, const Mode *mode)
+{
+    if (c->balance && (mode->v[0][0] != c->mode.v[0][0] || mode->v[0][2] != c->mode.v[0][2]
+                       || mode->v[1][0] != c->mode.v[1][0] || mode->v[1][2] != c->mode.v[1][2])) {
+        const ModeData *to = mode_data(c, mode), *from = mode_data(c, &c->mode);
+        if (!to || !from)
+            return -1;
+        c->jumps += form(c, to->S, c->y) - form(c, from->S, c->y);
+    }
+    c->mode = *mode;
+    return 0;
+}
+
 static int bracket(GearContact *c, double length)
 {
     const int na = c->na;
@@ -1562,7 +1588,7 @@ static int bracket(GearContact *c, double length)
         terms = series(c, md, rest);
         tau = count < GEAR_MAX_BRACKET_EVENTS ? first_exit(c, md, terms, rest, &end) : -1.0;
         root = tau < 0.0 ? 1.0 : tau;
-        if (md->H)
+        if (md->H && !c->balance)
             c->dissipated += series_heat(c, md, terms, rest, root);
         pw[0] = 1.0;
         for (m = 1; m <= terms; m++)
@@ -1579,7 +1605,8 @@ static int bracket(GearContact *c, double length)
             values_at(c, terms, end, q);
         }
         mode_from(c, q, &c->mode, &mode);
-        c->mode = mode;
+        if (enter(c, &mode) != 0)
+            return -1;
         c->ra_valid = 0;
         if (tau < 0.0)
             return 0;
@@ -1685,7 +1712,7 @@ static int piece_heat(GearContact *c, const ModeData *md, double key, int level,
     const double *X;
     const Packed *xp;
     *heat = 0.0;
-    if (!md->H)
+    if (!md->H || c->balance)
         return 0;
     if (!(X = integral(c, &c->mode, md, key, level, bottom)))
         return -1;
@@ -1698,13 +1725,14 @@ static int piece_heat(GearContact *c, const ModeData *md, double key, int level,
     return 0;
 }
 
-static void accept(GearContact *c, const Mode *mode, double heat)
+/* 0, or -1 when out of memory */
+static int accept(GearContact *c, const Mode *mode, double heat)
 {
     double *swap = c->y;
     c->y = c->ynew;
     c->ynew = swap;
-    c->mode = *mode;
     c->dissipated += heat;
+    return enter(c, mode);
 }
 
 /* the whole step as one piece, the mode classified at its end (states near the float range;
@@ -1724,7 +1752,8 @@ static int plain_piece(GearContact *c, double h, double key, int bottom)
     mode_from(c, q, &c->mode, &mode);
     if (piece_heat(c, md, key, 0, bottom, h, &heat) != 0)
         return -1;
-    accept(c, &mode, heat);
+    if (accept(c, &mode, heat) != 0)
+        return -1;
     c->ra_valid = 0;
     return 0;
 }
@@ -1826,7 +1855,8 @@ static int piece(GearContact *c, double h, double key, int level, int bottom)
         const int same = same_mode(&mode, &c->mode);
         if (piece_heat(c, md, key, level, bottom, h, &heat) != 0)
             return -1;
-        accept(c, &mode, heat);
+        if (accept(c, &mode, heat) != 0)
+            return -1;
         c->ra_valid = same;
         memcpy(c->ra, rb, sizeof rb);
         return 0;
@@ -1875,7 +1905,7 @@ static int new_torques(GearContact *c, const double tau[3], double f, int huge_l
             return -1;
         event_values(c, md, c->y, q);
         mode_from(c, q, &c->mode, &mode);
-        c->mode = mode;
+        return enter(c, &mode);
     }
     return 0;
 }
@@ -1885,7 +1915,7 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
 {
     GearContact *c = (GearContact *)s;
     const Mode mode = c->mode;
-    const double dissipated = c->dissipated;
+    const double dissipated = c->dissipated, jumps = c->jumps;
     const int huge_load = !(fabs(tau[0]) + fabs(tau[1]) + fabs(tau[2]) < GEAR_HUGE);
     double out[GEAR_N_OUTPUTS], F[2], key, *swap;
     int huge, level, pieces, bottom, i, rc = 0;
@@ -1931,10 +1961,12 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
         c->backup = swap;
         c->mode = mode;
         c->dissipated = dissipated;
+        c->jumps = jumps;
         c->ra_valid = 0;
         c->tau_valid = 0;
         return rc;
     }
+    gear_work_step(&c->work, tau, out);
     c->huge_state = 0;
     for (i = 0; i < GEAR_N_OUTPUTS; i++)
         c->huge_state |= !(fabs(out[i]) < GEAR_HUGE);
@@ -1969,15 +2001,19 @@ static void contact_energy(const GearStepper *s, const GearCore *core, double ou
         return;
     }
     out[0] = md->H ? form(c, md->H, c->y) : 0.0;
-    out[1] = c->dissipated;
     out[2] = form(c, md->S, c->y);
+    if (!c->balance)
+        out[1] = c->dissipated;
+    else
+        out[1] = c->dissipative ? gear_work_done(&c->work, c->work.theta) - (out[2] - c->stored0) + c->jumps : 0.0;
 }
 
 /* ---- the FMU state --------------------------------------------------------------------------- */
-/* y (na), the mode (6 + 3 shaft states), huge_state, energy_dissipated */
+/* y (na), the mode (6 + 3 shaft states), huge_state, the heat-flow integral, the jumps of energy_stored,
+ * energy_stored(0), the work account (GEAR_WORK_STATE) */
 static size_t contact_state_size(const GearStepper *s)
 {
-    return (size_t)((const GearContact *)s)->na + 11;
+    return (size_t)((const GearContact *)s)->na + 13 + GEAR_WORK_STATE;
 }
 
 static void contact_save(const GearStepper *s, double *out)
@@ -1992,6 +2028,9 @@ static void contact_save(const GearStepper *s, double *out)
         out[6 + i] = c->mode.shaft[i];
     out[9] = c->huge_state;
     out[10] = c->dissipated;
+    out[11] = c->jumps;
+    out[12] = c->stored0;
+    gear_work_save(&c->work, out + 13);
 }
 
 static int contact_load(GearStepper *s, const double *in)
@@ -2015,12 +2054,14 @@ static int contact_load(GearStepper *s, const double *in)
             return -1;
         mode.shaft[i] = (int)v;
     }
-    if (!(rest[9] == 0.0 || rest[9] == 1.0) || in[c->na - 1] != 1.0)
+    if (!(rest[9] == 0.0 || rest[9] == 1.0) || in[c->na - 1] != 1.0 || gear_work_load(&c->work, rest + 13) != 0)
         return -1;
     memcpy(c->y, in, sizeof(double) * (size_t)c->na);
     c->mode = mode;
     c->huge_state = rest[9] != 0.0;
     c->dissipated = rest[10];
+    c->jumps = rest[11];
+    c->stored0 = rest[12];
     c->ra_valid = 0;
     c->tau_valid = 0;   /* the torques' slots are taken again at the next step */
     return 0;
@@ -2067,6 +2108,7 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->bound[i] = p->damping_bound[i] != 0.0 && !c->two_sided[i];   /* with backlash only */
         c->any_ste |= gear_has_ste(&c->ex[i]);
     }
+    c->balance = !c->any_ste;
     /* the train and the losses (fracgear.solvers.losses.Losses) */
     memcpy(c->u0, g->u0, sizeof c->u0);
     memcpy(c->W, g->W, sizeof c->W);
@@ -2093,6 +2135,8 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         c->sign_floor[i] = GEAR_SIGN_FLOOR * p->c[i];
     c->friction = c->nfrictional > 0;
     c->lossy = c->friction || c->viscous[0] > 0.0 || c->viscous[1] > 0.0 || c->viscous[2] > 0.0;
+    c->dissipative = c->lossy || c->bound[0] || c->bound[1] || gear_kernel_dissipates(&kern[0], p->c_alpha[0])
+                     || gear_kernel_dissipates(&kern[1], p->c_alpha[1]);
     nq0 = c->bound[0] || c->bound[1] ? 12 : 8;
     c->shaft_rows = nq0;
     c->nq = nq0 + 3 * c->nfrictional;
@@ -2241,6 +2285,15 @@ GearStepper *gear_contact_new(const GearCore *g, const GearParameters *p, const 
         for (i = 0; i < 2; i++)
             F[i] = c->mode.v[i][1] ? c->ex[i].factors[c->mode.v[i][2]] * p->c[i] * g0[i] : 0.0;
         outputs_of(c, g, F, outputs);
+    }
+    {   /* the energy account: energy_stored(0), the angles now */
+        const ModeData *md = mode_data(c, &c->mode);
+        if (!md) {
+            contact_free(&c->base);
+            return NULL;
+        }
+        c->stored0 = form(c, md->S, c->y);
+        memcpy(c->work.theta, outputs, sizeof c->work.theta);
     }
     return &c->base;
 }

@@ -366,3 +366,45 @@ int gear_core_init(GearCore *g, const GearParameters *p, GearKernel kern[2])
     g->simd = gear_simd_detect();
     return 0;
 }
+
+/* ---- the work of the held torques ------------------------------------------------------------- */
+double gear_work_done(const GearWork *w, const double theta[3])
+{
+    const double *a = w->tau, *b = w->theta_run;
+    if (!w->valid)
+        return 0.0;
+    return w->runs + (a[0] * (theta[0] - b[0]) + a[1] * (theta[1] - b[1]) + a[2] * (theta[2] - b[2]));
+}
+
+void gear_work_step(GearWork *w, const double tau[3], const double theta[3])
+{
+    if (!w->valid || tau[0] != w->tau[0] || tau[1] != w->tau[1] || tau[2] != w->tau[2]) {
+        w->runs = gear_work_done(w, w->theta);
+        memcpy(w->tau, tau, sizeof w->tau);
+        memcpy(w->theta_run, w->theta, sizeof w->theta_run);
+        w->valid = 1;
+    }
+    memcpy(w->theta, theta, sizeof w->theta);
+}
+
+/* runs, valid, tau (3), theta_run (3), theta (3) */
+void gear_work_save(const GearWork *w, double out[GEAR_WORK_STATE])
+{
+    out[0] = w->runs;
+    out[1] = w->valid;
+    memcpy(out + 2, w->tau, sizeof w->tau);
+    memcpy(out + 5, w->theta_run, sizeof w->theta_run);
+    memcpy(out + 8, w->theta, sizeof w->theta);
+}
+
+int gear_work_load(GearWork *w, const double in[GEAR_WORK_STATE])
+{
+    if (!(in[1] == 0.0 || in[1] == 1.0))
+        return -1;
+    w->runs = in[0];
+    w->valid = in[1] != 0.0;
+    memcpy(w->tau, in + 2, sizeof w->tau);
+    memcpy(w->theta_run, in + 5, sizeof w->theta_run);
+    memcpy(w->theta, in + 8, sizeof w->theta);
+    return 0;
+}

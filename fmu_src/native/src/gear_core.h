@@ -41,6 +41,29 @@ int gear_core_init(GearCore *g, const GearParameters *p, GearKernel kern[2]);
 /* u0' tau / m_r (rad/s^2), to about one rounding of the exact u0' tau; recomputed when tau changes */
 double gear_rigid_acceleration(GearCore *g, const double tau[3]);
 
+/* The work of the held torques, for energy_dissipated by the balance (MemoryCore._commit_work,
+ * _work_done): runs over the runs of equal torques before the current one, which holds tau since the
+ * angles theta_run; theta: the angles now (the outputs of the last accepted step). Zero-initialised:
+ * no run yet. */
+typedef struct {
+    double runs, tau[3], theta_run[3], theta[3];
+    int valid;
+} GearWork;
+
+#define GEAR_WORK_STATE 11   /* doubles of gear_work_save */
+
+/* J from t = 0 to the angles theta */
+double gear_work_done(const GearWork *w, const double theta[3]);
+
+/* after an accepted step with tau held that ends at the angles theta: the run it belongs to (new torques
+ * close the run before at the angles before the step) */
+void gear_work_step(GearWork *w, const double tau[3], const double theta[3]);
+
+void gear_work_save(const GearWork *w, double out[GEAR_WORK_STATE]);
+
+/* 0, or -1 when not a valid work state (nothing changed) */
+int gear_work_load(GearWork *w, const double in[GEAR_WORK_STATE]);
+
 /* Lowest and highest elastic natural angular frequencies (rad/s) of the train; not finite when the
  * parameters are numerically unusable. */
 void gear_frequencies(const GearParameters *p, double w[2]);

@@ -204,3 +204,11 @@ void gear_kernel_free(GearKernel *k)
     k->rates = k->weights = NULL;
     k->n = 0;
 }
+
+int gear_kernel_dissipates(const GearKernel *k, double c_alpha)
+{
+    int j, any = k->dashpot > 0.0;
+    for (j = 0; j < k->n; j++)
+        any |= k->weights[j] * k->rates[j] > 0.0;
+    return c_alpha > 0.0 && any;
+}

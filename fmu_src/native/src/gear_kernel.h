@@ -19,4 +19,8 @@ typedef struct {
 int gear_kernel_build(GearKernel *k, double alpha, double tolerance, double fastest, double horizon);
 void gear_kernel_free(GearKernel *k);
 
+/* whether the element c_alpha D^alpha of kernel k dissipates (a dashpot or a relaxing branch with
+ * c_alpha > 0; solvers.energy.dissipates) */
+int gear_kernel_dissipates(const GearKernel *k, double c_alpha);
+
 #endif

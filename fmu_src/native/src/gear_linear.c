@@ -96,10 +96,7 @@ typedef struct {
     double c_el[2], ca_spring[2], ca_dashpot[2];
     int dissipates;        /* an element dissipates: energy_dissipated = work - (stored - stored(0)), else 0 */
     double stored0;        /* energy_stored at t = 0 */
-    /* the work of the held torques: work_runs over the runs of equal torques before the current one, which
-     * holds tau_run since the angles theta_run; theta: the angles now (the outputs) */
-    double work_runs, tau_run[3], theta_run[3], theta[3];
-    int run_valid;
+    GearWork account;      /* the work of the held torques */
 } GearLinear;
 
 /* ---- memory ---------------------------------------------------------------------------------- */
@@ -286,30 +283,6 @@ static void stored_and_heat(const GearLinear *g, const GearCore *core, const dou
     }
     *stored = E + 0.5 * sp;
     *heat = q + hp;
-}
-
-/* the work of the held torques from t = 0 to the angles theta: the runs before the current one and the
- * current run (MemoryStepper._work_done) */
-static double work_done(const GearLinear *g, const double theta[3])
-{
-    const double *a = g->tau_run, *b = g->theta_run;
-    if (!g->run_valid)
-        return 0.0;
-    return g->work_runs + (a[0] * (theta[0] - b[0]) + a[1] * (theta[1] - b[1]) + a[2] * (theta[2] - b[2]));
-}
-
-/* after an accepted step with tau held: the run of equal torques it belongs to (a new one, committing
- * the one before at the angles before the step, for new torques: MemoryStepper._commit_work), the
- * angles now */
-static void account_step(GearLinear *g, const double tau[3], const double theta[3])
-{
-    if (!g->run_valid || tau[0] != g->tau_run[0] || tau[1] != g->tau_run[1] || tau[2] != g->tau_run[2]) {
-        g->work_runs = work_done(g, g->theta);
-        memcpy(g->tau_run, tau, sizeof g->tau_run);
-        memcpy(g->theta_run, g->theta, sizeof g->theta_run);
-        g->run_valid = 1;
-    }
-    memcpy(g->theta, theta, sizeof g->theta);
 }
 
 /* ---- stepping -------------------------------------------------------------------------------- */
@@ -640,7 +613,7 @@ static int linear_step(GearStepper *s, const GearCore *core, double h, const dou
     GearLinear *g = (GearLinear *)s;
     const int rc = g->modal ? modal_step(g, core, h, tau, f, outputs) : expm_step(g, core, h, tau, f, outputs);
     if (rc == 0)
-        account_step(g, tau, outputs);
+        gear_work_step(&g->account, tau, outputs);
     return rc;
 }
 
@@ -652,7 +625,7 @@ static void linear_energy(const GearStepper *s, const GearCore *core, double out
     elastic_state(g, g->escratch);   /* scratch (the stepper's heap memory, not its state) */
     stored_and_heat(g, core, g->escratch, g->omega_r, &stored, &heat);
     out[0] = g->dissipates ? heat : 0.0;
-    out[1] = g->dissipates ? work_done(g, g->theta) - (stored - g->stored0) : 0.0;
+    out[1] = g->dissipates ? gear_work_done(&g->account, g->account.theta) - (stored - g->stored0) : 0.0;
     out[2] = stored;
 }
 
@@ -667,7 +640,7 @@ static double linear_flank(const GearStepper *s, int i, double F)
 /* the modal form: z (ne), theta_r, omega_r, delta0 (2); the expm path: s (N: e, tau, delta0),
  * theta_r, omega_r; then the energy account (ENERGY_STATE): energy_stored(0), the work of the runs
  * before the current one, whether there is a current run, its torques and its first angles, the angles now */
-#define ENERGY_STATE 12
+#define ENERGY_STATE (1 + GEAR_WORK_STATE)
 
 static size_t linear_state_size(const GearStepper *s)
 {
@@ -678,24 +651,15 @@ static size_t linear_state_size(const GearStepper *s)
 static void save_energy(const GearLinear *g, double *out)
 {
     out[0] = g->stored0;
-    out[1] = g->work_runs;
-    out[2] = g->run_valid;
-    memcpy(out + 3, g->tau_run, sizeof g->tau_run);
-    memcpy(out + 6, g->theta_run, sizeof g->theta_run);
-    memcpy(out + 9, g->theta, sizeof g->theta);
+    gear_work_save(&g->account, out + 1);
 }
 
 /* 0, or -1 when not a valid energy state (nothing changed) */
 static int load_energy(GearLinear *g, const double *in)
 {
-    if (!(in[2] == 0.0 || in[2] == 1.0))
+    if (gear_work_load(&g->account, in + 1) != 0)
         return -1;
     g->stored0 = in[0];
-    g->work_runs = in[1];
-    g->run_valid = in[2] != 0.0;
-    memcpy(g->tau_run, in + 3, sizeof g->tau_run);
-    memcpy(g->theta_run, in + 6, sizeof g->theta_run);
-    memcpy(g->theta, in + 9, sizeof g->theta);
     return 0;
 }
 
@@ -791,12 +755,11 @@ GearStepper *gear_linear_new(const GearCore *core, const GearParameters *p, cons
             g->aug[(size_t)(start + j) * N + 2 + i] = 1.0;
             g->stored_phi[start + j] = ca * kern[i].weights[j];
             g->heat_phi[start + j] = ca * kern[i].weights[j] * kern[i].rates[j];
-            g->dissipates |= ca > 0.0 && kern[i].weights[j] * kern[i].rates[j] > 0.0;
         }
         g->c_el[i] = p->c[i];
         g->ca_spring[i] = ca * kern[i].spring;
         g->ca_dashpot[i] = ca * kern[i].dashpot;
-        g->dissipates |= ca > 0.0 && kern[i].dashpot > 0.0;
+        g->dissipates |= gear_kernel_dissipates(&kern[i], ca);
         start += kern[i].n;
     }
     for (i = 0; i < 2; i++)   /* W' M W */
@@ -846,7 +809,7 @@ GearStepper *gear_linear_new(const GearCore *core, const GearParameters *p, cons
     {   /* the energy account from the initial state */
         double heat;
         stored_and_heat(g, core, g->s, g->omega_r, &g->stored0, &heat);
-        memcpy(g->theta, outputs, sizeof g->theta);
+        memcpy(g->account.theta, outputs, sizeof g->account.theta);
     }
     if (build_modes(g, core) != 0) {
         linear_free(&g->base);
