@@ -36,7 +36,7 @@ from .spec import ModelSpec
 from .state_codec import fmu_state_from_bytes, fmu_state_to_bytes
 
 STATE_FORMAT = "fracgear-fmu-state"
-STATE_VERSION = 3    # 3: one format for all models (model, FMI version, lifecycle, reason)
+STATE_VERSION = 4    # of the layout get_fmu_state writes (model, FMI version, lifecycle, reason, the solver memory)
 
 # A step whose inputs or outputs have a magnitude (2-norm) above this is "large": the slave then keeps
 # a rollback copy of the model state before stepping, so that a step that would overflow is rejected

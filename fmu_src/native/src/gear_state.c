@@ -14,9 +14,10 @@
  * step (3), the solver state (linear mesh in the modal form: z (ne: the real modes, then Re and Im of
  * each complex pair's mode), theta_r, omega_r, delta0 (2); linear mesh on the matrix-exponential
  * path: s (ne + 5), theta_r, omega_r; both then the energy account (12, gear_linear.c); nonlinear mesh:
- * y (ne + 12), theta_r, omega_r, the mode (6), huge_state), outputs (10). */
+ * y (ne + 17), the mode (6 + 3 shaft states), huge_state, the heat-flow integral, the jumps of
+ * energy_stored, energy_stored(0), the work account (11, gear_contact.c)), outputs (10). */
 #define STATE_MAGIC 0x31454752414547ULL   /* "GEARGE1" */
-#define STATE_VERSION 4
+#define STATE_VERSION 5
 
 /* ---- writing --------------------------------------------------------------------------------- */
 typedef struct {
