@@ -131,7 +131,7 @@ def test_losses_against_the_piecewise_exact_reference(case, alpha):
     break-away, with and without backlash, α = 0 and 1: speeds, deflections and forces within 1e-6 of their
     peak over 300 steps of 10 µs, the contact states of each step, the energy outputs (energy_stored,
     energy_dissipated) within 1e-8 of the energy in play and heat_flow within 1e-6 of its peak (measured
-    at most 9e-11, 4e-13 and 5e-11). The spin-down without backlash starts with F = 0 on two-sided lossy
+    at most 9e-11; 5.5e-13 and 1.2e-13; 5e-11). The spin-down without backlash starts with F = 0 on two-sided lossy
     meshes whose force then turns negative (the pinion's bearing brakes it harder than gear 2's); at α = 0,
     where F starts quadratically with a slope that rounding gives either sign, the sign of F has to be found
     at the very start (measured 9.8e-12)."""
@@ -156,39 +156,52 @@ def test_losses_against_the_piecewise_exact_reference(case, alpha):
     assert np.abs(work - ext["work"]).max() <= 1e-8 * scale
 
 
+def integrating(st):
+    """`st` (a ContactStepper) with energy_dissipated as the heat flow's exact integral per piece (what it
+    does with a transmission error) instead of the balance of its work account: the independent way."""
+    st._balance = False
+    return st
+
+
 @pytest.mark.parametrize("alpha", [0.5, 0.7])
 def test_energy_account_at_fractional_order(alpha):
     """α = 0.5 and 0.7 (the kernel's Maxwell branches store and dissipate), 20 µm of backlash on both meshes,
-    efficiencies both ways, bearing drag, the reversing drive torque from 20 rad/s, 300 steps of 10 µs:
-    Σ τ·Δθ − Δ energy_stored − energy_dissipated within 1e-8 of the work turned over at every step (measured
-    1.5e-13 and 6.2e-13), and energy_dissipated never decreases."""
+    efficiencies both ways, bearing drag, the reversing drive torque from 20 rad/s, 300 steps of 10 µs, the
+    same motion stepped twice: energy_dissipated by the balance (the default) against the heat flow's exact
+    integral over the internal pieces, within 1e-11 of the work turned over at every step (measured 1.5e-13
+    and 6.2e-13); the balance's account Σ τ·Δθ − Δ energy_stored − energy_dissipated, Σ τ·Δθ from the
+    outputs here, within 1e-12 (measured 1.5e-16); energy_dissipated never decreases."""
     gt = GearTrain(alpha_1=alpha, alpha_2=alpha, backlash_1=20e-6, backlash_2=20e-6, **EFFICIENCIES, **BEARINGS)
     st = make_stepper(gt, omega0=tuple(20.0 * U0))
     stored0 = st.energy()[2]
     out, contact, energy, work, turnover = run(st, reversing, 300, 1e-5)
     assert set(contact[:, 0]) >= {0, 1}             # the teeth separate and strike again
+    out_i, _, energy_i, _, _ = run(integrating(make_stepper(gt, omega0=tuple(20.0 * U0))), reversing, 300, 1e-5)
+    assert np.array_equal(out, out_i)
+    both = np.abs(energy[:, 1] - energy_i[:, 1]).max() / turnover[-1]
+    assert both <= 1e-11, both
     account = work - (energy[:, 2] - stored0) - energy[:, 1]
-    assert np.abs(account).max() <= 1e-8 * turnover[-1], np.abs(account).max() / turnover[-1]
+    assert np.abs(account).max() <= 1e-12 * turnover[-1], np.abs(account).max() / turnover[-1]
     increments = np.diff(np.concatenate(([0.0], energy[:, 1])))
     assert increments.min() >= 0.0, f"smallest step increment of energy_dissipated {increments.min():.3e} J"
 
 
 def test_energy_account_without_events():
-    """Viscous bearings alone (a lossy train with no events: the contact solver's long pieces of a
-    10 µs step, whose heat-flow integral is doubled up from the level of the Taylor series), α = 0.5, the
-    reversing drive torque from 20 rad/s: the account within 1e-8 of the work turned over (measured 3e-12)
-    and energy_dissipated never decreasing; the same train without the bearings dissipates less."""
+    """Viscous bearings alone (a lossy train with no events: the contact solver's long pieces of a 10 µs
+    step; integrated, the heat flow's integral doubled up from the level of the Taylor series), α = 0.5, the
+    reversing drive torque from 20 rad/s: energy_dissipated by the balance against the exact integral
+    within 1e-11 of the work turned over (measured 7.7e-13), never decreasing; the same train without the
+    bearings dissipates less."""
     viscous = {"bearing_viscous_in": 1e-2, "bearing_viscous_mid": 2e-2, "bearing_viscous_out": 3e-2}
-    results = []
-    for params in (viscous, {}):
-        st = make_stepper(GearTrain(**params), omega0=tuple(20.0 * U0))
-        stored0 = st.energy()[2]
-        out, contact, energy, work, turnover = run(st, reversing, 300, 1e-5)
-        account = work - (energy[:, 2] - stored0) - energy[:, 1]
-        assert np.abs(account).max() <= 1e-8 * turnover[-1], np.abs(account).max() / turnover[-1]
-        assert np.diff(energy[:, 1]).min() >= 0.0
-        results.append(energy[-1, 1])
-    assert results[0] > results[1] > 0.0
+    st = make_stepper(GearTrain(**viscous), omega0=tuple(20.0 * U0))
+    out, contact, energy, work, turnover = run(st, reversing, 300, 1e-5)
+    _, _, energy_i, _, _ = run(integrating(make_stepper(GearTrain(**viscous), omega0=tuple(20.0 * U0))),
+                               reversing, 300, 1e-5)
+    both = np.abs(energy[:, 1] - energy_i[:, 1]).max() / turnover[-1]
+    assert both <= 1e-11, both
+    assert np.diff(energy[:, 1]).min() >= 0.0
+    _, _, lossless, _, _ = run(make_stepper(GearTrain(), omega0=tuple(20.0 * U0)), reversing, 300, 1e-5)
+    assert energy[-1, 1] > lossless[-1, 1] > 0.0
 
 
 def test_steady_running_dissipates_the_efficiencies_share():
