@@ -288,8 +288,7 @@ class Slave:
                     continue
             inputs[slot] = vals[vr] = x
             changed = True
-        if changed and (self._feedthrough or self.lifecycle is not Lifecycle.STEPPING and
-                        self.lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)):
+        if changed and (self._feedthrough or self.lifecycle in (Lifecycle.INSTANTIATED, Lifecycle.INITIALISATION)):
             self._outputs_stale = True    # (before initialisation: a quasi-static start depends on them)
 
     def _set_parameter(self, vr, x, kind):
