@@ -348,6 +348,9 @@ def steps_table(steps) -> str:
         f"| `MemoryStepper.step`, fixed h = 10 µs | {st['fixed_step_us']:.1f} | 1 |",
         f"| `MemoryStepper.step`, a new h every step | {st['new_h_step_us']:.1f} | {st['new_h_ratio']:.2f} "
         f"(rounds {min(st['new_h_ratio_per_round']):.2f} … {max(st['new_h_ratio_per_round']):.2f}) |",
+        f"| `MemoryStepper.step`, fixed h, torques as a list (the FMUs' call) | {st['fixed_list_step_us']:.1f} | 1 |",
+        f"| `MemoryStepper.step`, an importer's h = t_(k+1) − t_k ({st['importer_h_values']} values), torques "
+        f"as a list | {st['importer_h_step_us']:.1f} | {st['importer_h_ratio']:.2f} |",
         *([f"| `simulate`, {sim['steps']:,} steps (the default, no energy outputs) | "
            f"{sim['per_step_us_no_energy']:.2f} | |"] if "per_step_us_no_energy" in sim else []),
         f"| `simulate`, {sim['steps']:,} steps, energy=True | {sim['per_step_us']:.2f} | |",

@@ -387,8 +387,11 @@ def test_damping_bound_at_the_first_contact_with_table_1_damping():
     after contact 0.57× the static force), but its peak is 7.8× the static force, not less than 3×: the
     bound takes the dashpot out of the approach (bounded while c_α·g' > c·g, here until close to the
     largest deflection), so the impact is that of an undamped spring 2·c, whose peak from the energy of
-    closing the gap under the static force F_s (c·g² = F_s·(b/2 + g), F = 2·c·g) is 7.9× F_s. At
-    Table 1's α = 0.5 the bound acts for under 1 µs per contact and leaves the peak (6.2×) as it is."""
+    closing the gap under the static force F_s (c·g² = F_s·(b/2 + g), F = 2·c·g) is 7.9× F_s. Any force
+    within the bound takes in at most c·g² by the deflection g and is at least c·g at the largest one:
+    the same energy gives the floor (1 + √(1 + 4·c·(b/2)/F_s))/2 = 3.95× F_s, which the bounded peak is
+    above. At Table 1's α = 0.5 the bound acts for under 1 µs per contact and leaves the peak (6.2×) as
+    it is."""
     peaks = {}
     for alpha in (1.0, 0.5):
         for bound in (False, True):
@@ -409,6 +412,8 @@ def test_damping_bound_at_the_first_contact_with_table_1_damping():
     assert peaks[1.0, False][1] > 10.0 and peaks[1.0, False][0] > 10.0        # measured 16.5
     assert peaks[1.0, True][1] < 1.0                                           # measured 0.57
     assert 0.9 * estimate <= peaks[1.0, True][0] <= 1.02 * estimate, (peaks, estimate)   # 7.8 against 7.9
+    floor = (1 + math.sqrt(1 + 4 * c * b2 / static)) / 2                      # any bounded force: 3.95
+    assert 3.0 < floor < peaks[1.0, True][0], (floor, peaks)
     assert abs(peaks[0.5, True][0] / peaks[0.5, False][0] - 1.0) <= 1e-2      # 6.18 both
 
 

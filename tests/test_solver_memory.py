@@ -19,6 +19,7 @@ import solver_cases
 from solver_cases import CASES, STEP, T_END, TORQUE, case_reference
 
 from fracgear import GearTrain, make_stepper, simulate
+from fracgear.solvers.base import Stepper
 from fracgear.solvers.kernels import soe_kernel
 
 
@@ -234,6 +235,33 @@ def test_jittered_replay_from_saved_state_is_bit_identical():
     again.set_state(saved)
     second = [again.step(h, tau) or again.outputs.copy() for h, tau in zip(steps[1000:], torques[1000:])]
     assert np.array_equal(np.array(first), np.array(second))
+
+
+@pytest.mark.parametrize("c_alpha_1", [None, 109105.4580252621], ids=["modal", "matrix-exponential"])
+def test_a_step_size_met_before_takes_the_short_path_to_the_same_bits(c_alpha_1):
+    """A step with the torques of the last one (a list, as the FMUs pass them) and a step size met before
+    goes straight to the step's products (an importer's h = t_{k+1} − t_k takes a few values: fmpy 20
+    over 1e5 steps). 3000 steps: fmpy's jittered 10 µs, then 10 µs and 2.5 µs alternating, the torques
+    changed every 500 steps; in the modal form and in its matrix-exponential fallback (a mode at
+    critical damping). The outputs are bit for bit those of the checked path (the base class's `step`),
+    and at every 10th step within the default tolerance's 1e-6 of the exact solution (tests/exact)."""
+    kw = {} if c_alpha_1 is None else dict(alpha_1=1.0, alpha_2=1.0, c_alpha_1=c_alpha_1, c_alpha_2=0.0)
+    train = GearTrain(**kw)
+    steps = fmpy_steps(0.0, H, 1500).tolist() + [H, 0.25 * H] * 750
+    times = np.cumsum(steps)
+    loads = np.random.default_rng(11).normal(0.0, 100.0, size=(6, 3)).tolist()
+    short, checked = make_stepper(train), make_stepper(train)
+    assert short.modal is (c_alpha_1 is None)
+    out = np.empty((2, 3000, 10))
+    for k, h in enumerate(steps):
+        tau = list(loads[k // 500])
+        short.step(h, tau)
+        Stepper.step(checked, h, tau)
+        out[0, k], out[1, k] = short.outputs, checked.outputs
+    assert len(set(steps)) > 4 and np.array_equal(out[0], out[1]) and short.time == checked.time
+    switches = [(0.0 if k == 0 else float(times[500 * k - 1]), loads[k]) for k in range(6)]
+    errors = output_errors(out[0, 9::10], exact_outputs(train, times[9::10], switches))
+    assert max(errors.values()) <= 1e-6, errors
 
 
 # --- the modal form and its fallback ---------------------------------------------------------------------

@@ -185,10 +185,12 @@ class MemoryStepper(MemoryCore):
             self._theta_r, self._omega_r = float(self.s[ne]), float(self.s[ne + 1])   # the rigid state, floats
             self.bw[i:i + 2] = self._theta_r, self._omega_r
             self._modal_cache = {}      # exact h -> (e^{λh}, expm1(λh)) of the real modes and of the pairs
+            self._known = self._modal_cache
         else:
             self._cache = OrderedDict()     # exact h -> propagator (oldest first)
             self._snew = self.s.copy()
             self._expm_cache = OrderedDict()  # rounded h -> (expm rows, their h-derivative)
+            self._known = self._cache
         # relaxed element: at t = 0 nothing has built up, not even in the fast (dashpot) part
         self._set_outputs(self.theta_in_initial, self.omega_initial, self.delta_initial,
                           train.stiffnesses * self.delta_initial)
@@ -418,9 +420,12 @@ class MemoryStepper(MemoryCore):
             self._snew[ne + 2:ne + 6] = self.s[ne + 2:ne + 6]
 
     def step(self, h: float, tau) -> None:
-        # hot path (a co-simulation's steps): the step size and the torques of the last step again, both
-        # checked then, and no magnitude near overflow: the step's products only
-        if type(tau) is list and tau == self._tau and h == self._h and not (self._huge_load or self._huge_state):
+        # hot path (a co-simulation's steps): the torques of the last step again and a step size taken
+        # before (its factors or propagator cached: an importer's h = t_next − t takes a few values that
+        # differ in the last digits), both checked then, and no magnitude near overflow: the step's
+        # products only
+        if type(tau) is list and tau == self._tau and (h == self._h or h in self._known) \
+                and not (self._huge_load or self._huge_state):
             self._step(h)
             self.time += h
             return
