@@ -30,7 +30,6 @@ part sees the rate).
 """
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
@@ -106,8 +105,9 @@ class ContactStepper(ContactSystem):
         self.mode = (*meshes, self.losses.initial_states(self.omega_initial))
         self.events = 0                # mesh events located so far (diagnostics)
         self._stored0 = self._stored(self.mode)
-        self._write_outputs([m.factors[level] * c * g if transmits else 0.0 for m, c, g, (_, transmits, level)
-                             in zip(self.excitations, train.stiffnesses, g0, self.mode[:2])])
+        self._write_outputs((self._output_rows(self.mode)[:6] @ y).tolist()
+                            + [m.factors[level] * c * g if transmits else 0.0 for m, c, g, (_, transmits, level)
+                               in zip(self.excitations, train.stiffnesses, g0, self.mode[:2])])
 
 
 
@@ -333,15 +333,20 @@ class ContactStepper(ContactSystem):
                 self._set_work_state(work)
                 self._ra = None
             raise
-        huge = self._huge_load or self._huge_state
-        with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
-            if huge:
+        if self._huge_load or self._huge_state:
+            with np.errstate(over="ignore", invalid="ignore"):
                 self._plain_piece(h, key)
-            else:
-                for _ in range(1 << level):
-                    self._piece(h, key, level)
-            self._write_outputs(self._force_rows(self.mode) @ self.y)
-            self._huge_state = not np.abs(self.outputs).max() < HUGE
+                self._end_step()
+        else:
+            for _ in range(1 << level):
+                self._piece(h, key, level)
+            self._end_step()
+
+    def _end_step(self):
+        """The outputs of the state now, and whether they are near the float range."""
+        self._write_outputs((self._output_rows(self.mode) @ self.y).tolist())
+        size = list(map(abs, self.outputs.tolist()))
+        self._huge_state = not (max(size) < HUGE and sum(size) < math.inf)    # (NaN: not below)
 
     def _plan(self, h) -> tuple[int, float]:
         """(level of the step's internal steps, key of h), the bracket level set; ValueError for a step that
@@ -502,11 +507,9 @@ class ContactStepper(ContactSystem):
                 return
             done += root * rest
 
-    def _write_outputs(self, force):
-        y = self.y
-        theta_in = y[self.THR] + self.W[0] @ y[0:2]
-        omega = self.rigid_mode * y[self.OMR] + self.W @ y[2:4]
-        self._set_outputs(theta_in, omega, y[0:2], force)
+    def _write_outputs(self, v):
+        """The outputs from v = (θ_in, ω (3), δ (2), F (2)), a list."""
+        self._set_outputs(v[0], v[1:4], v[4:6], v[6:8])
 
     def energy(self) -> list[float]:
         data, y = self._mode_data(self.mode), self.y

@@ -84,6 +84,7 @@ class ContactSystem(MemoryCore):
         self._integrals = OrderedDict()  # (mode, rounded h) -> heat-flow integrals per level
         self._modes = {}               # mode -> _Mode
         self._rows = {}                # mode -> force rows
+        self._output_maps = {}         # mode -> rows of the outputs
         self._bottom = 0               # the bracket level of the step under way
 
     # --- the system ------------------------------------------------------------------------
@@ -154,6 +155,19 @@ class ContactSystem(MemoryCore):
                     rows[i] = self.excitations[i].factors[level] * (self.doubled if transmits == 2 else
                                                                     self.fel)[i, 0 if side > 0 else 1]
             self._rows[mode] = rows
+        return rows
+
+    def _output_rows(self, mode):
+        """(θ_in, ω (3), δ (2), F (2)) = rows·y (8 × na) in `mode` (cached per mode): θ = u0 θ_r + W δ,
+        ω = u0 ω_r + W v, the tooth forces of `_force_rows`."""
+        rows = self._output_maps.get(mode)
+        if rows is None:
+            rows = np.zeros((8, self.na))
+            rows[0, self.THR], rows[0, 0:2] = 1.0, self.W[0]
+            rows[1:4, self.OMR], rows[1:4, 2:4] = self.rigid_mode, self.W
+            rows[4, 0] = rows[5, 1] = 1.0
+            rows[6:8] = self._force_rows(mode)
+            self._output_maps[mode] = rows
         return rows
 
     def _force_signs(self, mode) -> list[int]:
