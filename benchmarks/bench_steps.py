@@ -10,8 +10,9 @@ stepped in alternating blocks of B steps, R rounds: one with h fixed, one with a
 cost per step is the median over the rounds and the ratio that of the medians (target: a new step
 size ≤ 3× a fixed one). Two more steppers in the same rounds take the torques as a list, as the FMUs
 pass them: one at the fixed h, one at an importer's h = t_{k+1} − t_k with t_k = k·h (as fmpy computes
-it: a few values that differ in the last digits). `simulate` of N steps gives the cost per step of the library driver
-(median of three runs). Results: benchmarks/results/steps.json (steps_quick.json, steps_smoke.json).
+it: a few values that differ in the last digits). `simulate` of N steps gives the cost per step of
+the library driver (median of three runs). Results: benchmarks/results/steps.json (steps_quick.json,
+steps_smoke.json).
 """
 from __future__ import annotations
 
