@@ -101,6 +101,7 @@ class MemoryCore(Stepper):
         return [self._work, *(self._work_tau or (math.nan,) * 3), *(self._work_theta or (math.nan,) * 3)]
 
     def _set_work_state(self, v) -> None:
+        """The work account from the 7 floats of `_work_state` (an FMU state or a refused step's copy)."""
         v = [float(x) for x in v]
         self._work = v[0]
         self._work_tau, self._work_theta = (None, None) if math.isnan(v[1]) else (v[1:4], v[4:7])
