@@ -177,6 +177,10 @@ typedef struct {
     double ra[2 * NQ_MAX];   /* R y of the current mode and state when ra_valid */
     int ra_valid;
     int huge_state;    /* the outputs reached GEAR_HUGE: one piece per step, no events */
+    /* the last step size (0: none yet), its 9-digit key, the level of pieces for the natural period and the
+     * bracket level (ContactStepper._step_levels) */
+    double step_h, step_key;
+    int step_cap, step_bottom;
 } GearContact;
 
 #define THR(c) ((c)->ne)
@@ -1926,18 +1930,19 @@ static int contact_step(GearStepper *s, const GearCore *g, double h, const doubl
     /* expected overflow near the float range (torques or a state left by them): one piece, no events */
     huge = huge_load || c->huge_state;
     level = huge ? 0 : start_level(c, h);
-    pieces = level;
-    if (!huge) {
-        const int cap = levels(h, c->worst_rate);
-        if (cap > pieces)
-            pieces = cap;
+    if (h != c->step_h) {
+        c->step_h = h;
+        c->step_key = gear_step_key(h);
+        c->step_cap = levels(h, c->worst_rate);
+        c->step_bottom = c->events_possible ? levels(c->step_key, c->rho / GEAR_BRACKET_REACH) : 0;
+        if (c->step_bottom > GEAR_MAX_LEVEL)
+            c->step_bottom = GEAR_MAX_LEVEL;
     }
+    key = c->step_key;
+    bottom = c->step_bottom;
+    pieces = !huge && c->step_cap > level ? c->step_cap : level;
     if (rc == 0 && ldexp(1.0, pieces) > GEAR_MAX_PIECES)
         rc = 2;
-    key = gear_step_key(h);
-    bottom = c->events_possible ? levels(key, c->rho / GEAR_BRACKET_REACH) : 0;
-    if (bottom > GEAR_MAX_LEVEL)
-        bottom = GEAR_MAX_LEVEL;
     if (rc == 0 && huge) {
         rc = plain_piece(c, h, key, bottom);
     } else if (rc == 0) {
@@ -1980,12 +1985,9 @@ static double form(const GearContact *c, const double *X, const double *y)
 {
     const int na = c->na;
     double *u = c->z2, s = 0.0;
-    int i, j;
-    for (j = 0; j < na; j++)
-        u[j] = 0.0;
-    for (i = 0; i < na; i++)
-        for (j = 0; j < na; j++)
-            u[j] += y[i] * X[(size_t)i * na + j];
+    int j;
+    memset(u, 0, sizeof(double) * (size_t)na);
+    gear_axpy_matvec(c->simd, na, na, X, y, u);   /* u = y' X: the rows of X added in order */
     for (j = 0; j < na; j++)
         s += u[j] * y[j];
     return s;
