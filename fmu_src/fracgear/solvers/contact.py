@@ -170,15 +170,21 @@ class ContactStepper(ContactSystem):
                 return True
         for i, m in enumerate(self.excitations):
             if m.varies:
-                g = m.teeth / TWO_PI
-                xa, xb = m.position(ra[6 + i]), m.position(rb[6 + i])
-                ea, eb = dt * g * ra[nq + 6 + i], dt * g * rb[nq + 6 + i]
-                lo, hi = self._zone(m, xa, self.mode[i][2])
-                for u0, u1, e0, e1 in ((xa - lo, xb - lo, ea, eb), (hi - xa, hi - xb, -ea, -eb)):
+                for u0, u1, e0, e1 in self._zone_edges(i, m, ra, rb, dt):
                     u0, u1 = max(u0, 0.0), max(u1, 0.0)
                     if dip(u0, u1, e0, e1, scale * (abs(u1 - u0) + abs(e0) + abs(e1))) is not None:
                         return True
         return False
+
+    def _zone_edges(self, i, m, ra, rb, dt):
+        """The distances of mesh i's roll position to the lower and the upper edge of its stiffness zone,
+        as (at the start, at the end, rate·dt at the start, at the end) of a piece of dt (ra, rb: R·y at
+        both ends); positive inside."""
+        g, nq = m.teeth / TWO_PI, self.nq
+        xa, xb = m.position(ra[6 + i]), m.position(rb[6 + i])
+        ea, eb = dt * g * ra[nq + 6 + i], dt * g * rb[nq + 6 + i]
+        lo, hi = self._zone(m, xa, self.mode[i][2])
+        return (xa - lo, xb - lo, ea, eb), (hi - xa, hi - xb, -ea, -eb)
 
     def _first_exit(self, data, C, length):
         """(root, end) in (0, 1] of the first event on the series (C = Q·Kᵀ, the event quantities'
@@ -451,14 +457,11 @@ class ContactStepper(ContactSystem):
                 best = min(best, cubic_root(max(s * (ra[k] - c), 0.0), u1, s * dt * ra[nq + k], s * dt * rb[nq + k]))
         for i, m in enumerate(self.excitations):
             if m.varies:
-                g = m.teeth / TWO_PI
-                xa, xb = m.position(ra[6 + i]), m.position(rb[6 + i])
-                ea, eb = dt * g * ra[nq + 6 + i], dt * g * rb[nq + 6 + i]
-                lo, hi = self._zone(m, xa, self.mode[i][2])
-                if xb >= hi:
-                    best = min(best, cubic_root(max(hi - xa, 0.0), hi - xb, -ea, -eb))
-                elif xb < lo:
-                    best = min(best, cubic_root(max(xa - lo, 0.0), xb - lo, ea, eb))
+                lower, upper = self._zone_edges(i, m, ra, rb, dt)
+                if upper[1] <= 0.0:         # at or past the upper edge (the zone is [lo, hi))
+                    best = min(best, cubic_root(max(upper[0], 0.0), *upper[1:]))
+                elif lower[1] < 0.0:
+                    best = min(best, cubic_root(max(lower[0], 0.0), *lower[1:]))
         return best
 
     def _jump(self, h, key, level, sigma):

@@ -1198,6 +1198,21 @@ static void zone(const GearExcitation *m, double x, int level, double *lo, doubl
     *hi = level ? n + m->dbl : n + 1.0;
 }
 
+/* the distances of mesh i's roll position to the lower (v[0]) and the upper (v[1]) edge of its stiffness
+ * zone, as (at the start, at the end, rate dt at the start, at the end) of a piece of dt (ra, rb: R y at
+ * both ends); positive inside (ContactStepper._zone_edges) */
+static void zone_edges(const GearContact *c, int i, const double *ra, const double *rb, double dt, double v[2][4])
+{
+    const GearExcitation *m = &c->ex[i];
+    const double gg = m->teeth / GEAR_TWO_PI;
+    const double xa = gear_position(m, ra[6 + i]), xb = gear_position(m, rb[6 + i]);
+    const double ea = dt * gg * ra[c->nq + 6 + i], eb = dt * gg * rb[c->nq + 6 + i];
+    double lo, hi;
+    zone(m, xa, c->mode.v[i][2], &lo, &hi);
+    v[0][0] = xa - lo, v[0][1] = xb - lo, v[0][2] = ea, v[0][3] = eb;
+    v[1][0] = hi - xa, v[1][1] = hi - xb, v[1][2] = -ea, v[1][3] = -eb;
+}
+
 /* sigma in (0, 1) where the cubic Hermite interpolant of the values u0, u1 >= 0 and the slopes e0, e1
  * at 0, 1 comes below `margin`, or -1 (events.dip) */
 static double dip(double u0, double u1, double e0, double e1, double margin)
@@ -1275,16 +1290,10 @@ static int suspect(const GearContact *c, const ModeData *md, const double *ra, c
             return 1;
     }
     for (i = 0; i < 2; i++) {
-        const GearExcitation *m = &c->ex[i];
-        if (m->dbl > 0.0) {
-            const double gg = m->teeth / GEAR_TWO_PI;
-            const double xa = gear_position(m, ra[6 + i]), xb = gear_position(m, rb[6 + i]);
-            const double ea = dt * gg * ra[c->nq + 6 + i], eb = dt * gg * rb[c->nq + 6 + i];
-            double lo, hi, v[2][4];
+        if (c->ex[i].dbl > 0.0) {
+            double v[2][4];
             int s;
-            zone(m, xa, c->mode.v[i][2], &lo, &hi);
-            v[0][0] = xa - lo, v[0][1] = xb - lo, v[0][2] = ea, v[0][3] = eb;
-            v[1][0] = hi - xa, v[1][1] = hi - xb, v[1][2] = -ea, v[1][3] = -eb;
+            zone_edges(c, i, ra, rb, dt, v);
             for (s = 0; s < 2; s++) {
                 const double u0 = fmax(v[s][0], 0.0), u1 = fmax(v[s][1], 0.0);
                 if (dip(u0, u1, v[s][2], v[s][3], scale * (fabs(u1 - u0) + fabs(v[s][2]) + fabs(v[s][3]))) >= 0.0)
@@ -1776,17 +1785,13 @@ static double crossing(const GearContact *c, const ModeData *md, const double *r
                                          q->s * dt * rb[c->nq + q->row]));
     }
     for (i = 0; i < 2; i++) {
-        const GearExcitation *m = &c->ex[i];
-        if (m->dbl > 0.0) {
-            const double gg = m->teeth / GEAR_TWO_PI;
-            const double xa = gear_position(m, ra[6 + i]), xb = gear_position(m, rb[6 + i]);
-            const double ea = dt * gg * ra[c->nq + 6 + i], eb = dt * gg * rb[c->nq + 6 + i];
-            double lo, hi;
-            zone(m, xa, c->mode.v[i][2], &lo, &hi);
-            if (xb >= hi)
-                best = fmin(best, cubic_root(fmax(hi - xa, 0.0), hi - xb, -ea, -eb));
-            else if (xb < lo)
-                best = fmin(best, cubic_root(fmax(xa - lo, 0.0), xb - lo, ea, eb));
+        if (c->ex[i].dbl > 0.0) {
+            double v[2][4];
+            zone_edges(c, i, ra, rb, dt, v);
+            if (v[1][1] <= 0.0)   /* at or past the upper edge (the zone is [lo, hi)) */
+                best = fmin(best, cubic_root(fmax(v[1][0], 0.0), v[1][1], v[1][2], v[1][3]));
+            else if (v[0][1] < 0.0)
+                best = fmin(best, cubic_root(fmax(v[0][0], 0.0), v[0][1], v[0][2], v[0][3]));
         }
     }
     return best;
