@@ -1562,9 +1562,6 @@ static double series_heat(GearContact *c, const ModeData *md, int terms, double 
     return md->passive && sum < 0.0 ? 0.0 : sum;   /* as in a piece */
 }
 
-/* a bracket piece of `length` from the current state: each event located on the Taylor series of its
- * mode, the state taken at the event, the rest of the piece in the new mode (ContactStepper._bracket);
- * 0, or -1 when out of memory */
 static double form(const GearContact *c, const double *X, const double *y);
 
 /* take `mode` at the state now (ContactStepper._enter): with the balance, the change of energy_stored that
@@ -1583,6 +1580,9 @@ static int enter(GearContact *c, const Mode *mode)
     return 0;
 }
 
+/* a bracket piece of `length` from the current state: each event located on the Taylor series of its
+ * mode, the state taken at the event, the rest of the piece in the new mode (ContactStepper._bracket);
+ * 0, or -1 when out of memory */
 static int bracket(GearContact *c, double length)
 {
     const int na = c->na;
